@@ -1,0 +1,284 @@
+"""One MAVLink 2 endpoint on one UDP socket: the only place frames are built.
+
+Every qpsil process talks through :class:`Link`. It binds a UDP socket
+(127.0.0.1 by default), packs outgoing messages with its own system and
+component id, splits each incoming datagram into frames itself (so a broken
+frame never swallows the next datagram), and counts what it drops instead of
+raising: a malformed frame is counted in ``stats.rx_bad`` and skipped, an
+unknown message id in ``stats.rx_unknown``.
+
+Several messages passed to one :meth:`Link.send` travel in one datagram;
+MAVLink parsers accept concatenated frames, and one ``sendto`` per control
+step is what keeps lockstep fast.
+
+A link can *tap* its traffic: every datagram it sends (and, with
+``tap_rx=True``, every datagram it receives) is copied unchanged to a tap
+address, which is how the logger process sees both links without sitting in
+the middle of either.
+"""
+
+from __future__ import annotations
+
+import errno
+import select
+import socket
+from dataclasses import asdict, dataclass
+from typing import Iterable, Sequence
+
+from .errors import ConfigError, LinkError
+from .mavlink import Message, mavlink
+
+Address = tuple[str, int]
+
+_V2_MAGIC = 0xFD
+_V1_MAGIC = 0xFE
+_MAX_PEERS = 8
+_DRAIN_LIMIT = 256  # datagrams read per recv() call at most
+
+
+def parse_endpoint(text: str, *, what: str = "endpoint") -> Address:
+    """Parse ``udp:HOST:PORT`` (or ``HOST:PORT``) into an address tuple.
+
+    Raises :class:`ConfigError` naming ``what`` and the text on bad input.
+    """
+    body = text[4:] if text.startswith("udp:") else text
+    host, sep, port_text = body.rpartition(":")
+    if not sep or not host:
+        raise ConfigError(f"{what}: expected udp:HOST:PORT, got {text!r}")
+    try:
+        port = int(port_text)
+    except ValueError:
+        raise ConfigError(f"{what}: port must be an integer in {text!r}") from None
+    if not 0 <= port <= 65535:
+        raise ConfigError(f"{what}: port {port} out of range 0..65535 in {text!r}")
+    return host, port
+
+
+def format_endpoint(addr: Address) -> str:
+    """The inverse of :func:`parse_endpoint`."""
+    return f"udp:{addr[0]}:{addr[1]}"
+
+
+@dataclass
+class LinkStats:
+    """Counters of one link; all are totals since the link was opened."""
+
+    tx_msgs: int = 0
+    tx_datagrams: int = 0
+    tx_bytes: int = 0
+    tx_errors: int = 0
+    rx_datagrams: int = 0
+    rx_msgs: int = 0
+    rx_bytes: int = 0
+    rx_bad: int = 0
+    rx_unknown: int = 0
+    last_error: str = ""
+
+    def as_dict(self) -> dict[str, int | str]:
+        return asdict(self)
+
+
+class Link:
+    """A MAVLink 2 endpoint bound to one UDP socket.
+
+    Parameters
+    ----------
+    name:
+        Short name used in errors and logs ("sil", "gcs", ...).
+    bind:
+        Local address; port 0 picks a free port (see :attr:`address`).
+    peers:
+        Addresses :meth:`send` writes to when no ``to=`` is given.
+    learn_peers:
+        Add the source of every valid incoming datagram to the peers, as
+        PX4 SITL answers whichever ground station writes to it.
+    system_id, component_id:
+        MAVLink source ids stamped on every frame sent.
+    tap, tap_rx:
+        Copy every sent datagram (and received, with ``tap_rx``) to ``tap``.
+    """
+
+    def __init__(
+        self,
+        name: str,
+        bind: Address = ("127.0.0.1", 0),
+        *,
+        peers: Iterable[Address] = (),
+        learn_peers: bool = False,
+        system_id: int = 1,
+        component_id: int = 1,
+        tap: Address | None = None,
+        tap_rx: bool = False,
+        rcvbuf: int = 4 << 20,
+    ) -> None:
+        self.name = name
+        self.stats = LinkStats()
+        self.peers: list[Address] = list(peers)
+        self.learn_peers = learn_peers
+        self.tap = tap
+        self.tap_rx = tap_rx and tap is not None
+        self.mav = mavlink.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
+        self.mav.robust_parsing = True
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, rcvbuf)
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, 1 << 20)
+            sock.bind(bind)
+        except OSError as exc:
+            sock.close()
+            raise LinkError(
+                f"link {name!r}: cannot bind {format_endpoint(bind)}: {exc.strerror or exc}"
+            ) from None
+        sock.setblocking(False)
+        self.sock = sock
+        self.address: Address = sock.getsockname()
+
+    # -- sending ---------------------------------------------------------
+    def pack(self, msg: Message) -> bytes:
+        """Encode one message with this link's ids and sequence number."""
+        return msg.pack(self.mav)
+
+    def send(self, *msgs: Message, to: Address | Sequence[Address] | None = None) -> None:
+        """Send ``msgs`` as one datagram to ``to`` (default: every peer)."""
+        data = b"".join([m.pack(self.mav) for m in msgs])
+        self.stats.tx_msgs += len(msgs)
+        self.send_raw(data, to)
+
+    def send_raw(self, data: bytes, to: Address | Sequence[Address] | None = None) -> None:
+        """Send already-encoded frames (used by relays and replay)."""
+        if to is None:
+            targets: Sequence[Address] = self.peers
+        elif isinstance(to[0], str):
+            targets = (to,)  # type: ignore[assignment]
+        else:
+            targets = to  # type: ignore[assignment]
+        sendto = self.sock.sendto
+        for addr in targets:
+            try:
+                sendto(data, addr)
+                self.stats.tx_datagrams += 1
+                self.stats.tx_bytes += len(data)
+            except OSError as exc:
+                # A vanished peer or a full buffer must not stop the sender;
+                # the loss is counted and visible in the stats.
+                self.stats.tx_errors += 1
+                self.stats.last_error = f"send to {format_endpoint(addr)}: {exc}"
+        if self.tap is not None:
+            try:
+                sendto(data, self.tap)
+            except OSError:
+                self.stats.tx_errors += 1
+
+    # -- receiving -------------------------------------------------------
+    def recv(self, timeout: float | None = 0.0) -> list[Message]:
+        """Messages from the datagrams waiting now, or within ``timeout`` s.
+
+        Returns an empty list on timeout. ``timeout=None`` waits forever.
+        """
+        return [m for m, _ in self._recv(timeout)]
+
+    def recv_from(self, timeout: float | None = 0.0) -> list[tuple[Message, Address]]:
+        """Like :meth:`recv`, with the sender address of each message."""
+        return self._recv(timeout)
+
+    def _recv(self, timeout: float | None) -> list[tuple[Message, Address]]:
+        sock = self.sock
+        out: list[tuple[Message, Address]] = []
+        for _ in range(_DRAIN_LIMIT):
+            try:
+                data, addr = sock.recvfrom(65536)
+            except BlockingIOError:
+                if out or timeout == 0.0:
+                    return out
+                ready, _, _ = select.select([sock], [], [], timeout)
+                if not ready:
+                    return out
+                timeout = 0.0
+                continue
+            except OSError as exc:
+                # ECONNREFUSED from an earlier send to a closed port: not an
+                # input error, keep reading.
+                if exc.errno in (errno.ECONNREFUSED, errno.ECONNRESET):
+                    continue
+                raise LinkError(f"link {self.name!r}: receive failed: {exc}") from None
+            self.stats.rx_datagrams += 1
+            self.stats.rx_bytes += len(data)
+            if self.tap_rx:
+                try:
+                    sock.sendto(data, self.tap)  # type: ignore[arg-type]
+                except OSError:
+                    self.stats.tx_errors += 1
+            n_before = len(out)
+            for msg in self.decode_datagram(data):
+                out.append((msg, addr))
+            if len(out) > n_before and self.learn_peers and addr not in self.peers:
+                if len(self.peers) < _MAX_PEERS:
+                    self.peers.append(addr)
+        return out
+
+    def decode_datagram(self, data: bytes) -> list[Message]:
+        """Split one datagram into frames and decode each.
+
+        Malformed frames are counted in ``stats.rx_bad`` (reason kept in
+        ``stats.last_error``), unknown ids in ``stats.rx_unknown``; neither
+        raises.
+        """
+        msgs: list[Message] = []
+        stats = self.stats
+        decode = self.mav.decode
+        n = len(data)
+        i = 0
+        while i < n:
+            magic = data[i]
+            if magic == _V2_MAGIC:
+                if n - i < 12:
+                    self._bad(f"truncated MAVLink 2 header ({n - i} bytes)")
+                    break
+                flen = 12 + data[i + 1] + (13 if data[i + 2] & 0x01 else 0)
+            elif magic == _V1_MAGIC:
+                if n - i < 8:
+                    self._bad(f"truncated MAVLink 1 header ({n - i} bytes)")
+                    break
+                flen = 8 + data[i + 1]
+            else:
+                j = i + 1
+                while j < n and data[j] != _V2_MAGIC and data[j] != _V1_MAGIC:
+                    j += 1
+                self._bad(f"{j - i} bytes of garbage before a frame")
+                i = j
+                continue
+            if i + flen > n:
+                self._bad(f"truncated frame: {n - i} of {flen} bytes")
+                break
+            try:
+                msg = decode(bytearray(data[i : i + flen]))
+            except Exception as exc:  # MAVError, struct.error: malformed frame
+                self._bad(str(exc))
+            else:
+                if isinstance(msg, mavlink.MAVLink_unknown):
+                    stats.rx_unknown += 1
+                else:
+                    stats.rx_msgs += 1
+                    msgs.append(msg)
+            i += flen
+        return msgs
+
+    def _bad(self, reason: str) -> None:
+        self.stats.rx_bad += 1
+        self.stats.last_error = reason
+
+    # -- lifetime --------------------------------------------------------
+    def fileno(self) -> int:
+        return self.sock.fileno()
+
+    def close(self) -> None:
+        self.sock.close()
+
+    def __enter__(self) -> "Link":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def __repr__(self) -> str:
+        return f"Link({self.name!r}, {format_endpoint(self.address)}, peers={self.peers})"

@@ -1,0 +1,7 @@
+"""Errors of the tuner package."""
+
+from sil.errors import QpsilError
+
+
+class TunerError(QpsilError):
+    """A tuning input, gains file or push failed (names what and where)."""
