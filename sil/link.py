@@ -72,6 +72,7 @@ class LinkStats:
     rx_bytes: int = 0
     rx_bad: int = 0
     rx_unknown: int = 0
+    rx_filtered: int = 0
     last_error: str = ""
 
     def as_dict(self) -> dict[str, int | str]:
@@ -96,6 +97,10 @@ class Link:
         MAVLink source ids stamped on every frame sent.
     tap, tap_rx:
         Copy every sent datagram (and received, with ``tap_rx``) to ``tap``.
+    accept_ids:
+        Decode only frames with these message ids; others are skipped
+        undecoded and counted in ``stats.rx_filtered`` (a monitor that wants
+        HEARTBEAT and STATUSTEXT need not pay for 100 Hz telemetry).
     """
 
     def __init__(
@@ -110,6 +115,7 @@ class Link:
         tap: Address | None = None,
         tap_rx: bool = False,
         rcvbuf: int = 4 << 20,
+        accept_ids: Iterable[int] | None = None,
     ) -> None:
         self.name = name
         self.stats = LinkStats()
@@ -117,6 +123,9 @@ class Link:
         self.learn_peers = learn_peers
         self.tap = tap
         self.tap_rx = tap_rx and tap is not None
+        self.accept_ids: frozenset[int] | None = (
+            frozenset(accept_ids) if accept_ids is not None else None
+        )
         self.mav = mavlink.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
         self.mav.robust_parsing = True
         sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -226,6 +235,7 @@ class Link:
         msgs: list[Message] = []
         stats = self.stats
         decode = self.mav.decode
+        accept = self.accept_ids
         n = len(data)
         i = 0
         while i < n:
@@ -250,6 +260,16 @@ class Link:
             if i + flen > n:
                 self._bad(f"truncated frame: {n - i} of {flen} bytes")
                 break
+            if accept is not None:
+                msgid = (
+                    data[i + 7] | (data[i + 8] << 8) | (data[i + 9] << 16)
+                    if magic == _V2_MAGIC
+                    else data[i + 5]
+                )
+                if msgid not in accept:
+                    stats.rx_filtered += 1
+                    i += flen
+                    continue
             try:
                 msg = decode(bytearray(data[i : i + flen]))
             except Exception as exc:  # MAVError, struct.error: malformed frame

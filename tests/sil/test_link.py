@@ -84,3 +84,11 @@ def test_parse_endpoint():
     for bad in ("udp:127.0.0.1", "udp:host:port", "udp:h:70000"):
         with pytest.raises(ConfigError):
             parse_endpoint(bad)
+
+
+def test_accept_ids_filters_before_decoding():
+    with Link("a") as a, Link("b", accept_ids={mavlink.MAVLINK_MSG_ID_HEARTBEAT}) as b:
+        a.send(_hb(), mavlink.MAVLink_system_time_message(1, 2), to=b.address)
+        msgs = b.recv(timeout=1.0)
+        assert [m.get_type() for m in msgs] == ["HEARTBEAT"]
+        assert b.stats.rx_filtered == 1
