@@ -1,0 +1,581 @@
+"""The session supervisor behind ``qpsil run``: one asyncio program that
+starts the logger, flight and autopilot processes, wires their UDP ports,
+uploads the scenario to the autopilot as a mission, releases the paused
+simulation at t = 0, watches the flight, and stops everything cleanly.
+
+It starts the three processes by module name (``python -m sil.logger``,
+``python -m sil.flight``, ``python -m autopilot``) and imports none of them.
+Every port is picked by the kernel (bind to port 0, reported through a port
+file), so sessions run side by side. Children run in their own session and
+receive SIGTERM if the supervisor itself dies (``PR_SET_PDEATHSIG``), so no
+process outlives a session. Each child's stderr goes to ``DIR/<name>.log``
+and its counters to ``DIR/<name>.stats.json``; a failure names the process
+and quotes the end of its log.
+
+Timeouts of scenario steps are in simulated seconds, measured from the
+autopilot's telemetry; a wall-clock watchdog catches a stalled session.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import ctypes
+import json
+import math
+import os
+import signal
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+from . import __version__
+from .errors import ConfigError, SilError
+from .link import Link, format_endpoint, parse_endpoint
+from .mavlink import Message, mavlink
+from .mission import MissionItem, scenario_items
+from .scenario import Scenario
+from .telemetry import FlightMode
+
+AP_SYSTEM, AP_COMPONENT = 1, 1
+FLIGHT_COMPONENT = 25
+GCS_SYSTEM, GCS_COMPONENT = 255, 190
+
+# Messages the supervisor decodes; the per-step telemetry is skipped undecoded.
+_MONITOR_IDS = {
+    mavlink.MAVLINK_MSG_ID_HEARTBEAT,
+    mavlink.MAVLINK_MSG_ID_ATTITUDE,
+    mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
+    mavlink.MAVLINK_MSG_ID_VFR_HUD,
+    mavlink.MAVLINK_MSG_ID_SYS_STATUS,
+    mavlink.MAVLINK_MSG_ID_STATUSTEXT,
+    mavlink.MAVLINK_MSG_ID_COMMAND_ACK,
+    mavlink.MAVLINK_MSG_ID_MISSION_REQUEST_INT,
+    mavlink.MAVLINK_MSG_ID_MISSION_REQUEST,
+    mavlink.MAVLINK_MSG_ID_MISSION_ACK,
+    mavlink.MAVLINK_MSG_ID_MISSION_CURRENT,
+    mavlink.MAVLINK_MSG_ID_MISSION_ITEM_REACHED,
+    mavlink.MAVLINK_MSG_ID_PARAM_VALUE,
+}
+
+_PR_SET_PDEATHSIG = 1
+
+
+def _child_setup() -> None:  # pragma: no cover - runs in the child
+    """Die with the supervisor: ask the kernel for SIGTERM when it exits."""
+    try:
+        libc = ctypes.CDLL("libc.so.6", use_errno=True)
+        libc.prctl(_PR_SET_PDEATHSIG, signal.SIGTERM)
+    except OSError:
+        pass
+
+
+class SessionFailed(SilError):
+    """The session could not complete; the message says which part and why."""
+
+
+@dataclass(frozen=True)
+class SessionConfig:
+    """Everything ``qpsil run`` needs; validated at construction."""
+
+    scenario: Scenario
+    out_dir: Path
+    lockstep: bool = True
+    speed: float = 1.0
+    seed: int = 0
+    physics_rate_hz: float = 400.0
+    control_rate_hz: float = 100.0
+    gcs_targets: tuple[str, ...] = ("udp:127.0.0.1:14550",)
+    params_file: Path | None = None
+    python: str = sys.executable
+    startup_timeout_s: float = 30.0
+    stall_timeout_s: float = 30.0
+    live: bool = True
+    extra_params: dict[str, float] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if not (self.speed > 0 and math.isfinite(self.speed)):
+            raise ConfigError(f"--speed must be a positive number, got {self.speed}")
+        if self.seed < 0:
+            raise ConfigError(f"--seed must be >= 0, got {self.seed}")
+        for t in self.gcs_targets:
+            parse_endpoint(t, what="--gcs")
+
+
+@dataclass
+class ChildResult:
+    name: str
+    returncode: int | None
+    stats: dict[str, Any]
+    log: Path
+
+
+@dataclass
+class SessionResult:
+    ok: bool
+    reason: str
+    out_dir: Path
+    log_path: Path
+    sim_time_s: float
+    wall_time_s: float
+    children: list[ChildResult]
+    step_times: list[tuple[int, str, float, float]]  # index, label, start, end (sim s)
+    events: list[tuple[float, str]]
+
+    @property
+    def real_time_factor(self) -> float:
+        return self.sim_time_s / self.wall_time_s if self.wall_time_s > 0 else 0.0
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "ok": self.ok, "reason": self.reason, "log": str(self.log_path),
+            "sim_time_s": self.sim_time_s, "wall_time_s": self.wall_time_s,
+            "real_time_factor": self.real_time_factor,
+            "steps": [{"index": i, "step": s, "start_s": a, "end_s": b} for i, s, a, b in self.step_times],
+            "events": [{"t": t, "text": x} for t, x in self.events],
+            "processes": {c.name: {"returncode": c.returncode, "stats": c.stats, "log": str(c.log)}
+                          for c in self.children},
+        }
+
+
+class _Child:
+    """One supervised process."""
+
+    def __init__(self, name: str, out_dir: Path) -> None:
+        self.name = name
+        self.log = out_dir / f"{name}.log"
+        self.stats_path = out_dir / f"{name}.stats.json"
+        self.port_file = out_dir / ".ports" / f"{name}.json"
+        self.proc: asyncio.subprocess.Process | None = None
+        self.expected_exit = False
+
+    async def start(self, python: str, module: str, args: list[str]) -> None:
+        self.port_file.parent.mkdir(parents=True, exist_ok=True)
+        with contextlib.suppress(FileNotFoundError):
+            self.port_file.unlink()
+        cmd = [python, "-m", module, *args, "--port-file", str(self.port_file),
+               "--stats", str(self.stats_path)]
+        env = dict(os.environ, PYTHONUNBUFFERED="1", MAVLINK20="1")
+        with open(self.log, "ab") as log:
+            log.write(("$ " + " ".join(cmd) + "\n").encode())
+            log.flush()
+            try:
+                self.proc = await asyncio.create_subprocess_exec(
+                    *cmd, stdin=asyncio.subprocess.DEVNULL, stdout=log, stderr=log, env=env,
+                    start_new_session=True, preexec_fn=_child_setup)
+            except OSError as exc:
+                raise SessionFailed(f"{self.name} process would not start: {exc}") from None
+
+    async def ports(self, timeout: float) -> dict[str, str]:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if self.proc is not None and self.proc.returncode is not None:
+                raise SessionFailed(f"{self.name} process exited with code {self.proc.returncode} "
+                                    f"while starting: {self.tail()}")
+            try:
+                return json.loads(self.port_file.read_text())
+            except (FileNotFoundError, json.JSONDecodeError):
+                await asyncio.sleep(0.02)
+        raise SessionFailed(f"{self.name} process did not report its ports within {timeout:g} s: {self.tail()}")
+
+    @property
+    def running(self) -> bool:
+        return self.proc is not None and self.proc.returncode is None
+
+    def tail(self, lines: int = 3) -> str:
+        try:
+            text = self.log.read_text(errors="replace").strip().splitlines()
+        except OSError:
+            return "(no log)"
+        body = [line for line in text if not line.startswith("$ ")]
+        return " | ".join(body[-lines:]) if body else f"(empty log {self.log})"
+
+    async def stop(self, grace_s: float) -> None:
+        if not self.running:
+            return
+        self.expected_exit = True
+        assert self.proc is not None
+        with contextlib.suppress(ProcessLookupError):
+            self.proc.send_signal(signal.SIGTERM)
+        try:
+            await asyncio.wait_for(self.proc.wait(), grace_s)
+        except asyncio.TimeoutError:
+            with contextlib.suppress(ProcessLookupError):
+                self.proc.kill()
+            await self.proc.wait()
+
+    def result(self) -> ChildResult:
+        try:
+            stats = json.loads(self.stats_path.read_text())
+        except (OSError, json.JSONDecodeError):
+            stats = {}
+        return ChildResult(self.name, self.proc.returncode if self.proc else None, stats, self.log)
+
+
+class Session:
+    """One SIL session. ``await Session(cfg).run()`` returns a SessionResult."""
+
+    def __init__(self, cfg: SessionConfig, *, status: Callable[[dict[str, Any]], None] | None = None,
+                 event: Callable[[float, str], None] | None = None) -> None:
+        self.cfg = cfg
+        self.scenario = cfg.scenario
+        self.items: list[MissionItem] = scenario_items(cfg.scenario)
+        self.out = cfg.out_dir
+        self.status_cb = status
+        self.event_cb = event
+        self.children = {n: _Child(n, self.out) for n in ("logger", "flight", "autopilot")}
+        self.link: Link | None = None
+        self.ap_addr: tuple[str, int] | None = None
+        self.flight_addr: tuple[str, int] | None = None
+        self._waiters: list[tuple[Callable[[Message], bool], asyncio.Future]] = []
+        # live state from telemetry
+        self.sim_time = 0.0
+        self.mode: int | None = None
+        self.armed = False
+        self.current_item = -1
+        self.step_index = -1
+        self.step_started = 0.0
+        self.step_times: list[tuple[int, str, float, float]] = []
+        self.events: list[tuple[float, str]] = []
+        self.mission_done = asyncio.Event()
+        self.failure: str | None = None
+        self.failed = asyncio.Event()
+        self.last_telemetry = time.monotonic()
+        self.t_release = 0.0
+
+    # -- message plumbing ----------------------------------------------------
+    def _on_readable(self) -> None:
+        assert self.link is not None
+        try:
+            batch = self.link.recv_from(0.0)
+        except SilError:
+            return
+        for msg, addr in batch:
+            self._dispatch(msg, addr)
+
+    def _dispatch(self, msg: Message, addr: tuple[str, int]) -> None:
+        kind = msg.get_type()
+        src = (msg.get_srcSystem(), msg.get_srcComponent())
+        if src == (AP_SYSTEM, AP_COMPONENT):
+            self.last_telemetry = time.monotonic()
+            if kind == "HEARTBEAT":
+                self.ap_addr = addr
+                self.mode = msg.custom_mode
+                self.armed = bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+            elif kind == "ATTITUDE":
+                self.sim_time = max(self.sim_time, msg.time_boot_ms / 1000.0)
+            elif kind == "MISSION_CURRENT":
+                self._on_item(msg.seq)
+            elif kind == "MISSION_ITEM_REACHED":
+                self._on_item(msg.seq + 1)
+                if msg.seq >= len(self.items) - 1:
+                    self._close_step()
+                    self.mission_done.set()
+            elif kind == "STATUSTEXT":
+                text = msg.text.decode(errors="replace") if isinstance(msg.text, bytes) else msg.text
+                self._event(text)
+                if msg.severity <= mavlink.MAV_SEVERITY_ERROR and self.t_release > 0:
+                    self._fail(f"autopilot: {text}")
+        for i, (pred, fut) in enumerate(list(self._waiters)):
+            if not fut.done() and pred(msg):
+                fut.set_result(msg)
+        self._waiters = [(p, f) for p, f in self._waiters if not f.done()]
+
+    async def _expect(self, pred: Callable[[Message], bool], timeout: float) -> Message | None:
+        fut: asyncio.Future = asyncio.get_running_loop().create_future()
+        self._waiters.append((pred, fut))
+        try:
+            return await asyncio.wait_for(fut, timeout)
+        except asyncio.TimeoutError:
+            return None
+
+    def _send_ap(self, msg: Message) -> None:
+        assert self.link is not None and self.ap_addr is not None
+        self.link.send(msg, to=self.ap_addr)
+
+    def _event(self, text: str) -> None:
+        self.events.append((self.sim_time, text))
+        if self.event_cb:
+            self.event_cb(self.sim_time, text)
+
+    def _fail(self, reason: str) -> None:
+        if self.failure is None:
+            self.failure = reason
+            self.failed.set()
+
+    def _on_item(self, seq: int) -> None:
+        if seq <= self.current_item or seq < 0:
+            return
+        self.current_item = seq
+        idx = self.items[seq].step_index if seq < len(self.items) else len(self.scenario.steps)
+        if idx != self.step_index:
+            self._close_step()
+            self.step_index = idx
+            self.step_started = self.sim_time
+
+    def _close_step(self) -> None:
+        if 0 <= self.step_index < len(self.scenario.steps):
+            if not self.step_times or self.step_times[-1][0] != self.step_index:
+                self.step_times.append((self.step_index, self.scenario.steps[self.step_index].describe(),
+                                        self.step_started, self.sim_time))
+
+    # -- set-up ----------------------------------------------------------------
+    def _flight_args(self, logger_ports: dict[str, str]) -> list[str]:
+        cfg, ic, wind = self.cfg, self.scenario.initial, self.scenario.wind
+        if ic.kind == "ground":
+            ic_arg = "ground"
+        elif ic.kind == "hover":
+            ic_arg = f"hover:{ic.height_m:g}"
+        else:
+            ic_arg = f"cruise:{ic.airspeed_mps:g}:{ic.height_m:g}"
+        args = ["--bind", "udp:127.0.0.1:0", "--ic", ic_arg, "--heading", f"{ic.heading_deg:g}",
+                "--wind", f"{wind.north_mps:g},{wind.east_mps:g},{wind.down_mps:g}",
+                "--turbulence", wind.turbulence, "--seed", str(cfg.seed),
+                "--physics-rate", f"{cfg.physics_rate_hz:g}", "--control-rate", f"{cfg.control_rate_hz:g}",
+                "--paused"]
+        args += ["--lockstep"] if cfg.lockstep else ["--realtime", "--speed", f"{cfg.speed:g}"]
+        return args
+
+    def _autopilot_args(self, flight: str, logger_ports: dict[str, str]) -> list[str]:
+        cfg = self.cfg
+        assert self.link is not None
+        args = ["--sim", flight, "--gcs-bind", "udp:127.0.0.1:0",
+                "--gcs-target", format_endpoint(self.link.address),
+                "--tap-sil", logger_ports["tap_sil"], "--tap-gcs", logger_ports["tap_gcs"],
+                "--params", str(cfg.params_file or (self.out / "params.json")),
+                "--control-rate", f"{cfg.control_rate_hz:g}"]
+        for target in cfg.gcs_targets:
+            args += ["--gcs-target", target]
+        args += ["--lockstep"] if cfg.lockstep else ["--realtime"]
+        return args
+
+    async def _set_params(self, params: dict[str, float]) -> None:
+        for name, value in params.items():
+            pid = name.encode()
+            ok = False
+            for _ in range(5):
+                self._send_ap(mavlink.MAVLink_param_set_message(
+                    AP_SYSTEM, AP_COMPONENT, pid, float(value), mavlink.MAV_PARAM_TYPE_REAL32))
+                echo = await self._expect(lambda m, pid=pid: m.get_type() == "PARAM_VALUE"
+                                          and _param_name(m) == pid.decode(), 1.0)
+                if echo is not None:
+                    if abs(echo.param_value - value) <= 1e-6 * max(1.0, abs(value)):
+                        ok = True
+                    else:
+                        raise SessionFailed(f"autopilot rejected scenario parameter {name} = {value:g} "
+                                            f"(kept {echo.param_value:g}); see {self.children['autopilot'].log}")
+                    break
+            if not ok:
+                raise SessionFailed(f"autopilot did not answer PARAM_SET {name} within 5 s")
+
+    async def _read_params(self) -> dict[str, float]:
+        got: dict[int, tuple[str, float]] = {}
+        count = None
+        self._send_ap(mavlink.MAVLink_param_request_list_message(AP_SYSTEM, AP_COMPONENT))
+        deadline = time.monotonic() + 10.0
+        while time.monotonic() < deadline:
+            msg = await self._expect(lambda m: m.get_type() == "PARAM_VALUE", 0.5)
+            if msg is None:
+                if count is None:
+                    self._send_ap(mavlink.MAVLink_param_request_list_message(AP_SYSTEM, AP_COMPONENT))
+                    continue
+                for idx in range(count):
+                    if idx not in got:
+                        self._send_ap(mavlink.MAVLink_param_request_read_message(
+                            AP_SYSTEM, AP_COMPONENT, b"", idx))
+                continue
+            count = msg.param_count
+            got[msg.param_index] = (_param_name(msg), float(msg.param_value))
+            if len(got) >= count:
+                break
+        return {name: value for _, (name, value) in sorted(got.items())}
+
+    async def _command(self, addr: tuple[str, int], command: int, *params: float,
+                       component: int = AP_COMPONENT, tries: int = 5) -> int:
+        p = list(params) + [0.0] * (7 - len(params))
+        assert self.link is not None
+        for attempt in range(tries):
+            self.link.send(mavlink.MAVLink_command_long_message(
+                AP_SYSTEM, component, command, attempt, *p), to=addr)
+            ack = await self._expect(lambda m: m.get_type() == "COMMAND_ACK" and m.command == command
+                                     and m.get_srcComponent() == component, 1.0)
+            if ack is not None:
+                return ack.result
+        raise SessionFailed(f"no COMMAND_ACK for command {command} from {format_endpoint(addr)} "
+                            f"after {tries} tries")
+
+    async def _upload_mission(self) -> None:
+        n = len(self.items)
+        for attempt in range(5):
+            self._send_ap(mavlink.MAVLink_mission_count_message(
+                AP_SYSTEM, AP_COMPONENT, n, mavlink.MAV_MISSION_TYPE_MISSION))
+            while True:
+                msg = await self._expect(lambda m: m.get_type() in (
+                    "MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK"), 2.0)
+                if msg is None:
+                    break  # resend the count
+                if msg.get_type() == "MISSION_ACK":
+                    if msg.type == mavlink.MAV_MISSION_ACCEPTED:
+                        return
+                    name = mavlink.enums["MAV_MISSION_RESULT"][msg.type].name \
+                        if msg.type in mavlink.enums["MAV_MISSION_RESULT"] else str(msg.type)
+                    raise SessionFailed(f"autopilot rejected the scenario mission: {name}")
+                if 0 <= msg.seq < n:
+                    self._send_ap(self.items[msg.seq].to_mavlink(msg.seq, AP_SYSTEM, AP_COMPONENT))
+        raise SessionFailed("mission upload to the autopilot timed out (no MISSION_ACK after 5 tries)")
+
+    def _write_metadata(self, params: dict[str, float]) -> None:
+        meta = {
+            "scenario": self.scenario.source,
+            "scenario_name": self.scenario.name,
+            "seed": str(self.cfg.seed),
+            "clock": "lockstep" if self.cfg.lockstep else f"realtime x{self.cfg.speed:g}",
+            "physics_rate_hz": f"{self.cfg.physics_rate_hz:g}",
+            "control_rate_hz": f"{self.cfg.control_rate_hz:g}",
+            "params": json.dumps(params, sort_keys=True),
+            "qpsil_version": __version__,
+        }
+        tmp = self.out / "metadata.json.tmp"
+        tmp.write_text(json.dumps(meta, indent=1))
+        os.replace(tmp, self.out / "metadata.json")
+
+    # -- the session -------------------------------------------------------------
+    async def run(self) -> SessionResult:
+        self.out.mkdir(parents=True, exist_ok=True)
+        (self.out / "scenario.toml").write_text(self.scenario.source)
+        t0 = time.monotonic()
+        loop = asyncio.get_running_loop()
+        ok, reason = False, ""
+        self.link = Link("supervisor", system_id=GCS_SYSTEM, component_id=GCS_COMPONENT,
+                         accept_ids=_MONITOR_IDS)
+        loop.add_reader(self.link.fileno(), self._on_readable)
+        watchers: list[asyncio.Task] = []
+        try:
+            logger, flight, autopilot = (self.children[n] for n in ("logger", "flight", "autopilot"))
+            await logger.start(self.cfg.python, "sil.logger",
+                               ["--out", str(self.out / "session.mcap"),
+                                "--metadata", str(self.out / "metadata.json")])
+            logger_ports = await logger.ports(self.cfg.startup_timeout_s)
+            await flight.start(self.cfg.python, "sil.flight", self._flight_args(logger_ports))
+            flight_ports = await flight.ports(self.cfg.startup_timeout_s)
+            self.flight_addr = parse_endpoint(flight_ports["sil"], what="flight port file")
+            await autopilot.start(self.cfg.python, "autopilot",
+                                  self._autopilot_args(flight_ports["sil"], logger_ports))
+            for child in self.children.values():
+                watchers.append(asyncio.create_task(self._watch(child)))
+            hb = await self._expect(lambda m: m.get_type() == "HEARTBEAT"
+                                    and (m.get_srcSystem(), m.get_srcComponent()) == (AP_SYSTEM, AP_COMPONENT),
+                                    self.cfg.startup_timeout_s)
+            if self.failure:
+                raise SessionFailed(self.failure)
+            if hb is None:
+                raise SessionFailed(f"no HEARTBEAT from the autopilot within {self.cfg.startup_timeout_s:g} s: "
+                                    f"{autopilot.tail()}")
+            params = {**self.scenario.params, **self.cfg.extra_params}
+            if params:
+                await self._set_params(params)
+            all_params = await self._read_params()
+            self._write_metadata(all_params)
+            await self._upload_mission()
+            result = await self._command(self.ap_addr, mavlink.MAV_CMD_MISSION_START, 0, len(self.items) - 1)
+            if result != mavlink.MAV_RESULT_ACCEPTED:
+                raise SessionFailed(f"autopilot refused to start the mission (MAV_RESULT {result})")
+            result = await self._command(self.flight_addr, mavlink.MAV_CMD_DO_PAUSE_CONTINUE, 1,
+                                         component=FLIGHT_COMPONENT)
+            if result != mavlink.MAV_RESULT_ACCEPTED:
+                raise SessionFailed(f"flight process refused to start (MAV_RESULT {result})")
+            self.t_release = time.monotonic()
+            self.last_telemetry = self.t_release
+            await self._monitor()
+            if self.failure:
+                raise SessionFailed(self.failure)
+            ok, reason = True, "scenario complete"
+        except SessionFailed as exc:
+            reason = str(exc)
+        except asyncio.CancelledError:
+            task = asyncio.current_task()
+            if task is not None:
+                task.uncancel()
+            reason = "interrupted"
+        finally:
+            for w in watchers:
+                w.cancel()
+            loop.remove_reader(self.link.fileno())
+            await asyncio.gather(self.children["flight"].stop(5.0), self.children["autopilot"].stop(5.0))
+            await asyncio.sleep(0.2)  # let the logger drain the last datagrams
+            await self.children["logger"].stop(15.0)
+            self.link.close()
+        wall = time.monotonic() - (self.t_release or t0)
+        res = SessionResult(ok=ok, reason=reason, out_dir=self.out, log_path=self.out / "session.mcap",
+                            sim_time_s=self.sim_time, wall_time_s=wall,
+                            children=[c.result() for c in self.children.values()],
+                            step_times=self.step_times, events=self.events)
+        (self.out / "summary.json").write_text(json.dumps(res.to_json(), indent=1))
+        return res
+
+    async def _watch(self, child: _Child) -> None:
+        assert child.proc is not None
+        code = await child.proc.wait()
+        if not child.expected_exit:
+            how = f"was killed by signal {-code}" if code < 0 else f"exited with code {code}"
+            self._fail(f"{child.name} process {how}: {child.tail()}")
+
+    async def _monitor(self) -> None:
+        steps = self.scenario.steps
+        while not self.mission_done.is_set() and not self.failed.is_set():
+            await asyncio.sleep(0.1)
+            if self.status_cb:
+                self.status_cb(self.status())
+            if 0 <= self.step_index < len(steps):
+                step = steps[self.step_index]
+                if self.sim_time - self.step_started > step.timeout_s:
+                    self._fail(f"step {self.step_index + 1} ({step.describe()}, {self.scenario.path}:"
+                               f"{step.line}) timed out after {step.timeout_s:g} s of simulation "
+                               f"(mode {_mode_name(self.mode)})")
+            if time.monotonic() - self.last_telemetry > self.cfg.stall_timeout_s:
+                self._fail(f"no telemetry from the autopilot for {self.cfg.stall_timeout_s:g} s "
+                           f"(simulation stalled at t = {self.sim_time:.2f} s)")
+
+    def status(self) -> dict[str, Any]:
+        wall = time.monotonic() - self.t_release if self.t_release else 0.0
+        steps = self.scenario.steps
+        label = steps[self.step_index].describe() if 0 <= self.step_index < len(steps) else "-"
+        return {"sim_time": self.sim_time, "mode": _mode_name(self.mode), "armed": self.armed,
+                "step": self.step_index + 1, "steps": len(steps), "label": label,
+                "rtf": self.sim_time / wall if wall > 0 else 0.0}
+
+
+def _param_name(msg: Message) -> str:
+    pid = msg.param_id
+    if isinstance(pid, bytes):
+        pid = pid.decode(errors="replace")
+    return pid.rstrip("\x00")
+
+
+def _mode_name(mode: int | None) -> str:
+    if mode is None:
+        return "-"
+    try:
+        return FlightMode(mode).name.lower().replace("_", "-")
+    except ValueError:
+        return str(mode)
+
+
+def run_session(cfg: SessionConfig, **kw: Any) -> SessionResult:
+    """Run one session to the end (blocking). Ctrl-C / SIGTERM stop it cleanly."""
+
+    async def main() -> SessionResult:
+        session = Session(cfg, **kw)
+        task = asyncio.current_task()
+        loop = asyncio.get_running_loop()
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            loop.add_signal_handler(sig, task.cancel)  # type: ignore[union-attr]
+        try:
+            return await session.run()
+        finally:
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                loop.remove_signal_handler(sig)
+
+    return asyncio.run(main())
