@@ -15,6 +15,11 @@ A link can *tap* its traffic: every datagram it sends (and, with
 ``tap_rx=True``, every datagram it receives) is copied unchanged to a tap
 address, which is how the logger process sees both links without sitting in
 the middle of either.
+
+For the per-step path of lockstep, :meth:`Link.pack_fields` and
+:meth:`Link.fast_decode` pack and decode a few hot message types with their
+``struct`` directly (:class:`FrameCodec`): byte-identical to pymavlink and
+about 4x faster each way.
 """
 
 from __future__ import annotations
@@ -22,8 +27,11 @@ from __future__ import annotations
 import errno
 import select
 import socket
+import struct
 from dataclasses import asdict, dataclass
-from typing import Iterable, Sequence
+from typing import Any, Iterable, Sequence
+
+from fastcrc.crc16 import mcrf4xx as _crc16
 
 from .errors import ConfigError, LinkError
 from .mavlink import Message, mavlink
@@ -34,6 +42,7 @@ _V2_MAGIC = 0xFD
 _V1_MAGIC = 0xFE
 _MAX_PEERS = 8
 _DRAIN_LIMIT = 256  # datagrams read per recv() call at most
+_V2_HEADER = struct.Struct("<BBBBBBBHB")
 
 
 def parse_endpoint(text: str, *, what: str = "endpoint") -> Address:
@@ -57,6 +66,120 @@ def parse_endpoint(text: str, *, what: str = "endpoint") -> Address:
 def format_endpoint(addr: Address) -> str:
     """The inverse of :func:`parse_endpoint`."""
     return f"udp:{addr[0]}:{addr[1]}"
+
+
+class FrameCodec:
+    """Struct-level MAVLink 2 codec of one message type: the hot path.
+
+    pymavlink builds a header object, a bytearray and a CRC object per frame
+    it packs and a list, a header and a message per frame it decodes; at a
+    few thousand lockstep steps per second that is most of the budget. This
+    codec packs and unpacks with the message class's own ``struct`` and
+    checks the CRC with ``fastcrc`` (the C CRC pymavlink itself uses), so
+    its frames are byte-identical to ``msg.pack(mav)`` and its decoded
+    messages equal ``mav.decode(frame)``; it is about 4x faster each way.
+
+    Unsigned MAVLink 2 frames only: :class:`Link` falls back to pymavlink for
+    signed or MAVLink 1 frames.
+    """
+
+    __slots__ = ("msg_cls", "msg_id", "crc_extra", "size", "_struct", "_wire_order",
+                 "_arrays", "_slices", "_crc_byte", "_identity")
+
+    def __init__(self, msg_cls: type[Message]) -> None:
+        self.msg_cls = msg_cls
+        self.msg_id: int = msg_cls.id
+        self.crc_extra: int = msg_cls.crc_extra
+        self._struct: struct.Struct = msg_cls.unpacker
+        self.size: int = self._struct.size
+        self._crc_byte = bytes([self.crc_extra])
+        names = list(msg_cls.fieldnames)
+        orders = list(msg_cls.orders)  # constructor index -> wire index
+        lengths = list(msg_cls.lengths)  # wire index -> struct items (char[N] is one)
+        # Constructor indices in wire order (largest type first), and how
+        # many struct items each spans (0 = a scalar or a char string).
+        self._wire_order = tuple(names.index(n) for n in msg_cls.ordered_fieldnames)
+        self._arrays = tuple(lengths[orders[i]] if lengths[orders[i]] > 1 else 0
+                             for i in self._wire_order)
+        self._identity = (self._wire_order == tuple(range(len(names)))
+                          and not any(self._arrays) and "char" not in msg_cls.fieldtypes)
+        # Per constructor argument: (first struct item, items, is a string).
+        self._slices = tuple(
+            (sum(lengths[: orders[i]]), lengths[orders[i]], msg_cls.fieldtypes[i] == "char")
+            for i in range(len(names))
+        )
+
+    def payload(self, *args: Any) -> bytes:
+        """Pack constructor-order arguments (arrays as sequences) into a
+        MAVLink 2 payload, trailing zero bytes stripped as the spec says."""
+        if self._identity:
+            data = self._struct.pack(*args)
+        else:
+            flat: list[Any] = []
+            for i, n_arr in zip(self._wire_order, self._arrays):
+                if n_arr:
+                    flat.extend(args[i])
+                else:
+                    v = args[i]
+                    flat.append(v.encode() if isinstance(v, str) else v)
+            data = self._struct.pack(*flat)
+        stripped = data.rstrip(b"\x00")
+        return stripped if stripped else data[:1]
+
+    def frame(self, payload: bytes, seq: int, system_id: int, component_id: int) -> bytes:
+        """A whole MAVLink 2 frame (header, payload, CRC) around ``payload``."""
+        msg_id = self.msg_id
+        head = _V2_HEADER.pack(_V2_MAGIC, len(payload), 0, 0, seq, system_id, component_id,
+                               msg_id & 0xFFFF, msg_id >> 16)
+        body = head + payload
+        return body + _crc16(body[1:] + self._crc_byte).to_bytes(2, "little")
+
+    def decode(self, frame: bytes) -> Message:
+        """Decode one unsigned MAVLink 2 frame of this type.
+
+        Raises ``ValueError`` naming the problem for a wrong id, a length
+        that disagrees with the header, or a bad CRC.
+        """
+        n = len(frame)
+        if n < 12 or frame[0] != _V2_MAGIC:
+            raise ValueError(f"not a MAVLink 2 frame ({n} bytes)")
+        plen = frame[1]
+        if frame[2] & 0x01:
+            raise ValueError("signed frame: use the pymavlink decoder")
+        if n != 12 + plen:
+            raise ValueError(f"frame length {n} disagrees with payload length {plen}")
+        msg_id = frame[7] | (frame[8] << 8) | (frame[9] << 16)
+        if msg_id != self.msg_id:
+            raise ValueError(f"message id {msg_id} is not {self.msg_cls.msgname}")
+        crc = frame[10 + plen] | (frame[11 + plen] << 8)
+        want = _crc16(frame[1 : 10 + plen] + self._crc_byte)
+        if crc != want:
+            raise ValueError(
+                f"invalid MAVLink CRC in msgID {msg_id} 0x{crc:04x} should be 0x{want:04x}"
+            )
+        size = self.size
+        payload = frame[10 : 10 + plen]
+        if plen < size:
+            payload = payload + bytes(size - plen)
+        elif plen > size:
+            payload = payload[:size]  # extension fields this dialect lacks
+        t = self._struct.unpack(payload)
+        args: list[Any] = []
+        for pos, n_items, is_char in self._slices:
+            if n_items > 1:
+                args.append(list(t[pos : pos + n_items]))
+            elif is_char:
+                args.append(t[pos].rstrip(b"\x00"))
+            else:
+                args.append(t[pos])
+        msg = self.msg_cls(*args)
+        msg._header = mavlink.MAVLink_header(
+            msg_id, frame[2], frame[3], plen, frame[4], frame[5], frame[6]
+        )
+        msg._msgbuf = bytearray(frame)
+        msg._payload = frame[10 : 10 + plen]
+        msg._crc = crc
+        return msg
 
 
 @dataclass
@@ -128,6 +251,8 @@ class Link:
         )
         self.mav = mavlink.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
         self.mav.robust_parsing = True
+        self._codecs: dict[type, FrameCodec] = {}
+        self._fast: dict[int, FrameCodec] = {}  # message id -> codec, see fast_decode()
         sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         try:
             sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, rcvbuf)
@@ -153,8 +278,39 @@ class Link:
         self.stats.tx_msgs += len(msgs)
         self.send_raw(data, to)
 
-    def send_raw(self, data: bytes, to: Address | Sequence[Address] | None = None) -> None:
-        """Send already-encoded frames (used by relays and replay)."""
+    def codec(self, msg_cls: type[Message]) -> FrameCodec:
+        """The (cached) :class:`FrameCodec` of one message class."""
+        c = self._codecs.get(msg_cls)
+        if c is None:
+            c = self._codecs[msg_cls] = FrameCodec(msg_cls)
+        return c
+
+    def pack_fields(self, msg_cls: type[Message], *args: Any) -> bytes:
+        """Encode ``msg_cls(*args)`` without building the message object.
+
+        Byte-identical to ``self.pack(msg_cls(*args))`` and about 4x faster:
+        the per-step path of lockstep. Send the result with
+        ``send_raw(data, msgs=n)``.
+        """
+        mav = self.mav
+        if mav.signing.sign_outgoing:
+            return msg_cls(*args).pack(mav)
+        c = self._codecs.get(msg_cls) or self.codec(msg_cls)
+        return c.frame(c.payload(*args), mav.seq, mav.srcSystem, mav.srcComponent)
+
+    def fast_decode(self, *msg_classes: type[Message]) -> None:
+        """Decode these message types with :class:`FrameCodec` instead of
+        pymavlink (same messages, same counters, about 4x faster). Signed
+        and MAVLink 1 frames still go through pymavlink."""
+        for cls in msg_classes:
+            self._fast[cls.id] = self.codec(cls)
+
+    def send_raw(
+        self, data: bytes, to: Address | Sequence[Address] | None = None, *, msgs: int = 0
+    ) -> None:
+        """Send already-encoded frames (used by relays and replay, and with
+        :meth:`pack_fields`); ``msgs`` frames are added to ``stats.tx_msgs``."""
+        self.stats.tx_msgs += msgs
         if to is None:
             targets: Sequence[Address] = self.peers
         elif isinstance(to[0], str):
@@ -236,6 +392,7 @@ class Link:
         stats = self.stats
         decode = self.mav.decode
         accept = self.accept_ids
+        fast = self._fast
         n = len(data)
         i = 0
         while i < n:
@@ -268,6 +425,17 @@ class Link:
                 )
                 if msgid not in accept:
                     stats.rx_filtered += 1
+                    i += flen
+                    continue
+            if fast and magic == _V2_MAGIC and not data[i + 2] & 0x01:
+                codec = fast.get(data[i + 7] | (data[i + 8] << 8) | (data[i + 9] << 16))
+                if codec is not None:
+                    try:
+                        msgs.append(codec.decode(data[i : i + flen]))
+                    except (ValueError, struct.error) as exc:
+                        self._bad(str(exc))
+                    else:
+                        stats.rx_msgs += 1
                     i += flen
                     continue
             try:

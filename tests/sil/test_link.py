@@ -92,3 +92,58 @@ def test_accept_ids_filters_before_decoding():
         msgs = b.recv(timeout=1.0)
         assert [m.get_type() for m in msgs] == ["HEARTBEAT"]
         assert b.stats.rx_filtered == 1
+
+
+# -- FrameCodec: the struct-level fast path must match pymavlink exactly ------
+
+def _samples():
+    """Messages covering reordered fields, arrays, strings and trailing zeros."""
+    m = mavlink
+    return [
+        m.MAVLink_hil_state_quaternion_message(
+            123456789, [0.9, 0.1, -0.2, 0.3], 0.1, -0.2, 0.3, 18587000, 1030856000, -12345,
+            -1, 2, -3, 1500, 1600, -20, 30, -1000),
+        m.MAVLink_hil_sensor_message(
+            10000, 0.1, 0.2, -9.8, 0.01, 0.02, 0.03, 0.4, 0.0, -0.1, 1013.25, 0.5, 10.0,
+            25.0, 0x1FFF, 0),
+        m.MAVLink_hil_actuator_controls_message(
+            20000, [0.5, 0.25, 1.0, 0.0, 0.7, -1.0, 0.1, -0.3] + [0.0] * 8, 128, 1),
+        m.MAVLink_hil_actuator_controls_message(0, [0.0] * 16, 0, 0),  # all-zero payload
+        m.MAVLink_statustext_message(6, b"hello", 0, 0),
+        m.MAVLink_param_value_message(b"ROLL_KP", 1.5, 9, 120, 7),
+        m.MAVLink_command_long_message(1, 25, 193, 0, 1.0, 0, 0, 0, 0, 0, -2.5),
+        _hb(),
+    ]
+
+
+@pytest.mark.parametrize("msg", _samples(), ids=lambda m: m.get_type())
+def test_frame_codec_matches_pymavlink(msg):
+    with Link("a", component_id=25) as a:
+        args = [getattr(msg, n) for n in msg.fieldnames]
+        fast = a.pack_fields(type(msg), *args)
+        assert fast == a.pack(msg)
+        ref = a.mav.decode(bytearray(fast))
+        got = a.codec(type(msg)).decode(fast)
+        assert got == ref  # type, crc, seq, ids and every field (NaN as text)
+        assert got.get_header().msgId == ref.get_header().msgId
+        assert got.get_srcComponent() == 25
+
+
+def test_fast_decode_over_udp_and_bad_frames_counted():
+    with Link("a") as a, Link("b") as b:
+        b.fast_decode(mavlink.MAVLink_hil_actuator_controls_message,
+                      mavlink.MAVLink_hil_state_quaternion_message)
+        samples = _samples()
+        frames = [a.pack(m) for m in samples]
+        a.send_raw(b"".join(frames), b.address, msgs=len(frames))
+        corrupt = bytearray(frames[2])
+        corrupt[12] ^= 0x55  # payload byte: CRC no longer matches
+        a.send_raw(bytes(corrupt), b.address)
+        got = []
+        for _ in range(20):
+            got += b.recv(timeout=0.2)
+            if b.stats.rx_datagrams == 2:
+                break
+        assert got == [a.mav.decode(bytearray(f)) for f in frames]
+        assert b.stats.rx_bad == 1 and "CRC" in b.stats.last_error
+        assert a.stats.tx_msgs == len(frames)
