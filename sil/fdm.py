@@ -1,0 +1,424 @@
+"""The quadplane's physics in-process: a thin, fast wrapper around one
+JSBSim ``FGFDMExec`` running ``sil/aircraft/quadplane``.
+
+``FlightModel`` steps JSBSim at a fixed physics rate (default 400 Hz),
+applies the 8 actuator channels of :mod:`sil.channels`, starts from one of
+three initial conditions (on the ground, hovering, trimmed cruise) in
+steady wind with optional seeded Dryden turbulence, and returns the truth
+state as :class:`sil.state.VehicleState` (SI units, NED, body axes).
+
+Every initial condition starts in equilibrium: the trim is solved on the
+model itself (:mod:`sil.trim`) and the actuator and rotor lags start at the
+trimmed values, so a run with ``trim_controls`` held shows no transient.
+
+Nothing is written to the working directory (JSBSim output is disabled);
+JSBSim's console banner is silenced.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from sil import channels, trim
+from sil.errors import ConfigError, ModelError, PhysicsDiverged
+from sil.state import (
+    EARTH_RADIUS_M,
+    HOME_ELEVATION_M,
+    HOME_LAT_DEG,
+    HOME_LON_DEG,
+    VehicleState,
+)
+
+FT = 0.3048  # m per ft
+LBF = 4.4482216152605  # N per lbf
+SLUG = 14.59390294  # kg per slug
+PSF = 47.880258889  # Pa per lbf/ft^2
+
+DEFAULT_AIRCRAFT_DIR = Path(__file__).resolve().parent / "aircraft" / "quadplane"
+
+IC_KINDS = ("ground", "hover", "cruise")
+
+# MIL-F-8785C intensities as JSBSim expects them (FGWinds.h): wind speed at
+# 20 ft in ft/s and the probability-of-exceedance curve index (3 = 1e-2
+# light, 4 = 1e-3 moderate, 6 = 1e-5 severe).
+TURBULENCE_LEVELS: dict[str, tuple[float, int]] = {
+    "none": (0.0, 0),
+    "light": (25.0, 3),
+    "moderate": (50.0, 4),
+    "severe": (75.0, 6),
+}
+_TURB_TUSTIN = 4  # FGWinds::ttTustin: Dryden spectra, bilinear discretisation
+
+# Divergence limits: no flyable state of a 5 kg airframe goes past these.
+MAX_BODY_RATE_RADPS = 50.0
+MAX_SPEED_MPS = 100.0
+
+_CHANNEL_PROPS = tuple(f"fcs/channel/{name}" for name in channels.NAMES)
+
+
+@dataclass(frozen=True)
+class InitialCondition:
+    """Where a run starts.
+
+    kind: "ground" (at rest on the skids), "hover" (at rest ``height_m``
+    above ground, rotors at the hover command) or "cruise" (trimmed,
+    wings-level, constant-altitude flight at ``airspeed_mps`` true airspeed,
+    ``height_m`` above ground). ``heading_deg``: true heading, 0 = north.
+    """
+
+    kind: str
+    height_m: float = 0.0
+    airspeed_mps: float = 18.0
+    heading_deg: float = 0.0
+
+    def __post_init__(self) -> None:
+        if self.kind not in IC_KINDS:
+            raise ConfigError(f"initial condition kind {self.kind!r} is not one of {', '.join(IC_KINDS)}")
+        for name in ("height_m", "airspeed_mps", "heading_deg"):
+            if not math.isfinite(getattr(self, name)):
+                raise ConfigError(f"initial condition {name} must be finite, got {getattr(self, name)!r}")
+        if self.kind != "ground" and not 0.0 <= self.height_m <= 5000.0:
+            raise ConfigError(f"initial condition height_m {self.height_m} is outside 0..5000 m")
+        if self.kind == "cruise" and not 5.0 <= self.airspeed_mps <= 60.0:
+            raise ConfigError(f"initial condition airspeed_mps {self.airspeed_mps} is outside 5..60 m/s")
+
+
+@dataclass(frozen=True)
+class Wind:
+    """Steady wind (the velocity of the air, NED, m/s: ``north_mps`` 5 is a
+    wind blowing towards the north) plus Dryden turbulence of a MIL-F-8785C
+    intensity: "none", "light", "moderate" or "severe"."""
+
+    north_mps: float = 0.0
+    east_mps: float = 0.0
+    down_mps: float = 0.0
+    turbulence: str = "none"
+
+    def __post_init__(self) -> None:
+        for name in ("north_mps", "east_mps", "down_mps"):
+            v = getattr(self, name)
+            if not math.isfinite(v) or abs(v) > 50.0:
+                raise ConfigError(f"wind {name} must be finite and within +-50 m/s, got {v!r}")
+        if self.turbulence not in TURBULENCE_LEVELS:
+            raise ConfigError(
+                f"turbulence {self.turbulence!r} is not one of {', '.join(TURBULENCE_LEVELS)}"
+            )
+
+
+def _body_to_ned(phi: float, theta: float, psi: float) -> np.ndarray:
+    """Rotation matrix body -> NED for ZYX Euler angles (rad)."""
+    cf, sf = math.cos(phi), math.sin(phi)
+    ct, st = math.cos(theta), math.sin(theta)
+    cp, sp = math.cos(psi), math.sin(psi)
+    return np.array([
+        [ct * cp, sf * st * cp - cf * sp, cf * st * cp + sf * sp],
+        [ct * sp, sf * st * sp + cf * cp, cf * st * sp - sf * cp],
+        [-st, sf * ct, cf * ct],
+    ])
+
+
+def _quaternion(phi: float, theta: float, psi: float) -> tuple[float, float, float, float]:
+    """Unit quaternion (w, x, y, z) rotating body to NED, ZYX Euler angles."""
+    cr, sr = math.cos(phi / 2), math.sin(phi / 2)
+    cp, sp = math.cos(theta / 2), math.sin(theta / 2)
+    cy, sy = math.cos(psi / 2), math.sin(psi / 2)
+    return (
+        cr * cp * cy + sr * sp * sy,
+        sr * cp * cy - cr * sp * sy,
+        cr * sp * cy + sr * cp * sy,
+        cr * cp * sy - sr * sp * cy,
+    )
+
+
+class FlightModel:
+    """One JSBSim instance of the quadplane at a fixed physics rate.
+
+    Usage: ``reset(ic, wind, seed)``, then repeatedly ``set_controls(u)``,
+    ``run(n)`` and ``state()``. ``trim_controls`` holds the 8 channels that
+    keep the initial condition in equilibrium. ``time_s`` counts from 0 at
+    the initial condition in exact multiples of the physics step.
+    """
+
+    def __init__(self, aircraft_dir: Path | None = None, physics_rate_hz: float = 400.0) -> None:
+        if not (math.isfinite(physics_rate_hz) and 50.0 <= physics_rate_hz <= 5000.0):
+            raise ConfigError(f"physics_rate_hz {physics_rate_hz!r} is outside 50..5000 Hz")
+        self.aircraft_dir = Path(aircraft_dir).resolve() if aircraft_dir else DEFAULT_AIRCRAFT_DIR
+        self.physics_rate_hz = float(physics_rate_hz)
+        self.dt = 1.0 / self.physics_rate_hz
+        self._fdm = self._load(self.aircraft_dir)
+        self._fdm.set_dt(self.dt)
+        pm = self._fdm.get_property_manager()
+
+        def node(name: str):
+            n = pm.get_node(name)
+            if n is None:
+                raise ModelError(f"{self.aircraft_dir}: the model defines no property {name}")
+            return n
+
+        self._node = node
+        self._controls = [node(p) for p in _CHANNEL_PROPS]
+        self._alpha_max = node("aero/stall/alpha0-rad").get_double_value()
+        names = [
+            "position/lat-geod-deg", "position/long-gc-deg", "position/h-sl-meters",
+            "position/h-agl-ft", "velocities/v-north-fps", "velocities/v-east-fps",
+            "velocities/v-down-fps", "attitude/phi-rad", "attitude/theta-rad",
+            "attitude/psi-rad", "velocities/p-rad_sec", "velocities/q-rad_sec",
+            "velocities/r-rad_sec", "forces/fbx-total-lbs", "forces/fby-total-lbs",
+            "forces/fbz-total-lbs", "inertia/mass-slugs", "velocities/vtrue-fps",
+            "velocities/vc-fps", "aero/alpha-rad", "aero/beta-rad", "atmosphere/P-psf",
+            "aero/qbar-psf", "atmosphere/T-R",
+            "propulsion/rotor[0]/rpm", "propulsion/rotor[1]/rpm",
+            "propulsion/rotor[2]/rpm", "propulsion/rotor[3]/rpm", "propulsion/pusher/rpm",
+        ]
+        self._state_nodes = [node(n) for n in names]
+        # Any contact (skid or structure) touching shows as a gear force.
+        self._gear_nodes = [node(f"forces/fb{a}-gear-lbs") for a in "xyz"]
+        self._acc_nodes = [node(n) for n in (
+            "accelerations/udot-ft_sec2", "accelerations/vdot-ft_sec2", "accelerations/wdot-ft_sec2",
+            "accelerations/pdot-rad_sec2", "accelerations/qdot-rad_sec2", "accelerations/rdot-rad_sec2",
+        )]
+        self._check_nodes = [node(n) for n in (
+            "velocities/p-rad_sec", "velocities/q-rad_sec", "velocities/r-rad_sec",
+            "velocities/vtrue-fps", "velocities/v-north-fps", "velocities/v-east-fps",
+            "velocities/v-down-fps",
+        )]
+        self._cruise_trims: dict[tuple[float, float], trim.CruiseTrim] = {}
+        self._steps = 0
+        self.trim_controls: tuple[float, ...] = channels.SAFE
+        self.ic: InitialCondition | None = None
+        self.wind = Wind()
+        self.seed = 0
+
+    # -- loading -------------------------------------------------------------
+
+    @staticmethod
+    def _load(aircraft_dir: Path):
+        import jsbsim  # here, so that importing sil.fdm stays cheap
+
+        xml = aircraft_dir / f"{aircraft_dir.name}.xml"
+        if not xml.is_file():
+            raise ModelError(f"aircraft model not found: {xml}")
+        jsbsim.FGJSBBase().debug_lvl = 0  # no banner, no per-file echo
+        try:
+            fdm = jsbsim.FGFDMExec(str(aircraft_dir.parent))
+            fdm.set_aircraft_path(str(aircraft_dir.parent))
+            fdm.set_engine_path(str(aircraft_dir))
+            fdm.set_systems_path(str(aircraft_dir))
+            ok = fdm.load_model(aircraft_dir.name)
+        except Exception as exc:  # JSBSim raises BaseError subclasses on XML errors
+            raise ModelError(f"{xml}: JSBSim failed to load the model: {exc}") from exc
+        if not ok:
+            raise ModelError(f"{xml}: JSBSim load_model returned False (see its messages above)")
+        fdm.disable_output()
+        return fdm
+
+    # -- initial conditions --------------------------------------------------
+
+    @property
+    def time_s(self) -> float:
+        """Simulation time since the initial condition, s."""
+        return self._steps * self.dt
+
+    @property
+    def jsbsim(self):
+        """The underlying ``jsbsim.FGFDMExec`` (for tests and diagnostics)."""
+        return self._fdm
+
+    def _place(self, height_m: float, heading_rad: float, pitch_rad: float,
+               air_body: Sequence[float], wind: Wind) -> None:
+        """Write the JSBSim IC: at home, ``height_m`` CG above ground, wings
+        level, velocity relative to the air ``air_body`` (body axes, m/s)."""
+        f = self._fdm
+        f["ic/lat-geod-deg"] = HOME_LAT_DEG
+        f["ic/long-gc-deg"] = HOME_LON_DEG
+        f["ic/terrain-elevation-ft"] = HOME_ELEVATION_M / FT
+        f["ic/h-agl-ft"] = height_m / FT
+        f["ic/phi-rad"] = 0.0
+        f["ic/theta-rad"] = pitch_rad
+        f["ic/psi-true-rad"] = heading_rad
+        f["ic/p-rad_sec"] = 0.0
+        f["ic/q-rad_sec"] = 0.0
+        f["ic/r-rad_sec"] = 0.0
+        wind_ned = np.array([wind.north_mps, wind.east_mps, wind.down_mps])
+        f["ic/vw-north-fps"] = wind_ned[0] / FT
+        f["ic/vw-east-fps"] = wind_ned[1] / FT
+        f["ic/vw-down-fps"] = wind_ned[2] / FT
+        ground_ned = _body_to_ned(0.0, pitch_rad, heading_rad) @ np.asarray(air_body) + wind_ned
+        f["ic/vn-fps"] = ground_ned[0] / FT
+        f["ic/ve-fps"] = ground_ned[1] / FT
+        f["ic/vd-fps"] = ground_ned[2] / FT
+
+    def _initialize(self, controls: Sequence[float]) -> None:
+        """Reset every JSBSim model and run the zero-length IC frame with the
+        actuators in trim mode, so every lag starts at its input."""
+        f = self._fdm
+        f["atmosphere/turb-type"] = 0  # Tustin divides by dt: off during the dt = 0 IC frame
+        f.set_trim_status(True)
+        try:
+            # Re-initialises every model (filter states, turbulence, gear) and
+            # resets the declared channel properties to 0 ...
+            f.reset_to_initial_conditions(0)
+            # ... so the IC frame that matters runs again with the controls.
+            for n, v in zip(self._controls, controls):
+                n.set_double_value(float(v))
+            f.run_ic()
+        finally:
+            f.set_trim_status(False)
+
+    def _accelerations(self) -> np.ndarray:
+        a = np.array([n.get_double_value() for n in self._acc_nodes])
+        a[:3] *= FT
+        return a
+
+    def _cruise_trim(self, airspeed: float, height: float) -> trim.CruiseTrim:
+        key = (airspeed, height)
+        if key not in self._cruise_trims:
+            def accelerations(alpha: float, beta: float, controls: Sequence[float]) -> np.ndarray:
+                air = airspeed * np.array([
+                    math.cos(alpha) * math.cos(beta), math.sin(beta), math.sin(alpha) * math.cos(beta)])
+                self._place(height, 0.0, alpha, air, Wind())
+                self._initialize(controls)
+                return self._accelerations()
+
+            self._cruise_trims[key] = trim.trim_cruise(accelerations, airspeed, self._alpha_max)
+        return self._cruise_trims[key]
+
+    def cruise_trim(self, airspeed_mps: float, height_m: float = 100.0) -> trim.CruiseTrim:
+        """Solve (and cache) the level cruise trim; raises ConfigError below
+        the stall speed or beyond the pusher's authority. Leaves the model in
+        an undefined state: call ``reset`` afterwards."""
+        return self._cruise_trim(float(airspeed_mps), float(height_m))
+
+    def reset(self, ic: InitialCondition, wind: Wind = Wind(), seed: int = 0) -> None:
+        """Start a run: equilibrium at ``ic`` in ``wind``; ``seed`` makes the
+        turbulence reproducible. Sets ``trim_controls`` and the applied
+        controls to the trim, and ``time_s`` to 0."""
+        if not isinstance(ic, InitialCondition):
+            raise ConfigError(f"reset needs an InitialCondition, got {type(ic).__name__}")
+        if not isinstance(wind, Wind):
+            raise ConfigError(f"reset needs a Wind, got {type(wind).__name__}")
+        if not isinstance(seed, int) or not 0 <= seed < 2**31:
+            raise ConfigError(f"seed must be an int in 0..2**31-1, got {seed!r}")
+        heading = math.radians(ic.heading_deg)
+        if ic.kind == "ground":
+            controls = channels.SAFE
+
+            def wdot(h: float) -> float:
+                self._place(h, heading, 0.0, (0.0, 0.0, 0.0), Wind())
+                self._initialize(controls)
+                return float(self._accelerations()[2])
+
+            height, pitch, air = trim.rest_height(wdot, 0.01, 1.0), 0.0, (0.0, 0.0, 0.0)
+        elif ic.kind == "hover":
+            height, pitch, air = ic.height_m, 0.0, (0.0, 0.0, 0.0)
+
+            def hover_acc(u: Sequence[float]) -> np.ndarray:
+                self._place(height, heading, 0.0, air, Wind())
+                self._initialize(u)
+                return self._accelerations()
+
+            controls = trim.trim_hover(hover_acc)
+        else:
+            t = self._cruise_trim(float(ic.airspeed_mps), float(ic.height_m))
+            height, pitch, controls = ic.height_m, t.alpha_rad, t.controls
+            air = ic.airspeed_mps * np.array([
+                math.cos(t.alpha_rad) * math.cos(t.beta_rad), math.sin(t.beta_rad),
+                math.sin(t.alpha_rad) * math.cos(t.beta_rad)])
+        self._place(height, heading, pitch, air, wind)
+        self._initialize(controls)
+        self._set_weather(wind, seed)
+        self.trim_controls = tuple(float(c) for c in controls)
+        self.ic, self.wind, self.seed = ic, wind, seed
+        self._steps = 0
+
+    def _set_weather(self, wind: Wind, seed: int) -> None:
+        f = self._fdm
+        f["atmosphere/wind-north-fps"] = wind.north_mps / FT
+        f["atmosphere/wind-east-fps"] = wind.east_mps / FT
+        f["atmosphere/wind-down-fps"] = wind.down_mps / FT
+        if wind.north_mps or wind.east_mps:
+            # JSBSim re-derives the wind azimuth (which orients the turbulence
+            # axes) only when the north component is non-zero.
+            f["atmosphere/psiw-rad"] = math.atan2(wind.east_mps, wind.north_mps) % (2 * math.pi)
+        w20_fps, severity = TURBULENCE_LEVELS[wind.turbulence]
+        f["simulation/randomseed"] = seed
+        # Writing the seed re-creates the turbulence generator: exactly once per run.
+        f["atmosphere/randomseed"] = seed
+        f["atmosphere/turbulence/milspec/windspeed_at_20ft_AGL-fps"] = w20_fps
+        f["atmosphere/turbulence/milspec/severity"] = severity
+        f["atmosphere/turb-type"] = _TURB_TUSTIN if severity else 0
+
+    # -- stepping ------------------------------------------------------------
+
+    def set_controls(self, u: Sequence[float]) -> None:
+        """Apply the 8 channels (sil.channels order and ranges; the model's
+        actuators clip out-of-range values). Held until the next call."""
+        if len(u) != channels.N_CHANNELS:
+            raise ConfigError(f"set_controls needs {channels.N_CHANNELS} channels, got {len(u)}")
+        for n, v in zip(self._controls, u):
+            n.set_double_value(v)
+
+    def run(self, n_steps: int) -> None:
+        """Advance ``n_steps`` physics steps; raises PhysicsDiverged on a
+        non-finite or impossible state."""
+        run = self._fdm.run
+        for _ in range(n_steps):
+            run()
+        self._steps += n_steps
+        p, q, r, vt, vn, ve, vd = (n.get_double_value() for n in self._check_nodes)
+        if not (abs(p) <= MAX_BODY_RATE_RADPS and abs(q) <= MAX_BODY_RATE_RADPS
+                and abs(r) <= MAX_BODY_RATE_RADPS and vt * FT <= MAX_SPEED_MPS
+                and (vn * vn + ve * ve + vd * vd) * FT * FT <= MAX_SPEED_MPS**2):
+            raise PhysicsDiverged(
+                f"physics diverged at t={self.time_s:.4f} s: p={p:.4g} q={q:.4g} r={r:.4g} rad/s, "
+                f"airspeed={vt * FT:.4g} m/s, v_ned=({vn * FT:.4g}, {ve * FT:.4g}, {vd * FT:.4g}) m/s "
+                f"(limits {MAX_BODY_RATE_RADPS:g} rad/s, {MAX_SPEED_MPS:g} m/s)"
+            )
+
+    def state(self) -> VehicleState:
+        """The truth state now."""
+        (lat, lon, h_sl, h_agl_ft, vn, ve, vd, phi, theta, psi, p, q, r,
+         fx, fy, fz, mass, vt, vc, alpha, beta, p_psf, qbar, t_r,
+         rpm0, rpm1, rpm2, rpm3, rpm_p) = (n.get_double_value() for n in self._state_nodes)
+        acc = FT / mass  # lbf / slug = ft/s^2
+        qw, qx, qy, qz = _quaternion(phi, theta, psi)
+        return VehicleState(
+            time_s=self._steps * self.dt,
+            lat_deg=lat,
+            lon_deg=lon,
+            alt_msl_m=h_sl,
+            alt_agl_m=h_agl_ft * FT,
+            north_m=math.radians(lat - HOME_LAT_DEG) * EARTH_RADIUS_M,
+            east_m=math.radians(lon - HOME_LON_DEG) * EARTH_RADIUS_M * math.cos(math.radians(HOME_LAT_DEG)),
+            down_m=HOME_ELEVATION_M - h_sl,
+            vn=vn * FT,
+            ve=ve * FT,
+            vd=vd * FT,
+            qw=qw, qx=qx, qy=qy, qz=qz,
+            roll=phi,
+            pitch=theta,
+            yaw=math.remainder(psi, 2 * math.pi),
+            p=p, q=q, r=r,
+            ax=fx * acc,
+            ay=fy * acc,
+            az=fz * acc,
+            airspeed_mps=vt * FT,
+            ias_mps=vc * FT,
+            alpha_rad=alpha,
+            beta_rad=beta,
+            static_pressure_pa=p_psf * PSF,
+            dynamic_pressure_pa=qbar * PSF,
+            temperature_c=t_r / 1.8 - 273.15,
+            on_ground=any(n.get_double_value() != 0.0 for n in self._gear_nodes),
+            motor_rpm=(rpm0, rpm1, rpm2, rpm3),
+            pusher_rpm=rpm_p,
+        )
+
+    def property(self, name: str) -> float:
+        """Read any JSBSim property (slow path, for tests and logging)."""
+        return float(self._fdm[name])
