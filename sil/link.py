@@ -424,7 +424,10 @@ class Link:
                     else data[i + 5]
                 )
                 if msgid not in accept:
-                    stats.rx_filtered += 1
+                    if msgid in mavlink.mavlink_map:
+                        stats.rx_filtered += 1
+                    else:  # not in the dialect: unknown whether or not it was wanted
+                        stats.rx_unknown += 1
                     i += flen
                     continue
             if fast and magic == _V2_MAGIC and not data[i + 2] & 0x01:

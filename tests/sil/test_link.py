@@ -147,3 +147,12 @@ def test_fast_decode_over_udp_and_bad_frames_counted():
         assert got == [a.mav.decode(bytearray(f)) for f in frames]
         assert b.stats.rx_bad == 1 and "CRC" in b.stats.last_error
         assert a.stats.tx_msgs == len(frames)
+
+
+def test_unknown_ids_counted_as_unknown_even_when_filtered():
+    with Link("a") as a, Link("b", accept_ids={mavlink.MAVLINK_MSG_ID_HEARTBEAT}) as b:
+        frame = bytearray(a.pack(_hb()))
+        frame[7] = frame[8] = 0xFF
+        a.send_raw(bytes(frame), b.address)
+        assert b.recv(timeout=1.0) == []
+        assert b.stats.rx_unknown == 1 and b.stats.rx_filtered == 0

@@ -1,0 +1,782 @@
+"""The SIL flight process: the JSBSim quadplane behind a MAVLink/UDP server.
+
+Run as ``python -m sil.flight`` (see ``--help``). It steps a
+:class:`sil.fdm.FlightModel` at the physics rate and talks to one autopilot
+at the control rate over the SIL link (CONTRACTS.md, "SIL link"):
+
+* every control period it sends ONE datagram ``[HIL_SENSOR,
+  HIL_STATE_QUATERNION]`` stamped with the simulation time ``time_usec``
+  (step k at ``round(k * 1e6 / control_rate)``; t = 0 at the initial
+  condition), see :mod:`sil.messages` and :mod:`sil.sensors`;
+* it applies ``controls[0:8]`` of the ``HIL_ACTUATOR_CONTROLS`` it gets back
+  (channel map of :mod:`sil.channels`). A channel that is NaN, infinite or
+  out of range keeps its last good value and is counted per channel and per
+  kind. A reply without ``MAV_MODE_FLAG_SAFETY_ARMED`` turns the lift
+  motors and the pusher off (surfaces still follow), as PX4's simulators do.
+  Until the first reply the model's trim controls are held.
+
+The autopilot is ``--autopilot``, or else the first sender of a HEARTBEAT
+that is not a ground station. Replies from any other address are dropped
+and counted (``foreign``).
+
+Clocks
+------
+Lockstep (default): the physics advances one control period only when the
+``HIL_ACTUATOR_CONTROLS`` echoing the last state's ``time_usec`` has
+arrived. The state is resent (the identical datagram) after every
+``--resend`` s of silence; after ``--timeout`` s without the reply the run
+ends with :class:`~sil.errors.LinkTimeout` (exit 3). Deterministic: the
+sequence of states depends only on the configuration, the seed and the
+autopilot's replies, never on timing.
+
+Real time (``--realtime``): control step k starts at wall time
+``t0 + k * period / speed``; the physics advances with the latest good
+actuator values whatever has arrived. Reply counters, per state sent:
+
+* ``accepted``: the reply echoed the state sent at the start of the current
+  period and arrived before the next state was due (on time);
+* ``missing``: the period ended without its reply (the held values flew the
+  next period); counted when the next state is sent;
+* ``late``: a reply for an earlier state than the latest one, arriving after
+  its period ended (so already counted missing). It is still applied if it
+  is newer than the values held, being the freshest the autopilot has said;
+* ``overruns``: periods the flight itself started more than one period
+  behind schedule (the machine cannot keep up with ``--speed``); after
+  ``_SLIP_PERIODS`` periods behind, the schedule is re-anchored to now and
+  ``clock_slips`` counted, instead of sprinting to catch up.
+
+In both clocks: ``duplicate`` = a second reply to the state already
+answered, ``stale`` = a reply to an older state than that, ``unexpected`` =
+a reply to a state never sent (from the future).
+
+Pause
+-----
+``--paused`` holds before t = 0 until a ``COMMAND_LONG``
+``MAV_CMD_DO_PAUSE_CONTINUE`` with ``param1 = 1`` arrives (``param1 = 0``
+pauses again, at the next step boundary); each is answered with
+``COMMAND_ACK`` to its sender. While paused the lockstep timeout does not
+run. Other commands get ``MAV_RESULT_UNSUPPORTED``; ``PING`` requests are
+answered; a ``HEARTBEAT`` (component 25) goes to the autopilot and to
+command senders once per wall-clock second.
+
+Exit codes
+----------
+0 the ``--duration`` was flown or SIGTERM/SIGINT/stop() ended the run;
+1 a link or model error; 2 a bad command line; 3 lockstep timeout;
+4 the physics diverged (:class:`~sil.errors.PhysicsDiverged`, the message
+names the simulation time and the state). Every exit (but 2) prints a
+summary on stderr and writes ``--stats`` (JSON: counters, ``exit_reason``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import signal
+import sys
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any, Protocol, Sequence
+
+import numpy as np
+
+from . import channels
+from .errors import ConfigError, LinkError, LinkTimeout, ModelError, PhysicsDiverged, QpsilError
+from .fdm import InitialCondition, Wind
+from .link import Address, Link, format_endpoint, parse_endpoint
+from .mavlink import Message, mavlink
+from .messages import HIL_ACTUATORS, HIL_SENSOR, HIL_STATE, ActuatorCommand, state_fields
+from .sensors import SensorModel, SensorNoise
+from .state import VehicleState
+
+EXIT_OK, EXIT_ERROR, EXIT_USAGE, EXIT_TIMEOUT, EXIT_DIVERGED = 0, 1, 2, 3, 4
+
+SYSTEM_ID = 1
+COMPONENT_ID = mavlink.MAV_COMP_ID_USER1  # 25
+TURBULENCE = ("none", "light", "moderate", "severe")
+
+_HEARTBEAT_PERIOD_S = 1.0
+_POLL_MAX_S = 0.05  # longest blocking wait, so stop() and heartbeats are timely
+_SLIP_PERIODS = 50
+_MAX_GCS = 4
+# Decoded on the SIL link; the autopilot's per-step telemetry (which its tap
+# copies to the logger) is skipped undecoded.
+_ACCEPT_IDS = (mavlink.MAVLINK_MSG_ID_HIL_ACTUATOR_CONTROLS, mavlink.MAVLINK_MSG_ID_HEARTBEAT,
+               mavlink.MAVLINK_MSG_ID_COMMAND_LONG, mavlink.MAVLINK_MSG_ID_PING)
+
+
+class Model(Protocol):
+    """What the flight needs of :class:`sil.fdm.FlightModel`."""
+
+    trim_controls: tuple[float, ...]
+    time_s: float
+
+    def reset(self, ic: InitialCondition, wind: Wind = ..., seed: int = 0) -> None: ...
+    def set_controls(self, u: Sequence[float]) -> None: ...
+    def run(self, n_steps: int) -> None: ...
+    def state(self) -> VehicleState: ...
+
+
+# -- configuration ---------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class FlightConfig:
+    """The flight process's configuration, validated once (the CLI option
+    named in each error)."""
+
+    bind: Address = ("127.0.0.1", 0)
+    autopilot: Address | None = None
+    lockstep: bool = True
+    speed: float = 1.0
+    physics_rate_hz: float = 400.0
+    control_rate_hz: float = 100.0
+    ic: InitialCondition = field(default_factory=lambda: InitialCondition("hover", height_m=10.0))
+    wind: Wind = field(default_factory=Wind)
+    seed: int = 0
+    noise: float = 0.0
+    duration_s: float | None = None
+    timeout_s: float = 10.0
+    resend_s: float = 0.5
+    paused: bool = False
+    aircraft_dir: Path | None = None
+    port_file: Path | None = None
+    stats_path: Path | None = None
+
+    def __post_init__(self) -> None:
+        def positive(opt: str, v: float) -> None:
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise ConfigError(f"{opt}: must be a positive number, got {v!r}")
+
+        positive("--physics-rate", self.physics_rate_hz)
+        positive("--control-rate", self.control_rate_hz)
+        positive("--speed", self.speed)
+        positive("--timeout", self.timeout_s)
+        positive("--resend", self.resend_s)
+        if self.duration_s is not None:
+            positive("--duration", self.duration_s)
+        if self.control_rate_hz > self.physics_rate_hz:
+            raise ConfigError(f"--control-rate: {self.control_rate_hz:g} Hz exceeds "
+                              f"--physics-rate {self.physics_rate_hz:g} Hz")
+        ratio = self.physics_rate_hz / self.control_rate_hz
+        if abs(ratio - round(ratio)) > 1e-9:
+            raise ConfigError(f"--control-rate: {self.control_rate_hz:g} Hz must divide "
+                              f"--physics-rate {self.physics_rate_hz:g} Hz "
+                              f"({ratio:.3f} physics steps per control step)")
+        if self.ic.kind not in ("ground", "hover", "cruise"):
+            raise ConfigError(f"--ic: unknown kind {self.ic.kind!r}: expected ground, hover or cruise")
+        if self.ic.kind != "ground" and not (math.isfinite(self.ic.height_m) and self.ic.height_m >= 0):
+            raise ConfigError(f"--ic: height must be >= 0 m, got {self.ic.height_m!r}")
+        if self.ic.kind == "cruise":
+            positive("--ic (cruise airspeed)", self.ic.airspeed_mps)
+        if not math.isfinite(self.ic.heading_deg):
+            raise ConfigError(f"--heading: must be a number, got {self.ic.heading_deg!r}")
+        w = self.wind
+        if not all(math.isfinite(v) for v in (w.north_mps, w.east_mps, w.down_mps)):
+            raise ConfigError(f"--wind: components must be finite, got {w}")
+        if w.turbulence not in TURBULENCE:
+            raise ConfigError(f"--turbulence: {w.turbulence!r} is not one of {', '.join(TURBULENCE)}")
+        if not (isinstance(self.seed, int) and 0 <= self.seed < 2**31):
+            raise ConfigError(f"--seed: must be an integer in 0..2^31-1, got {self.seed!r}")
+        if not (math.isfinite(self.noise) and self.noise >= 0):
+            raise ConfigError(f"--noise: must be a number >= 0, got {self.noise!r}")
+
+    @property
+    def substeps(self) -> int:
+        """Physics steps per control step."""
+        return round(self.physics_rate_hz / self.control_rate_hz)
+
+    @property
+    def control_period_s(self) -> float:
+        return 1.0 / self.control_rate_hz
+
+    def time_usec(self, step: int) -> int:
+        """Simulation time of control step ``step``, us."""
+        return round(step * 1e6 / self.control_rate_hz)
+
+
+class _ArgParser(argparse.ArgumentParser):
+    def error(self, message: str) -> None:  # one line instead of usage + error
+        raise ConfigError(message)
+
+
+def _ic_arg(text: str) -> InitialCondition:
+    parts = text.split(":")
+    try:
+        if parts == ["ground"]:
+            return InitialCondition("ground")
+        if parts[0] == "hover" and len(parts) == 2:
+            return InitialCondition("hover", height_m=float(parts[1]))
+        if parts[0] == "cruise" and len(parts) == 3:
+            return InitialCondition("cruise", height_m=float(parts[2]), airspeed_mps=float(parts[1]))
+    except ValueError:
+        pass
+    raise argparse.ArgumentTypeError(
+        f"expected ground, hover:HEIGHT or cruise:AIRSPEED:HEIGHT, got {text!r}")
+
+
+def _wind_arg(text: str) -> tuple[float, float, float]:
+    try:
+        n, e, d = (float(x) for x in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected N,E,D in m/s, got {text!r}") from None
+    return n, e, d
+
+
+def _endpoint_arg(text: str) -> Address:
+    try:
+        return parse_endpoint(text)
+    except ConfigError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = _ArgParser(prog="python -m sil.flight",
+                   description="qpsil SIL flight process: JSBSim quadplane behind a MAVLink/UDP link.")
+    p.add_argument("--bind", type=_endpoint_arg, default=("127.0.0.1", 0), metavar="udp:HOST:PORT",
+                   help="local address of the SIL link (port 0 = any free port; default udp:127.0.0.1:0)")
+    p.add_argument("--autopilot", type=_endpoint_arg, default=None, metavar="udp:HOST:PORT",
+                   help="the autopilot's address (default: the first sender of a HEARTBEAT)")
+    clock = p.add_mutually_exclusive_group()
+    clock.add_argument("--lockstep", dest="lockstep", action="store_true", default=True,
+                       help="advance only when the autopilot has answered (default)")
+    clock.add_argument("--realtime", dest="lockstep", action="store_false",
+                       help="pace to the wall clock times --speed")
+    p.add_argument("--speed", type=float, default=None, help="real-time factor with --realtime (default 1)")
+    p.add_argument("--physics-rate", type=float, default=400.0, metavar="HZ", help="default 400")
+    p.add_argument("--control-rate", type=float, default=100.0, metavar="HZ",
+                   help="state/actuator exchange rate; must divide the physics rate (default 100)")
+    p.add_argument("--ic", type=_ic_arg, default=InitialCondition("hover", height_m=10.0),
+                   metavar="ground|hover:H|cruise:V:H", help="initial condition (default hover:10)")
+    p.add_argument("--heading", type=float, default=0.0, metavar="DEG", help="initial heading (default 0)")
+    p.add_argument("--wind", type=_wind_arg, default=(0.0, 0.0, 0.0), metavar="N,E,D",
+                   help="steady wind towards N, E, D in m/s (default 0,0,0)")
+    p.add_argument("--turbulence", default="none", choices=TURBULENCE)
+    p.add_argument("--seed", type=int, default=0, help="seed of turbulence and sensor noise (default 0)")
+    p.add_argument("--noise", type=float, default=0.0, metavar="SCALE",
+                   help="sensor noise, times typical small-UAV sensors (default 0 = none)")
+    p.add_argument("--duration", type=float, default=None, metavar="S",
+                   help="simulated seconds to fly, then exit 0 (default: until stopped)")
+    p.add_argument("--timeout", type=float, default=10.0, metavar="S",
+                   help="lockstep: give up after this long without a reply (default 10)")
+    p.add_argument("--resend", type=float, default=0.5, metavar="S",
+                   help="lockstep: resend the state after this long without a reply (default 0.5)")
+    p.add_argument("--paused", action="store_true",
+                   help="hold before t = 0 until MAV_CMD_DO_PAUSE_CONTINUE (param1 = 1)")
+    p.add_argument("--aircraft", type=Path, default=None, metavar="DIR",
+                   help="JSBSim aircraft folder (default: the bundled quadplane)")
+    p.add_argument("--port-file", type=Path, default=None, help='write {"sil": "udp:HOST:PORT"} here after binding')
+    p.add_argument("--stats", type=Path, default=None, help="write JSON counters here at exit")
+    return p
+
+
+def parse_args(argv: Sequence[str]) -> FlightConfig:
+    """The validated configuration for a command line (ConfigError if bad)."""
+    a = build_parser().parse_args(list(argv))
+    if a.speed is not None and a.lockstep:
+        raise ConfigError("--speed: only applies with --realtime")
+    ic = InitialCondition(a.ic.kind, height_m=a.ic.height_m, airspeed_mps=a.ic.airspeed_mps,
+                          heading_deg=a.heading)
+    return FlightConfig(
+        bind=a.bind, autopilot=a.autopilot, lockstep=a.lockstep,
+        speed=1.0 if a.speed is None else a.speed,
+        physics_rate_hz=a.physics_rate, control_rate_hz=a.control_rate, ic=ic,
+        wind=Wind(*a.wind, turbulence=a.turbulence), seed=a.seed, noise=a.noise,
+        duration_s=a.duration, timeout_s=a.timeout, resend_s=a.resend, paused=a.paused,
+        aircraft_dir=a.aircraft, port_file=a.port_file, stats_path=a.stats,
+    )
+
+
+# -- counters ----------------------------------------------------------------
+
+
+def _per_channel() -> list[int]:
+    return [0] * channels.N_CHANNELS
+
+
+@dataclass
+class FlightCounters:
+    """Everything the flight counts; see the module docstring for meanings."""
+
+    steps: int = 0
+    physics_steps: int = 0
+    physics_wall_s: float = 0.0
+    states_sent: int = 0
+    accepted: int = 0
+    late: int = 0
+    missing: int = 0
+    duplicate: int = 0
+    stale: int = 0
+    unexpected: int = 0
+    foreign: int = 0
+    disarmed: int = 0
+    resends: int = 0
+    overruns: int = 0
+    clock_slips: int = 0
+    controls_nan: list[int] = field(default_factory=_per_channel)
+    controls_inf: list[int] = field(default_factory=_per_channel)
+    controls_out_of_range: list[int] = field(default_factory=_per_channel)
+    commands_accepted: int = 0
+    commands_unsupported: int = 0
+    commands_denied: int = 0
+    commands_not_for_us: int = 0
+    pings_answered: int = 0
+    heartbeats_received: int = 0
+
+
+class _Stopped(Exception):
+    """Internal: stop() was called (or a signal arrived)."""
+
+
+# -- the server ----------------------------------------------------------------
+
+
+class FlightServer:
+    """The flight process's logic: one FlightModel, one Link, one autopilot.
+
+    Construct, then :meth:`run` (blocking; returns the exit code); another
+    thread or a signal handler may call :meth:`stop`. :meth:`stats` and
+    :meth:`summary` report what happened; :meth:`close` frees the socket.
+    ``model`` replaces the bundled JSBSim quadplane (any object with the
+    FlightModel API).
+    """
+
+    def __init__(self, config: FlightConfig, model: Model | None = None) -> None:
+        self.config = config
+        if model is None:
+            from .fdm import FlightModel  # the JSBSim import is the slow part
+
+            model = FlightModel(config.aircraft_dir, physics_rate_hz=config.physics_rate_hz)
+        self.model = model
+        model.reset(config.ic, config.wind, seed=config.seed)
+        noise = SensorNoise.typical(config.noise)
+        rng = None if noise.is_zero else np.random.default_rng(
+            np.random.SeedSequence([config.seed, 0x5E75]))  # a stream apart from turbulence
+        self.sensors = SensorModel(noise, rng)
+        self.link = Link("sil", config.bind, system_id=SYSTEM_ID, component_id=COMPONENT_ID,
+                         accept_ids=_ACCEPT_IDS)
+        self.link.fast_decode(HIL_ACTUATORS)
+        self.address: Address = self.link.address
+        self.peer: Address | None = config.autopilot
+        self.gcs: list[Address] = []  # command senders, who also get our HEARTBEAT
+        self.counters = FlightCounters()
+        self.paused = config.paused
+        self.step = 0
+        self.exit_code: int | None = None
+        self.exit_reason = "not started"
+        self.error: str = ""
+        self._stop_reason: str | None = None
+        self._held: tuple[float, ...] = tuple(float(u) for u in model.trim_controls)
+        model.set_controls(self._held)
+        self._armed = True
+        self._sent_usec = -1  # time_usec of the latest state sent
+        self._applied_usec = -1  # time_usec of the reply whose values are held
+        self._datagram = b""
+        self._last_state: VehicleState | None = None
+        self._next_heartbeat = 0.0
+        self._wall_start = 0.0
+        self._wall_end = 0.0
+
+    # -- control -------------------------------------------------------------
+    def stop(self, reason: str = "stopped") -> None:
+        """End :meth:`run` at the next step boundary (thread- and signal-safe)."""
+        if self._stop_reason is None:
+            self._stop_reason = reason
+
+    def run(self) -> int:
+        """Fly until the duration, stop(), a timeout or a divergence; the exit code."""
+        cfg = self.config
+        self._wall_start = time.monotonic()
+        try:
+            self._wait_until_ready()
+            if cfg.lockstep:
+                self._run_lockstep()
+            else:
+                self._run_realtime()
+            self._finish(EXIT_OK, "duration reached")
+        except _Stopped:
+            self._finish(EXIT_OK, self._stop_reason or "stopped")
+        except LinkTimeout as exc:
+            self._finish(EXIT_TIMEOUT, "lockstep timeout", str(exc))
+        except PhysicsDiverged as exc:
+            self._finish(EXIT_DIVERGED, "physics diverged", str(exc))
+        except (LinkError, ModelError) as exc:
+            self._finish(EXIT_ERROR, type(exc).__name__, str(exc))
+        return self.exit_code  # type: ignore[return-value]
+
+    def _finish(self, code: int, reason: str, error: str = "") -> None:
+        self.exit_code, self.exit_reason, self.error = code, reason, error
+        self._wall_end = time.monotonic()
+
+    def close(self) -> None:
+        self.link.close()
+
+    def __enter__(self) -> "FlightServer":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    @property
+    def sim_time_s(self) -> float:
+        return self.config.time_usec(self.step) * 1e-6
+
+    # -- the two clocks ------------------------------------------------------
+    def _run_lockstep(self) -> None:
+        end_step = self._end_step()
+        while True:
+            self._send_state()
+            if self.step >= end_step:
+                return
+            self._await_reply()
+            if self.paused:
+                self._hold_paused()
+            self._advance()
+
+    def _run_realtime(self) -> None:
+        cfg = self.config
+        end_step = self._end_step()
+        c = self.counters
+        period = cfg.control_period_s / cfg.speed  # wall s per control step
+        t0, k0 = time.monotonic(), self.step
+        while True:
+            if self._sent_usec > self._applied_usec:
+                c.missing += 1  # the period of the previous state ended unanswered
+            self._send_state()
+            if self.step >= end_step:
+                return
+            deadline = t0 + (self.step + 1 - k0) * period
+            while True:
+                if self._stop_reason is not None:
+                    raise _Stopped
+                now = time.monotonic()
+                if now >= self._next_heartbeat:
+                    self._heartbeat(now)
+                if now >= deadline:
+                    break
+                self._poll(min(deadline - now, _POLL_MAX_S))
+            if self.paused:
+                self._hold_paused()
+                t0, k0 = time.monotonic(), self.step + 1
+            self._advance()
+            behind = time.monotonic() - (t0 + (self.step - k0) * period)
+            if behind > period:
+                c.overruns += 1
+                if behind > _SLIP_PERIODS * period:
+                    c.clock_slips += 1
+                    t0, k0 = time.monotonic(), self.step
+
+    def _advance(self) -> None:
+        """One control period of physics with the controls now applied."""
+        c = self.counters
+        n_sub = self.config.substeps
+        t = time.perf_counter()
+        try:
+            self.model.run(n_sub)
+        except PhysicsDiverged as exc:
+            raise PhysicsDiverged(
+                f"physics diverged between t = {self.sim_time_s:.3f} s and "
+                f"{self.config.time_usec(self.step + 1) * 1e-6:.3f} s (step {self.step}): {exc}; "
+                f"last good state: {describe_state(self._last_state)}; "
+                f"controls {tuple(round(u, 3) for u in self._held)}") from None
+        finally:
+            c.physics_wall_s += time.perf_counter() - t
+        c.physics_steps += n_sub
+        self.step += 1
+        c.steps += 1
+
+    def _end_step(self) -> float:
+        d = self.config.duration_s
+        return math.inf if d is None else round(d * self.config.control_rate_hz)
+
+    # -- waiting -------------------------------------------------------------
+    def _wait_until_ready(self) -> None:
+        """Service the link until the autopilot is known and we are not paused."""
+        told = set()
+        while self.peer is None or self.paused:
+            if self._stop_reason is not None:
+                raise _Stopped
+            what = "paused" if self.paused else "peer"
+            if what not in told:
+                told.add(what)
+                print(f"flight: {'paused until MAV_CMD_DO_PAUSE_CONTINUE' if self.paused else 'waiting for an autopilot HEARTBEAT'}"
+                      f" on {format_endpoint(self.address)}", file=sys.stderr, flush=True)
+            self._idle_poll()
+
+    def _hold_paused(self) -> None:
+        while self.paused:
+            if self._stop_reason is not None:
+                raise _Stopped
+            self._idle_poll()
+
+    def _idle_poll(self) -> None:
+        now = time.monotonic()
+        if now >= self._next_heartbeat:
+            self._heartbeat(now)
+        self._poll(min(_POLL_MAX_S, max(0.0, self._next_heartbeat - now)))
+
+    def _await_reply(self) -> None:
+        """Lockstep: return once the reply to the latest state is applied."""
+        cfg = self.config
+        c = self.counters
+        start = time.monotonic()
+        resend_at = start + cfg.resend_s
+        poll = self._poll
+        while self._applied_usec != self._sent_usec:
+            if self._stop_reason is not None:
+                raise _Stopped
+            now = time.monotonic()
+            if self.paused:  # the wait only counts while running
+                start, resend_at = now, now + cfg.resend_s
+            elif now - start >= cfg.timeout_s:
+                raise LinkTimeout(self._timeout_message(now - start))
+            elif now >= resend_at:
+                self.link.send_raw(self._datagram, self.peer, msgs=2)
+                c.resends += 1
+                resend_at = now + cfg.resend_s
+            if now >= self._next_heartbeat:
+                self._heartbeat(now)
+            poll(min(resend_at - now, start + cfg.timeout_s - now, _POLL_MAX_S)
+                 if not self.paused else _POLL_MAX_S)
+
+    def _timeout_message(self, waited: float) -> str:
+        t = self._sent_usec
+        return (f"lockstep timeout: no HIL_ACTUATOR_CONTROLS for time_usec {t} "
+                f"(t = {t * 1e-6:.3f} s, step {self.step}) from the autopilot at "
+                f"{format_endpoint(self.peer) if self.peer else '?'} within {waited:.1f} s "
+                f"(--timeout {self.config.timeout_s:g} s, {self.counters.resends} resends so far)")
+
+    # -- sending -------------------------------------------------------------
+    def _send_state(self) -> None:
+        """Send the state of the current step as one datagram."""
+        t_us = self.config.time_usec(self.step)
+        s = self.model.state()
+        link = self.link
+        try:
+            data = (link.pack_fields(HIL_SENSOR, *self.sensors.sample(s, t_us).fields())
+                    + link.pack_fields(HIL_STATE, *state_fields(s, t_us)))
+        except ValueError as exc:  # a NaN or infinite truth state cannot be sent
+            raise PhysicsDiverged(
+                f"physics diverged at t = {t_us * 1e-6:.3f} s (step {self.step}): {exc}; "
+                f"state: {describe_state(s)}") from None
+        self._last_state = s
+        self._datagram = data
+        self._sent_usec = t_us
+        link.send_raw(data, self.peer, msgs=2)
+        self.counters.states_sent += 1
+
+    def _heartbeat(self, now: float) -> None:
+        self._next_heartbeat = now + _HEARTBEAT_PERIOD_S
+        status = mavlink.MAV_STATE_STANDBY if self.paused or self.peer is None else mavlink.MAV_STATE_ACTIVE
+        hb = mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_GENERIC, mavlink.MAV_AUTOPILOT_INVALID,
+                                               0, 0, status, 3)
+        targets = ([self.peer] if self.peer else []) + [a for a in self.gcs if a != self.peer]
+        if targets:
+            self.link.send(hb, to=targets)
+
+    # -- receiving -----------------------------------------------------------
+    def _poll(self, timeout: float) -> None:
+        for msg, addr in self.link.recv_from(timeout if timeout > 0 else 0.0):
+            mid = msg._header.msgId
+            if mid == mavlink.MAVLINK_MSG_ID_HIL_ACTUATOR_CONTROLS:
+                self._on_actuators(msg, addr)
+            elif mid == mavlink.MAVLINK_MSG_ID_HEARTBEAT:
+                self._on_heartbeat(msg, addr)
+            elif mid == mavlink.MAVLINK_MSG_ID_COMMAND_LONG:
+                self._on_command(msg, addr)
+            elif mid == mavlink.MAVLINK_MSG_ID_PING:
+                self._on_ping(msg, addr)
+
+    def _on_actuators(self, msg: Message, addr: Address) -> None:
+        c = self.counters
+        if addr != self.peer:
+            c.foreign += 1
+            return
+        t = msg.time_usec
+        if t == self._sent_usec:
+            if t == self._applied_usec:
+                c.duplicate += 1
+                return
+            c.accepted += 1
+        elif t > self._sent_usec:
+            c.unexpected += 1
+            return
+        elif t == self._applied_usec:
+            c.duplicate += 1
+            return
+        elif t < self._applied_usec:
+            c.stale += 1
+            return
+        else:  # an earlier, unanswered state: only possible in real time
+            c.late += 1
+        self._apply(ActuatorCommand.decode(msg))
+
+    def _apply(self, cmd: ActuatorCommand) -> None:
+        c = self.counters
+        if not cmd.valid:
+            for ch, fault in enumerate(cmd.faults):
+                if fault == 1:
+                    c.controls_nan[ch] += 1
+                elif fault == 2:
+                    c.controls_inf[ch] += 1
+                elif fault == 3:
+                    c.controls_out_of_range[ch] += 1
+        u = cmd.merged(self._held)
+        self._held = u
+        self._applied_usec = cmd.time_usec
+        self._armed = cmd.armed
+        if not cmd.armed:
+            c.disarmed += 1
+            u = (0.0, 0.0, 0.0, 0.0, 0.0) + u[5:]
+        self.model.set_controls(u)
+
+    def _on_heartbeat(self, msg: Message, addr: Address) -> None:
+        self.counters.heartbeats_received += 1
+        if self.peer is None and msg.type != mavlink.MAV_TYPE_GCS:
+            self.peer = addr
+            print(f"flight: autopilot is {format_endpoint(addr)} (system {msg.get_srcSystem()}, "
+                  f"component {msg.get_srcComponent()})", file=sys.stderr, flush=True)
+            self._heartbeat(time.monotonic())
+
+    def _on_command(self, msg: Message, addr: Address) -> None:
+        c = self.counters
+        if msg.target_system not in (0, SYSTEM_ID) or msg.target_component not in (0, COMPONENT_ID):
+            c.commands_not_for_us += 1
+            return
+        if addr != self.peer and addr not in self.gcs and len(self.gcs) < _MAX_GCS:
+            self.gcs.append(addr)
+        if msg.command == mavlink.MAV_CMD_DO_PAUSE_CONTINUE:
+            if msg.param1 == 1.0:
+                self.paused, result = False, mavlink.MAV_RESULT_ACCEPTED
+            elif msg.param1 == 0.0:
+                self.paused, result = True, mavlink.MAV_RESULT_ACCEPTED
+            else:
+                result = mavlink.MAV_RESULT_DENIED
+        else:
+            result = mavlink.MAV_RESULT_UNSUPPORTED
+        if result == mavlink.MAV_RESULT_ACCEPTED:
+            c.commands_accepted += 1
+        elif result == mavlink.MAV_RESULT_DENIED:
+            c.commands_denied += 1
+        else:
+            c.commands_unsupported += 1
+        self.link.send(mavlink.MAVLink_command_ack_message(
+            msg.command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()), to=addr)
+
+    def _on_ping(self, msg: Message, addr: Address) -> None:
+        if msg.target_system == 0 and msg.target_component == 0:  # a request, not a reply
+            self.link.send(mavlink.MAVLink_ping_message(
+                msg.time_usec, msg.seq, msg.get_srcSystem(), msg.get_srcComponent()), to=addr)
+            self.counters.pings_answered += 1
+
+    # -- reporting -----------------------------------------------------------
+    def stats(self) -> dict[str, Any]:
+        """JSON-ready counters (the ``--stats`` file)."""
+        c = self.counters
+        wall = (self._wall_end or time.monotonic()) - self._wall_start if self._wall_start else 0.0
+        return {
+            "process": "flight",
+            "exit_reason": self.exit_reason,
+            "exit_code": self.exit_code,
+            "error": self.error,
+            "clock": "lockstep" if self.config.lockstep else "realtime",
+            "speed": None if self.config.lockstep else self.config.speed,
+            "steps": c.steps,
+            "sim_time_s": self.sim_time_s,
+            "wall_time_s": wall,
+            "control_rate_hz": self.config.control_rate_hz,
+            "physics_rate_hz": self.config.physics_rate_hz,
+            "physics_steps_per_s": c.physics_steps / c.physics_wall_s if c.physics_wall_s else None,
+            "autopilot": format_endpoint(self.peer) if self.peer else None,
+            "bind": format_endpoint(self.address),
+            "counters": asdict(c),
+            "link": self.link.stats.as_dict(),
+        }
+
+    def summary(self) -> str:
+        """A few lines for stderr at exit."""
+        s = self.stats()
+        c = self.counters
+        ls = self.link.stats
+        rtf = s["sim_time_s"] / s["wall_time_s"] if s["wall_time_s"] else 0.0
+        lines = [
+            f"flight: {s['clock']}, {c.steps} steps, {s['sim_time_s']:.3f} s simulated in "
+            f"{s['wall_time_s']:.2f} s ({rtf:.1f}x real time); exit {self.exit_code}: {self.exit_reason}",
+            f"flight: replies {c.accepted} on time, {c.late} late, {c.missing} missing, "
+            f"{c.duplicate} duplicate, {c.stale} stale, {c.unexpected} unexpected, "
+            f"{c.foreign} foreign; {c.resends} resends; {c.disarmed} disarmed",
+            f"flight: bad controls held (per channel 0..7): nan {c.controls_nan}, "
+            f"inf {c.controls_inf}, out of range {c.controls_out_of_range}",
+            f"flight: link rx {ls.rx_msgs} msgs / {ls.rx_datagrams} datagrams, {ls.rx_bad} malformed, "
+            f"{ls.rx_unknown} unknown ids, {ls.rx_filtered} skipped; tx {ls.tx_datagrams} datagrams, "
+            f"{ls.tx_errors} errors" + (f"; last error: {ls.last_error}" if ls.last_error else ""),
+        ]
+        if s["physics_steps_per_s"]:
+            lines.append(f"flight: physics {c.physics_steps} steps at "
+                         f"{s['physics_steps_per_s']:.0f} steps/s inside the loop")
+        return "\n".join(lines)
+
+    def write_stats(self, path: Path) -> None:
+        """Write :meth:`stats` as JSON atomically (tmp + rename)."""
+        write_json_atomic(path, self.stats())
+
+
+def describe_state(s: VehicleState | None) -> str:
+    """A one-line summary of a truth state for error messages."""
+    if s is None:
+        return "unknown"
+    return (f"height {s.alt_agl_m:.2f} m, NED ({s.north_m:.1f}, {s.east_m:.1f}, {s.down_m:.1f}) m, "
+            f"roll {s.roll:.3f} pitch {s.pitch:.3f} yaw {s.yaw:.3f} rad, "
+            f"p {s.p:.3f} q {s.q:.3f} r {s.r:.3f} rad/s, airspeed {s.airspeed_mps:.2f} m/s")
+
+
+def write_json_atomic(path: Path, obj: Any) -> None:
+    """Write JSON to ``path`` via a temporary file and ``os.replace``."""
+    path = Path(path)
+    tmp = path.with_name(path.name + f".tmp{os.getpid()}")
+    tmp.write_text(json.dumps(obj, indent=1) + "\n")
+    os.replace(tmp, path)
+
+
+# -- the process ---------------------------------------------------------------
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``python -m sil.flight``: parse, build, fly, report; the exit code."""
+    try:
+        cfg = parse_args(sys.argv[1:] if argv is None else argv)
+    except ConfigError as exc:
+        print(f"flight: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    try:
+        server = FlightServer(cfg)
+    except (QpsilError, OSError) as exc:
+        print(f"flight: error: {exc}", file=sys.stderr)
+        return EXIT_ERROR
+    with server:
+        if cfg.port_file is not None:
+            write_json_atomic(cfg.port_file, {"sil": format_endpoint(server.address)})
+        previous = {}
+        for sig in (signal.SIGTERM, signal.SIGINT):
+            previous[sig] = signal.signal(
+                sig, lambda num, frame: server.stop(f"signal {signal.Signals(num).name}"))
+        try:
+            code = server.run()
+        finally:
+            for sig, handler in previous.items():
+                signal.signal(sig, handler)
+            if server.exit_code is None:  # an unexpected exception is on its way
+                server._finish(EXIT_ERROR, "crashed")
+            if cfg.stats_path is not None:
+                server.write_stats(cfg.stats_path)
+        if server.error:
+            print(f"flight: error: {server.error}", file=sys.stderr)
+        print(server.summary(), file=sys.stderr, flush=True)
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())
