@@ -150,8 +150,7 @@ class FlightModel:
         self.aircraft_dir = Path(aircraft_dir).resolve() if aircraft_dir else DEFAULT_AIRCRAFT_DIR
         self.physics_rate_hz = float(physics_rate_hz)
         self.dt = 1.0 / self.physics_rate_hz
-        self._fdm = self._load(self.aircraft_dir)
-        self._fdm.set_dt(self.dt)
+        self._fdm = self._load(self.aircraft_dir, self.dt)
         pm = self._fdm.get_property_manager()
 
         def node(name: str):
@@ -197,7 +196,7 @@ class FlightModel:
     # -- loading -------------------------------------------------------------
 
     @staticmethod
-    def _load(aircraft_dir: Path):
+    def _load(aircraft_dir: Path, dt: float):
         import jsbsim  # here, so that importing sil.fdm stays cheap
 
         xml = aircraft_dir / f"{aircraft_dir.name}.xml"
@@ -209,6 +208,9 @@ class FlightModel:
             fdm.set_aircraft_path(str(aircraft_dir.parent))
             fdm.set_engine_path(str(aircraft_dir))
             fdm.set_systems_path(str(aircraft_dir))
+            # Before loading: filters and actuators discretise with the dt
+            # they see at construction (a later set_dt leaves them wrong).
+            fdm.set_dt(dt)
             ok = fdm.load_model(aircraft_dir.name)
         except Exception as exc:  # JSBSim raises BaseError subclasses on XML errors
             raise ModelError(f"{xml}: JSBSim failed to load the model: {exc}") from exc
@@ -230,9 +232,10 @@ class FlightModel:
         return self._fdm
 
     def _place(self, height_m: float, heading_rad: float, pitch_rad: float,
-               air_body: Sequence[float], wind: Wind) -> None:
+               air_body: Sequence[float] | None, wind: Wind) -> None:
         """Write the JSBSim IC: at home, ``height_m`` CG above ground, wings
-        level, velocity relative to the air ``air_body`` (body axes, m/s)."""
+        level, moving at ``air_body`` relative to the air (body axes, m/s),
+        or at rest relative to the ground if ``air_body`` is None."""
         f = self._fdm
         f["ic/lat-geod-deg"] = HOME_LAT_DEG
         f["ic/long-gc-deg"] = HOME_LON_DEG
@@ -248,7 +251,10 @@ class FlightModel:
         f["ic/vw-north-fps"] = wind_ned[0] / FT
         f["ic/vw-east-fps"] = wind_ned[1] / FT
         f["ic/vw-down-fps"] = wind_ned[2] / FT
-        ground_ned = _body_to_ned(0.0, pitch_rad, heading_rad) @ np.asarray(air_body) + wind_ned
+        if air_body is None:
+            ground_ned = np.zeros(3)
+        else:
+            ground_ned = _body_to_ned(0.0, pitch_rad, heading_rad) @ np.asarray(air_body) + wind_ned
         f["ic/vn-fps"] = ground_ned[0] / FT
         f["ic/ve-fps"] = ground_ned[1] / FT
         f["ic/vd-fps"] = ground_ned[2] / FT
@@ -309,13 +315,13 @@ class FlightModel:
             controls = channels.SAFE
 
             def wdot(h: float) -> float:
-                self._place(h, heading, 0.0, (0.0, 0.0, 0.0), Wind())
+                self._place(h, heading, 0.0, None, Wind())
                 self._initialize(controls)
                 return float(self._accelerations()[2])
 
-            height, pitch, air = trim.rest_height(wdot, 0.01, 1.0), 0.0, (0.0, 0.0, 0.0)
+            height, pitch, air = trim.rest_height(wdot, 0.01, 1.0), 0.0, None
         elif ic.kind == "hover":
-            height, pitch, air = ic.height_m, 0.0, (0.0, 0.0, 0.0)
+            height, pitch, air = ic.height_m, 0.0, None
 
             def hover_acc(u: Sequence[float]) -> np.ndarray:
                 self._place(height, heading, 0.0, air, Wind())
