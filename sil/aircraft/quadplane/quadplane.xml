@@ -31,7 +31,11 @@
   so the B&M derivatives are used as published:
       da = +cmd * 0.349 rad, de = -cmd * 0.349 rad, dr = -cmd * 0.349 rad.
 -->
-<fdm_config name="qpsil quadplane" version="2.0" release="BETA">
+<!-- release="PRODUCTION": JSBSim's maturity flag (ALPHA/BETA print a
+     "will not fly as expected" warning at load). The model passes the
+     physical checks of tests/sil/test_aircraft.py; its coefficients are
+     published proxies and estimates, as cited below. -->
+<fdm_config name="qpsil quadplane" version="2.0" release="PRODUCTION">
 
   <fileheader>
     <author>qpsil</author>
@@ -597,9 +601,10 @@
   <!-- Beard & McLain model form (BM2) with the "SW1900 Est." column of
        aero-data.md, plus a B&M stall blend, a flat-plate post-stall regime
        and the VTOL kit drag. All terms scale with qbar, so they vanish at
-       zero airspeed; rate terms use JSBSim's b/(2V), c/(2V), which JSBSim
-       sets to 0 below 0.1 ft/s; the alpha-dot term is faded in between 3
-       and 6 m/s because alpha-dot is ill-defined near hover. -->
+       zero airspeed: the rate terms use JSBSim's b/(2V) and c/(2V) (0 at
+       V = 0 exactly, growing as 1/V near it), whose products with qbar go
+       to zero as V; the alpha-dot term is faded in between 3 and 6 m/s
+       because alpha-dot is ill-defined near hover. -->
   <aerodynamics>
 
     <!-- Stall blend constants: alpha0 0.26 rad (Est.: EPP CL table peaks at
@@ -723,10 +728,11 @@
         <product> <property>aero/stall/attached</property>
           <sum> <value> 0.04 </value> <product> <value> -0.6 </value> <property>aero/alpha-rad</property> </product> </sum>
         </product>
-        <!-- Post stall: tail and wing normal forces (2 sin^2 a each) behind
-             the CG: -(VH*0.95*... ) = -1.3 sin a |sin a| (Est., TXT: H-tail
-             0.065 m2 x 0.75 m and wing centre of pressure 0.2 c aft of CG,
-             over S c) -->
+        <!-- Post stall: the flat-plate normal forces (2 sin^2 a, as in the
+             lift blend) of the H-tail (0.065 m2 at 0.75 m) and of the wing
+             (0.45 m2, centre of pressure 0.2 c aft of the CG) about the CG,
+             over S c: -(0.0488 + 0.0216) * 2 / 0.108 = -1.3 sin a |sin a|
+             (Est., TXT geometry) -->
         <product> <property>aero/stall/sigma</property> <value> -1.3 </value>
           <sin> <property>aero/alpha-rad</property> </sin>
           <abs> <sin> <property>aero/alpha-rad</property> </sin> </abs>
