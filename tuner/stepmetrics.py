@@ -47,8 +47,9 @@ unstable
     without decaying (a limit cycle, e.g. an unstable loop held by the
     output limits: peak-to-peak of y over the last quarter at least 90 % of
     that over the quarter before, wider than the 2 % band on both sides,
-    with at least 4 crossings of its mean). A slow stable oscillation whose
-    error stays below the step size is not flagged.
+    with at least 2 crossings of its mean, i.e. a full period in the
+    window). A slow stable oscillation whose error stays below the step
+    size is not flagged.
 diverged
     As given (from the closed-loop simulation). For diverged lanes every
     response metric (overshoot, times, steady-state error, ITAE) is ``inf``;
@@ -68,7 +69,7 @@ RISE_LOW, RISE_HIGH = 0.1, 0.9
 SETTLING_BAND = 0.02
 GROWTH_RATIO = 1.05
 SUSTAIN_RATIO = 0.9
-SUSTAIN_CROSSINGS = 4
+SUSTAIN_CROSSINGS = 2
 
 
 @dataclass(frozen=True, eq=False)

@@ -1,0 +1,134 @@
+import dataclasses
+
+import numpy as np
+import pytest
+
+from tests.tuner.plants import lagged_plant, roll_plant
+from tuner.closedloop import ClosedLoop, PidOptions
+from tuner.cost import CAPS, CostWeights, StepObjective, StepTest, cost_cap, step_cost
+from tuner.errors import TunerError
+from tuner.stepmetrics import StepMetrics
+
+T = 3.0
+
+
+def metrics(n=1, **overrides):
+    """Metrics of n lanes of a decent response, with some fields overridden."""
+    base = dict(overshoot_pct=2.0, rise_time=0.2, peak_time=0.45, settling_time=0.6, steady_state_error=0.001,
+                itae=0.004, effort=0.05, variation=1.0, saturation_time=0.0, unstable=False, diverged=False)
+    base.update(overrides)
+    arrays = {k: np.broadcast_to(np.asarray(v), (n,)).copy() for k, v in base.items()}
+    return StepMetrics(amplitude=0.2, horizon=T, **arrays)
+
+
+def worst_stable(n=1):
+    return metrics(n, overshoot_pct=np.inf, rise_time=np.inf, peak_time=np.inf, settling_time=np.inf,
+                   steady_state_error=-1e9, itae=1e9, effort=1e9, variation=1e9, saturation_time=T)
+
+
+def test_default_cost_of_a_good_response_is_order_one():
+    j = step_cost(metrics())
+    assert 0.3 < j[0] < 1.5
+
+
+def test_each_term_moves_the_cost_the_documented_way():
+    w = CostWeights()
+    base = step_cost(metrics())[0]
+    assert step_cost(metrics(overshoot_pct=12.0))[0] - base == pytest.approx(10 * w.overshoot)
+    assert step_cost(metrics(rise_time=0.3))[0] - base == pytest.approx(0.1 * w.rise_time)
+    assert step_cost(metrics(steady_state_error=-0.01))[0] - base == pytest.approx(4.5 * w.steady_state_error)
+    assert step_cost(metrics(variation=51.0))[0] - base == pytest.approx(50 * w.variation)
+    # never rising counts the horizon
+    assert step_cost(metrics(rise_time=np.inf))[0] - base == pytest.approx((T - 0.2) * w.rise_time)
+
+
+def test_a_chattering_controller_costs_more_than_a_smooth_one():
+    smooth = step_cost(metrics(variation=1.0, saturation_time=0.0, effort=0.05))
+    bang_bang = step_cost(metrics(rise_time=0.1, variation=400.0, saturation_time=2.5, effort=2.9))
+    assert bang_bang[0] > 5 * smooth[0]
+
+
+def test_stable_costs_are_bounded_and_failures_rank_below_them():
+    w = CostWeights()
+    cap = cost_cap(w, T)
+    worst = step_cost(worst_stable())[0]
+    assert worst == pytest.approx(cap)
+    unstable = step_cost(metrics(unstable=True))[0]
+    unstable_worst = step_cost(dataclasses.replace(worst_stable(), unstable=np.array([True])))[0]
+    late = step_cost(metrics(diverged=True), divergence_time=np.array([2.9]))[0]
+    early = step_cost(metrics(diverged=True), divergence_time=np.array([0.1]))[0]
+    unknown = step_cost(metrics(diverged=True))[0]
+    assert worst <= unstable < unstable_worst <= 2 * cap <= late < early <= unknown == 3 * cap
+    for j in (worst, unstable, unstable_worst, late, early, unknown):
+        assert np.isfinite(j)
+
+
+def test_nan_command_metrics_do_not_make_the_cost_nan():
+    j = step_cost(metrics(effort=np.nan, variation=np.nan))
+    assert np.isfinite(j).all()
+
+
+def test_cost_is_vectorised():
+    m = metrics(3, overshoot_pct=np.array([0.0, 5.0, 10.0]))
+    j = step_cost(m)
+    assert j.shape == (3,) and np.all(np.diff(j) > 0)
+
+
+def test_cap_table_matches_the_weights():
+    assert set(CAPS) == {f.name for f in dataclasses.fields(CostWeights)}
+
+
+@pytest.mark.parametrize("kwargs, message", [
+    (dict(overshoot=-1.0), "overshoot must be a finite number >= 0"),
+    (dict(itae=np.nan), "itae"),
+    (dict(effort=True), "effort"),
+    (dict(overshoot=0, rise_time=0, peak_time=0, settling_time=0, steady_state_error=0, itae=0, effort=0,
+          variation=0, saturation=0), "all zero"),
+])
+def test_weights_are_validated(kwargs, message):
+    with pytest.raises(TunerError, match=message):
+        CostWeights(**kwargs)
+
+
+@pytest.mark.parametrize("kwargs, message", [
+    (dict(amplitude=0.0), "non-zero"),
+    (dict(duration=-1.0), "duration"),
+    (dict(tail=1.5), "tail"),
+    (dict(amplitude=float("nan")), "finite"),
+])
+def test_step_test_is_validated(kwargs, message):
+    with pytest.raises(TunerError, match=message):
+        StepTest(**kwargs)
+
+
+def test_objective_on_a_closed_loop():
+    obj = StepObjective(ClosedLoop(roll_plant()))
+    g = np.array([[1.5, 0.08, 0.0], [4.9, 0.0, 0.37], [0.0, 0.0, 0.0], [2.39, 0.32, 0.34]])
+    j = obj(g)
+    assert j.shape == (4,) and np.isfinite(j).all()
+    for i in range(4):
+        assert obj(g[i:i + 1])[0] == pytest.approx(j[i], rel=1e-12)
+    assert j[1] < j[0] < j[2]  # a well-damped fast loop beats the manual tune beats no control
+    ev = obj.evaluate(g)
+    assert ev.trajectory.y.shape == (4, 300, 1)
+    assert ev.metrics.overshoot_pct.shape == (4,)
+
+
+def test_unstable_and_diverging_candidates_rank_below_stable_ones_in_closed_loop():
+    plant = lagged_plant(8.0, 40.0, 0.15)  # ultimate gain near 2.7
+    stable = np.array([[0.0, 0.0, 0.0], [0.2, 0.0, 0.0], [1.0, 0.05, 0.05], [2.0, 1.0, 0.0]])
+    bad = np.array([[3.5, 0.0, 0.0], [5.0, 1.0, 0.0]])
+    limited = StepObjective(ClosedLoop(plant), StepTest(duration=5.0))  # saturation: limit cycles
+    ev = limited.evaluate(np.vstack([stable, bad]))
+    assert ev.metrics.unstable[4:].all() and not ev.metrics.diverged.any()
+    assert ev.costs[4:].min() > ev.costs[:4].max()
+    wide = StepObjective(ClosedLoop(plant, pid=PidOptions(out_min=-50, out_max=50)), StepTest(duration=5.0))
+    ev = wide.evaluate(np.vstack([stable, bad]))
+    assert ev.metrics.diverged[5] and ev.metrics.unstable[4]  # kp = 3.5 grows slowly: not out yet
+    assert ev.costs[4:].min() > ev.costs[:4].max()
+    assert np.isfinite(ev.costs).all()
+
+
+def test_objective_needs_a_closed_loop():
+    with pytest.raises(TunerError, match="needs a ClosedLoop"):
+        StepObjective(roll_plant())
