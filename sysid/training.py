@@ -1,0 +1,553 @@
+"""Training of the RBF-NNARX model: k-means centres, then the recursive
+prediction-error method with a constant-trace covariance (the paper's CT
+algorithm, Eq. 25).
+
+One CT update, for the prediction error e(t) = y(t) - yhat(t) and
+Pi(t) = d yhat / d theta (all parameters: centres, widths, weights)::
+
+    K  = P Pi (I + Pi^T P Pi)^-1
+    theta += K e
+    P' = P - K Pi^T P
+    P  = (alpha_max - alpha_min) P' / trace(P') + alpha_min I
+
+P' is positive semi-definite with trace(P'), so after the rescale every
+eigenvalue of P lies in [alpha_min, alpha_max] and the trace is constant:
+the gain never collapses (the model keeps adapting) and never blows up
+(however many parameters the network has). With one output Pi is a vector
+and (1 + Pi^T P Pi) a scalar; with several (the joint roll+pitch model) Pi
+is a matrix with one column per output.
+
+Everything runs in normalised units (regressors and target scaled to unit
+variance), where alpha_min = 0.1 and alpha_max = 10 mean the same thing for
+every mode and axis.
+
+What :func:`train_rbf` does, in order:
+
+1. regressors and targets from every data segment (never across two);
+   normalisation fitted on them;
+2. centres by k-means (k-means++ seeding from ``rng``) in normalised
+   regressor space; widths from each cluster's spread;
+3. output-layer weights by least squares with the initial Gaussians
+   (``init_output="lstsq"``; ``"zeros"`` starts from nothing, as a plain
+   RPE would);
+4. ``epochs`` passes of CT updates over all samples (in time order, or in a
+   fresh random order each epoch: ``order``);
+5. optionally (``refit_output``, default on) a final least-squares refit of
+   the output layer with the trained Gaussians: the CT gain never goes
+   below alpha_min, so the last updates leave the weights jittering around
+   their optimum; the refit puts the linear-in-parameters part exactly at
+   the one-step least-squares optimum for the learnt hidden layer.
+
+The core reads no clock: time the call from outside.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Callable, Sequence
+
+import numpy as np
+
+from .errors import DataError, SysidError
+from .narx import DataLike, check_excitation
+from .rbf import Normalisation, RbfNarx, RbfStructure, unpack_theta
+
+ORDERS = ("time", "shuffled")
+INIT_OUTPUTS = ("lstsq", "zeros")
+
+#: callback(update_index, P) after every CT update; P must not be modified.
+UpdateCallback = Callable[[int, np.ndarray], None]
+
+
+@dataclass(frozen=True)
+class CtSettings:
+    """Settings of CT training (see the module doc).
+
+    ``alpha_min``, ``alpha_max``: eigenvalue bounds of P (Table 3: 0.1, 10);
+    ``epochs``: passes over the data; ``order``: "time" | "shuffled";
+    ``kmeans_iters``: Lloyd iterations; ``width_scale``: factor on the
+    initial widths; ``init_output``: "lstsq" | "zeros"; ``refit_output``:
+    final least-squares refit of the output layer; ``ridge``: Tikhonov
+    weight of those least-squares fits (normalised units).
+    ``sim_horizon``: if > 0, a last stage that fine-tunes all parameters
+    on the simulation error over windows of that many samples (see
+    :func:`refine_simulation`); ``sim_stride``: samples between window
+    starts (0: half the horizon); ``sim_iters``: its Levenberg-Marquardt
+    evaluations.
+    """
+
+    epochs: int = 3
+    alpha_min: float = 0.1
+    alpha_max: float = 10.0
+    order: str = "shuffled"
+    kmeans_iters: int = 25
+    width_scale: float = 1.0
+    init_output: str = "lstsq"
+    refit_output: bool = True
+    ridge: float = 1e-8
+    sim_horizon: int = 0
+    sim_stride: int = 0
+    sim_iters: int = 15
+
+    def __post_init__(self) -> None:
+        if isinstance(self.epochs, bool) or not isinstance(self.epochs, int) or self.epochs < 0:
+            raise DataError(f"CtSettings.epochs must be an integer >= 0, got {self.epochs!r}")
+        for name in ("alpha_min", "alpha_max", "width_scale"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise DataError(f"CtSettings.{name} must be a positive number, got {v!r}")
+        if not self.alpha_min < self.alpha_max:
+            raise DataError(f"CtSettings.alpha_min must be below alpha_max, got "
+                            f"{self.alpha_min} >= {self.alpha_max}")
+        if self.order not in ORDERS:
+            raise DataError(f"CtSettings.order must be one of {ORDERS}, got {self.order!r}")
+        if self.init_output not in INIT_OUTPUTS:
+            raise DataError(f"CtSettings.init_output must be one of {INIT_OUTPUTS}, got {self.init_output!r}")
+        if isinstance(self.kmeans_iters, bool) or not isinstance(self.kmeans_iters, int) or self.kmeans_iters < 1:
+            raise DataError(f"CtSettings.kmeans_iters must be an integer >= 1, got {self.kmeans_iters!r}")
+        if not isinstance(self.refit_output, bool):
+            raise DataError(f"CtSettings.refit_output must be true or false, got {self.refit_output!r}")
+        if not (isinstance(self.ridge, (int, float)) and math.isfinite(self.ridge) and self.ridge >= 0):
+            raise DataError(f"CtSettings.ridge must be >= 0, got {self.ridge!r}")
+        for name in ("sim_horizon", "sim_stride", "sim_iters"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < 0:
+                raise DataError(f"CtSettings.{name} must be an integer >= 0, got {v!r}")
+
+    @classmethod
+    def paper(cls, epochs: int = 3) -> "CtSettings":
+        """Plain CT/RPE: time order, weights from zero, no least-squares steps."""
+        return cls(epochs=epochs, order="time", init_output="zeros", refit_output=False)
+
+    def to_dict(self) -> dict:
+        return {k: getattr(self, k) for k in self.__dataclass_fields__}
+
+
+@dataclass(frozen=True)
+class TrainHistory:
+    """One-step loss on the training data at each stage.
+
+    ``stages``: "init", "epoch 1", ..., "refit"; ``mse``: mean squared error
+    of the normalised target at each stage (dimensionless, 1 = as bad as
+    predicting the target's mean); ``rmse``: (n_stages, m) RMS one-step
+    error of y in output units (rad).
+    """
+
+    stages: tuple[str, ...]
+    mse: tuple[float, ...]
+    rmse: tuple[tuple[float, ...], ...]
+
+
+@dataclass(frozen=True)
+class TrainResult:
+    model: RbfNarx
+    history: TrainHistory
+    settings: CtSettings
+    n_samples: int
+    n_updates: int
+
+
+# -- k-means -------------------------------------------------------------------
+
+
+def kmeans(x: np.ndarray, k: int, rng: np.random.Generator, iters: int = 25) -> tuple[np.ndarray, np.ndarray]:
+    """Lloyd's k-means with k-means++ seeding. ``x`` (N, d) -> centres (k, d),
+    labels (N,). Deterministic for a given ``rng`` state. An empty cluster
+    is re-seeded at the point farthest from its centre."""
+    n = len(x)
+    if n < k:
+        raise DataError(f"k-means: {n} samples for {k} centres")
+    centres = np.empty((k, x.shape[1]))
+    centres[0] = x[rng.integers(n)]
+    d2 = ((x - centres[0]) ** 2).sum(1)
+    for j in range(1, k):
+        total = d2.sum()
+        if total <= 0:
+            centres[j] = x[rng.integers(n)]
+        else:
+            centres[j] = x[min(int(np.searchsorted(np.cumsum(d2), rng.random() * total)), n - 1)]
+        d2 = np.minimum(d2, ((x - centres[j]) ** 2).sum(1))
+    labels = np.zeros(n, dtype=np.intp)
+    for _ in range(iters):
+        dist = ((x[:, None, :] - centres[None]) ** 2).sum(-1)
+        labels = dist.argmin(1)
+        new = centres.copy()
+        for j in range(k):
+            members = labels == j
+            if members.any():
+                new[j] = x[members].mean(0)
+            else:
+                far = int(dist[np.arange(n), labels].argmax())
+                new[j] = x[far]
+                labels[far] = j
+        if np.array_equal(new, centres):
+            break
+        centres = new
+    return centres, labels
+
+
+def initial_widths(x: np.ndarray, centres: np.ndarray, labels: np.ndarray) -> np.ndarray:
+    """Width of each Gaussian: the RMS distance of its cluster's members to
+    its centre, floored at half the distance to the nearest other centre
+    (so neighbouring Gaussians overlap) and at 0.1 normalised units."""
+    k = len(centres)
+    w = np.empty(k)
+    cd = np.sqrt(((centres[:, None] - centres[None]) ** 2).sum(-1))
+    np.fill_diagonal(cd, np.inf)
+    nearest = cd.min(1) if k > 1 else np.full(1, 1.0)
+    for j in range(k):
+        members = x[labels == j]
+        rms = math.sqrt(((members - centres[j]) ** 2).sum(1).mean()) if len(members) else 0.0
+        w[j] = max(rms, 0.5 * nearest[j] if math.isfinite(nearest[j]) else 0.0, 0.1)
+    return w
+
+
+# -- the pieces of training ----------------------------------------------------
+
+
+def _hidden(z: np.ndarray, C: np.ndarray, logw: np.ndarray) -> np.ndarray:
+    d = z[:, None, :] - C
+    return np.exp(-0.5 * (d * d).sum(-1) * np.exp(-2.0 * logw))
+
+
+def _output_design(st: RbfStructure, z: np.ndarray, C: np.ndarray, logw: np.ndarray) -> np.ndarray:
+    """Columns of the linear output layer: [h, 1, z (if linear)]."""
+    cols = [_hidden(z, C, logw), np.ones((len(z), 1))]
+    if st.linear:
+        cols.append(z)
+    return np.concatenate(cols, axis=1)
+
+
+def _fit_output(st: RbfStructure, theta: np.ndarray, z: np.ndarray, target: np.ndarray, ridge: float) -> None:
+    """Least-squares output layer (W, b, L) for the current Gaussians, in place."""
+    C, logw, W, b, L = unpack_theta(st, theta)
+    X = _output_design(st, z, C, logw)
+    # Ridge on everything but the bias, scaled to the data (normalised units).
+    reg = np.full(X.shape[1], ridge * len(z))
+    reg[st.n_hidden] = 0.0
+    coef = np.linalg.solve(X.T @ X + np.diag(reg), X.T @ target)  # (ncol, m)
+    h = st.n_hidden
+    W[...] = coef[:h].T
+    b[...] = coef[h]
+    if st.linear:
+        L[...] = coef[h + 1:].T
+
+
+def _normalised_output(st: RbfStructure, theta: np.ndarray, z: np.ndarray) -> np.ndarray:
+    C, logw, W, b, L = unpack_theta(st, theta)
+    o = _hidden(z, C, logw) @ W.T + b
+    if st.linear:
+        o = o + z @ L.T
+    return o
+
+
+def ct_pass(st: RbfStructure, theta: np.ndarray, P: np.ndarray, z: np.ndarray, target: np.ndarray,
+            order: Sequence[int] | np.ndarray, alpha_min: float, alpha_max: float,
+            callback: UpdateCallback | None = None, step0: int = 0) -> int:
+    """One pass of CT updates over the samples in ``order``; ``theta`` and
+    ``P`` are updated in place. ``z`` (N, nz) normalised regressors,
+    ``target`` (N, m) normalised targets. Returns the number of updates."""
+    if P.shape != (st.n_params, st.n_params) or not P.flags.c_contiguous:
+        raise SysidError(f"CT training: P must be a C-contiguous ({st.n_params}, {st.n_params}) array")
+    if st.layout.n_out == 1:
+        return _ct_pass_siso(st, theta, P, z, target[:, 0], order, alpha_min, alpha_max, callback, step0)
+    return _ct_pass_mimo(st, theta, P, z, target, order, alpha_min, alpha_max, callback, step0)
+
+
+def _constant_trace(P: np.ndarray, diag: np.ndarray, span: float, alpha_min: float) -> None:
+    """P = (alpha_max - alpha_min) P' / trace(P') + alpha_min I, in place
+    (``diag`` a view of P's diagonal, ``span`` = alpha_max - alpha_min)."""
+    P *= span / np.trace(P)
+    diag += alpha_min
+
+
+def _gaussians(zt: np.ndarray, C: np.ndarray, logw: np.ndarray):
+    """d = z - c_j (H, nz), |d|^2 (H,), 1/s^2 (H,), h (H,) at one sample."""
+    d = zt - C
+    r2 = np.einsum("ij,ij->i", d, d)
+    inv2 = np.exp(-2.0 * logw)
+    return d, r2, inv2, np.exp(-0.5 * r2 * inv2)
+
+
+def _ct_pass_siso(st, theta, P, z, target, order, amin, amax, callback, step0) -> int:
+    # One output: Pi is a vector and the gain's inverse a scalar. Written for
+    # the ~25 small-array operations per sample that set the training time;
+    # the parameter blocks are views into theta and into Pi, so an update of
+    # theta or a write into Pi needs no copying or reassembly.
+    n = st.n_params
+    C, logw, W, b, L = unpack_theta(st, theta)
+    w0 = W[0]
+    l0 = L[0]
+    pi = np.zeros(n)
+    piC, piw, piW, pib, piL = unpack_theta(st, pi)
+    pib[0] = 1.0
+    diag = P.reshape(-1)[::n + 1]  # a view: P is C-contiguous (checked by ct_pass)
+    span = amax - amin
+    linear = st.linear
+    k = step0
+    for t in order:
+        zt = z[t]
+        d, r2, inv2, h = _gaussians(zt, C, logw)
+        o = w0 @ h + b[0]
+        if linear:
+            o += l0 @ zt
+            piL[0] = zt
+        g = w0 * h * inv2
+        np.multiply(g[:, None], d, out=piC)
+        np.multiply(g, r2, out=piw)
+        piW[0] = h
+        # Eq. 25 with a scalar (1 + Pi^T P Pi); v = P Pi, K = v / den
+        v = P @ pi
+        den = 1.0 + pi @ v
+        theta += v * ((target[t] - o) / den)
+        P -= np.outer(v, v / den)
+        _constant_trace(P, diag, span, amin)
+        k += 1
+        if callback is not None:
+            callback(k, P)
+    return k - step0
+
+
+def _ct_pass_mimo(st, theta, P, z, target, order, amin, amax, callback, step0) -> int:
+    # Several outputs share the Gaussian layer; each has its own output
+    # weights, so Pi's weight, bias and linear blocks are block-diagonal:
+    # they are written through one strided view per output.
+    H, nz, n = st.n_hidden, st.n_z, st.n_params
+    m = st.layout.n_out
+    C, logw, W, b, L = unpack_theta(st, theta)
+    pi = np.zeros((n, m))
+    i0 = H * nz
+    piC = pi[:i0]                    # (H nz, m)
+    piw = pi[i0:i0 + H]              # (H, m)
+    iW = i0 + H
+    iB = iW + m * H
+    iL = iB + m
+    pi_w = [pi[iW + o * H:iW + (o + 1) * H, o] for o in range(m)]
+    pi_l = [pi[iL + o * nz:iL + (o + 1) * nz, o] for o in range(m)]
+    pi[iB + np.arange(m), np.arange(m)] = 1.0
+    eye = np.eye(m)
+    diag = P.reshape(-1)[::n + 1]
+    span = amax - amin
+    k = step0
+    for t in order:
+        zt = z[t]
+        d, r2, inv2, h = _gaussians(zt, C, logw)
+        o = W @ h + b
+        if st.linear:
+            o += L @ zt
+            for view in pi_l:
+                view[...] = zt
+        for view in pi_w:
+            view[...] = h
+        g = W * (h * inv2)                                 # (m, H)
+        piC[...] = (g[:, :, None] * d).reshape(m, i0).T
+        piw[...] = (g * r2).T
+        # Eq. 25, matrix form: V = P Pi, K = V (I + Pi^T V)^-1
+        V = P @ pi
+        K = V @ _inv_small(eye + pi.T @ V)
+        theta += K @ (target[t] - o)
+        P -= K @ V.T
+        _constant_trace(P, diag, span, amin)
+        k += 1
+        if callback is not None:
+            callback(k, P)
+    return k - step0
+
+
+def _inv_small(S: np.ndarray) -> np.ndarray:
+    """Inverse of the m x m innovation matrix (closed form for m = 2, the joint model)."""
+    if S.shape == (2, 2):
+        a, b_, c, d = S.ravel().tolist()
+        det = a * d - b_ * c
+        return np.array([[d, -b_], [-c, a]]) / det
+    return np.linalg.inv(S)
+
+
+def prepare(st: RbfStructure, data: DataLike) -> tuple[Normalisation, np.ndarray, np.ndarray]:
+    """Normalisation fitted to ``data``, normalised regressors z (N, nz) and
+    normalised targets (N, m)."""
+    segments = st.layout.segments(data, "training data")
+    check_excitation(st.layout, segments)
+    phi, y = st.layout.build_all(segments, "training data")
+    x = phi @ st.transform().T
+    tgt = y - phi @ st.base().T
+    norm = Normalisation.fit(x, tgt)
+    z = (x - norm.x_mean) / norm.x_std
+    return norm, z, (tgt - norm.y_mean) / norm.y_std
+
+
+def train_rbf(data: DataLike, structure: RbfStructure, rng: np.random.Generator | int,
+              settings: CtSettings = CtSettings(),
+              callback: UpdateCallback | None = None) -> TrainResult:
+    """Fit an RBF-NNARX model to ``data`` by CT training (see module doc).
+
+    ``data``: one (y (N, m), u (N, k)) pair or a list of such segments, in
+    the units of the structure's layout (rad; normalised commands).
+    ``rng``: numpy Generator (or int seed) for k-means seeding and the
+    sample order; same seed, same model. ``callback(k, P)``: called after
+    every CT update (for diagnostics and tests; slows training).
+    Raises DataError for unusable data, SysidError if training diverges.
+    """
+    if not isinstance(rng, np.random.Generator):
+        rng = np.random.default_rng(rng)
+    st = structure
+    norm, z, tgt = prepare(st, data)
+    n_samples = len(z)
+    if n_samples < 2 * st.n_params:
+        raise DataError(f"training data has {n_samples} samples for {st.n_params} parameters "
+                        f"(need at least {2 * st.n_params})")
+    s = settings
+    theta = np.zeros(st.n_params)
+    C, logw, W, b, L = unpack_theta(st, theta)
+    centres, labels = kmeans(z, st.n_hidden, rng, s.kmeans_iters)
+    C[...] = centres
+    logw[...] = np.log(s.width_scale * initial_widths(z, centres, labels))
+    if s.init_output == "lstsq":
+        _fit_output(st, theta, z, tgt, s.ridge)
+
+    stages: list[str] = []
+    mse: list[float] = []
+    rmse: list[tuple[float, ...]] = []
+
+    def record(stage: str) -> None:
+        if not np.all(np.isfinite(theta)):
+            raise SysidError(f"CT training diverged at {stage}: parameters are not finite")
+        err = tgt - _normalised_output(st, theta, z)
+        stages.append(stage)
+        mse.append(float(np.mean(err ** 2)))
+        rmse.append(tuple(float(v) for v in np.sqrt(np.mean(err ** 2, axis=0)) * norm.y_std))
+
+    record("init")
+    n = st.n_params
+    P = np.eye(n) * ((s.alpha_max - s.alpha_min) / n + s.alpha_min)
+    updates = 0
+    for epoch in range(s.epochs):
+        order = rng.permutation(n_samples) if s.order == "shuffled" else np.arange(n_samples)
+        with np.errstate(over="ignore", invalid="ignore"):
+            updates += ct_pass(st, theta, P, z, tgt, order, s.alpha_min, s.alpha_max, callback, updates)
+        record(f"epoch {epoch + 1}")
+    if s.refit_output:
+        _fit_output(st, theta, z, tgt, s.ridge)
+        record("refit")
+    C, logw, W, b, L = unpack_theta(st, theta)
+    model = RbfNarx(st, norm, C, np.exp(logw), W, b, L if st.linear else None)
+    if s.sim_horizon > 0:
+        model, _, _ = refine_simulation(model, data, s.sim_horizon, s.sim_stride, s.sim_iters)
+        theta[...] = model.theta
+        record("simulation")
+    return TrainResult(model, TrainHistory(tuple(stages), tuple(mse), tuple(rmse)), s,
+                       n_samples, updates)
+
+
+# -- simulation-error fine-tuning ----------------------------------------------
+
+
+def simulation_windows(model: RbfNarx, data: DataLike, horizon: int, stride: int
+                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Windows of ``horizon`` samples, starting every ``stride`` samples in
+    every segment: initial regression vectors (B, n_reg), inputs (B, H, k)
+    and measured outputs (B, H, m)."""
+    lay = model.layout
+    p = lay.lag
+    phis, us, ys = [], [], []
+    for y, u in lay.segments(data, "simulation data"):
+        for s in range(p, len(y) - horizon + 1, stride):
+            phis.append(lay.initial_phi(y[s - p:s], u[s - p:s]))
+            us.append(u[s:s + horizon])
+            ys.append(y[s:s + horizon])
+    if not phis:
+        raise DataError(f"simulation fine-tuning: no segment is longer than the horizon of "
+                        f"{horizon} samples plus {p}")
+    return np.stack(phis), np.stack(us), np.stack(ys)
+
+
+def simulate_sensitivity(model: RbfNarx, phi0: np.ndarray, u: np.ndarray
+                         ) -> tuple[np.ndarray, np.ndarray]:
+    """Free run of a batch of windows with forward sensitivities.
+
+    ``phi0`` (B, n_reg) regression vectors at the first step, ``u`` (B, H, k)
+    the inputs of each step. Returns the simulated outputs (B, H, m) and
+    their derivatives with respect to :attr:`RbfNarx.theta`, (B, H, m,
+    n_params): dy(t)/dtheta = dy/dtheta|phi + dy/dphi dphi(t)/dtheta,
+    where phi's past outputs carry the earlier sensitivities.
+    """
+    from .rbf import output_gradient, regressor_gradient
+
+    st = model.structure
+    lay = model.layout
+    B, H, _ = u.shape
+    m, n_reg, n_p = lay.n_out, lay.n_reg, st.n_params
+    A = st.transform() / model.norm.x_std[:, None]
+    c = -model.norm.x_mean / model.norm.x_std
+    logw = np.log(model.widths)
+    y_std = model.norm.y_std
+    idx = lay.shift_index()
+    ys = np.empty((B, H, m))
+    sens = np.empty((B, H, m, n_p))
+    s_phi = np.zeros((B, n_reg, n_p))
+    zeros_u = np.zeros((B, lay.n_in, n_p))
+    phi = phi0
+    for t in range(H):
+        yt = model.predict(phi)
+        z = phi @ A.T + c
+        direct = np.swapaxes(output_gradient(st, model.centres, logw, model.weights, z), -1, -2)
+        st_t = direct * y_std[:, None] + regressor_gradient(model, phi) @ s_phi
+        ys[:, t] = yt
+        sens[:, t] = st_t
+        phi = np.concatenate([phi, yt, u[:, t]], axis=-1)[:, idx]
+        s_phi = np.concatenate([s_phi, st_t, zeros_u], axis=1)[:, idx]
+    return ys, sens
+
+
+def refine_simulation(model: RbfNarx, data: DataLike, horizon: int, stride: int = 0,
+                      max_nfev: int = 15) -> tuple[RbfNarx, float, float]:
+    """Fine-tune all parameters on the free-run (simulation) error.
+
+    One-step training at 100 Hz constrains the increment y(t) - y(t-1)
+    well but says little about the slow behaviour (the gain and time
+    constant of the rate response) that a simulation integrates; the tuner
+    simulates. This stage minimises the sum of squared simulation errors,
+    scaled by each output's spread, over windows of ``horizon`` samples
+    started from measured states every ``stride`` samples (multiple
+    shooting, so an unstable mode such as hover is still trainable), with
+    Levenberg-Marquardt on analytic forward sensitivities. Returns the
+    refined model and the RMS scaled window error before and after.
+    """
+    from scipy.optimize import least_squares
+
+    stride = stride or max(1, horizon // 2)
+    phi0, u, y = simulation_windows(model, data, horizon, stride)
+    scale = np.maximum(y.reshape(-1, y.shape[-1]).std(axis=0), 1e-12)
+    cache: dict[bytes, tuple[np.ndarray, np.ndarray]] = {}
+    big = 1e3
+
+    def evaluate(theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        key = theta.tobytes()
+        if key not in cache:
+            cache.clear()
+            try:
+                trial = model.with_theta(theta)
+            except SysidError:
+                n = y.size
+                cache[key] = (np.full(n, big), np.zeros((n, len(theta))))
+                return cache[key]
+            with np.errstate(over="ignore", invalid="ignore"):
+                ys, sens = simulate_sensitivity(trial, phi0, u)
+            r = ((ys - y) / scale).reshape(-1)
+            J = (sens / scale[:, None]).reshape(len(r), -1)
+            bad = ~np.isfinite(r) | (np.abs(r) > big)
+            r = np.where(bad, big, r)
+            J = np.where(np.isfinite(J) & ~bad[:, None], J, 0.0)
+            cache[key] = (r, J)
+        return cache[key]
+
+    theta0 = model.theta
+    r0 = evaluate(theta0)[0]
+    sol = least_squares(lambda th: evaluate(th)[0], theta0, jac=lambda th: evaluate(th)[1],
+                        method="lm", max_nfev=max_nfev, x_scale="jac")
+    rms0 = float(np.sqrt(np.mean(r0 ** 2)))
+    rms1 = float(np.sqrt(np.mean(sol.fun ** 2)))
+    if not rms1 < rms0 or not np.all(np.isfinite(sol.x)):
+        return model, rms0, rms0
+    return model.with_theta(sol.x), rms0, rms1

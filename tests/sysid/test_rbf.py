@@ -1,0 +1,196 @@
+import numpy as np
+import pytest
+
+from sysid.errors import DataError, SysidError
+from sysid.narx import NarxModel, RegressorLayout
+from sysid.rbf import Normalisation, RbfNarx, RbfStructure, output_gradient, regressor_gradient
+from sysid.training import CtSettings, ct_pass
+
+SISO = RegressorLayout(("roll",), ("roll_cmd",), ny=2, nu=1, dt=0.01)
+JOINT = RegressorLayout(("roll", "pitch"), ("roll_cmd", "pitch_cmd"), ny=2, nu=1, dt=0.01)
+SCHED = RegressorLayout(("roll",), ("roll_cmd", "airspeed"), ny=2, nu=2, dt=0.01)
+
+STRUCTURES = {
+    "default": RbfStructure(SISO),
+    "paper": RbfStructure.paper(SISO),
+    "joint": RbfStructure(JOINT),
+    "joint-paper": RbfStructure.paper(JOINT),
+    "scheduled-abs": RbfStructure(SCHED, n_hidden=4, target="absolute"),
+}
+
+
+def random_model(st: RbfStructure, seed: int = 0) -> RbfNarx:
+    rng = np.random.default_rng(seed)
+    nz, m, h = st.n_z, st.layout.n_out, st.n_hidden
+    norm = Normalisation(rng.normal(0, 0.1, nz), rng.uniform(0.05, 2.0, nz),
+                         rng.normal(0, 0.1, m), rng.uniform(0.01, 1.0, m))
+    lin = rng.normal(0, 0.5, (m, nz)) if st.linear else None
+    return RbfNarx(st, norm, rng.normal(0, 1, (h, nz)), rng.uniform(0.5, 1.5, h),
+                   rng.normal(0, 1, (m, h)), rng.normal(0, 0.1, m), lin)
+
+
+def random_phi(st: RbfStructure, n: int, seed: int = 1) -> np.ndarray:
+    m = random_model(st)
+    rng = np.random.default_rng(seed)
+    z = rng.normal(0, 1.0, (n, st.n_z))
+    x = z * m.norm.x_std + m.norm.x_mean
+    return np.linalg.solve(st.transform(), x.T).T  # phi with T phi = x
+
+
+def test_parameter_count_matches_the_brief():
+    st = RbfStructure.paper(SISO)
+    assert st.n_params == 5 * 3 + 5 + 5 + 1  # centres, widths, weights, bias
+    assert RbfStructure(SISO).n_params == 26 + 3  # plus the linear term
+    assert RbfStructure(JOINT).n_z == 6
+
+
+@pytest.mark.parametrize("name", STRUCTURES)
+def test_predict_vectorised_over_leading_dims(name):
+    st = STRUCTURES[name]
+    model = random_model(st)
+    assert isinstance(model, NarxModel)
+    phi = random_phi(st, 24).reshape(2, 3, 4, st.n_z)
+    out = model.predict(phi)
+    assert out.shape == (2, 3, 4, st.layout.n_out)
+    rows = np.array([model.predict(p) for p in phi.reshape(-1, st.n_z)])
+    np.testing.assert_allclose(out.reshape(-1, st.layout.n_out), rows, rtol=1e-12, atol=1e-14)
+
+
+@pytest.mark.parametrize("name", STRUCTURES)
+def test_predict_matches_the_layered_definition(name):
+    st = STRUCTURES[name]
+    m = random_model(st)
+    phi = random_phi(st, 7)
+    z = (phi @ st.transform().T - m.norm.x_mean) / m.norm.x_std
+    h = np.exp(-((z[:, None, :] - m.centres) ** 2).sum(-1) / (2 * m.widths ** 2))
+    o = h @ m.weights.T + m.bias + z @ m.linear.T
+    y = phi @ st.base().T + m.norm.y_mean + m.norm.y_std * o
+    np.testing.assert_allclose(m.predict(phi), y, rtol=1e-12, atol=1e-14)
+    np.testing.assert_allclose(m.hidden(phi), h, rtol=1e-12)
+
+
+@pytest.mark.parametrize("name", STRUCTURES)
+def test_jacobian_matches_finite_differences(name):
+    st = STRUCTURES[name]
+    model = random_model(st)
+    phi = random_phi(st, 5)
+    jac = model.jacobian(phi)
+    theta = model.theta
+    assert jac.shape == (5, st.n_params, st.layout.n_out)
+    eps = 1e-6
+    fd = np.empty_like(jac)
+    for i in range(len(theta)):
+        e = np.zeros_like(theta)
+        e[i] = eps
+        fd[:, i, :] = (model.with_theta(theta + e).predict(phi) - model.with_theta(theta - e).predict(phi)) / (2 * eps)
+    np.testing.assert_allclose(jac, fd, rtol=1e-6, atol=1e-8)
+
+
+@pytest.mark.parametrize("name", STRUCTURES)
+def test_regressor_gradient_matches_finite_differences(name):
+    st = STRUCTURES[name]
+    model = random_model(st)
+    phi = random_phi(st, 4)
+    g = regressor_gradient(model, phi)
+    eps = 1e-6
+    for i in range(st.n_z):
+        e = np.zeros(st.n_z)
+        e[i] = eps
+        fd = (model.predict(phi + e) - model.predict(phi - e)) / (2 * eps)
+        np.testing.assert_allclose(g[:, :, i], fd, rtol=1e-6, atol=1e-8)
+
+
+@pytest.mark.parametrize("name", STRUCTURES)
+def test_one_ct_update_is_eq25_with_the_analytic_jacobian(name):
+    # The training loop assembles Pi inline for speed; check it against
+    # output_gradient and the textbook update on a single sample.
+    st = STRUCTURES[name]
+    model = random_model(st, seed=3)
+    rng = np.random.default_rng(4)
+    m = st.layout.n_out
+    z = rng.normal(0, 1, (1, st.n_z))
+    target = rng.normal(0, 1, (1, m))
+    theta = model.theta.copy()
+    A = rng.normal(0, 1, (st.n_params, st.n_params))
+    P = A @ A.T / st.n_params + 0.1 * np.eye(st.n_params)
+    amin, amax = 0.1, 10.0
+
+    from sysid.rbf import unpack_theta
+    C, logw, W, b, L = unpack_theta(st, theta)
+    pi = output_gradient(st, C, logw, W, z[0])                     # (n_params, m)
+    h = np.exp(-0.5 * ((z[0] - C) ** 2).sum(1) / np.exp(2 * logw))
+    e = target[0] - (W @ h + b + L @ z[0])
+    K = P @ pi @ np.linalg.inv(np.eye(m) + pi.T @ P @ pi)
+    theta_expect = theta + K @ e
+    P1 = P - K @ pi.T @ P
+    P_expect = (amax - amin) * P1 / np.trace(P1) + amin * np.eye(st.n_params)
+
+    P_run = np.ascontiguousarray(P.copy())
+    ct_pass(st, theta, P_run, z, target, [0], amin, amax)
+    np.testing.assert_allclose(theta, theta_expect, rtol=1e-10, atol=1e-12)
+    np.testing.assert_allclose(P_run, P_expect, rtol=1e-10, atol=1e-12)
+
+
+def test_transform_and_base():
+    st = RbfStructure(RegressorLayout(("a",), ("u",), ny=3, nu=2))
+    T = st.transform()
+    phi = np.array([1.0, 0.5, 0.2, 3.0, 2.0])  # a(t-1..t-3), u(t-1..t-2)
+    np.testing.assert_allclose(T @ phi, [1.0, 0.5, 0.3, 3.0, 1.0])
+    np.testing.assert_array_equal(st.base() @ phi, [1.0])
+    paper = RbfStructure.paper(SISO)
+    np.testing.assert_array_equal(paper.transform(), np.eye(3))
+    assert not paper.base().any()
+
+
+@pytest.mark.parametrize("name", STRUCTURES)
+def test_dict_round_trip(name):
+    st = STRUCTURES[name]
+    m = random_model(st)
+    back = RbfNarx.from_dict(m.to_dict())
+    phi = random_phi(st, 9)
+    np.testing.assert_array_equal(back.predict(phi), m.predict(phi))
+    assert back.structure == st
+
+
+def test_simulation_matches_step_by_step_prediction():
+    st = STRUCTURES["default"]
+    model = random_model(st)
+    rng = np.random.default_rng(5)
+    u = rng.normal(0, 0.1, (50, 1))
+    y0 = np.array([[0.01], [0.02]])
+    sim = model.simulate(y0, u)
+    y = list(y0[:, 0])
+    for t in range(2, 50):
+        y.append(model.predict(np.array([y[t - 1], y[t - 2], u[t - 1, 0]]))[0])
+    np.testing.assert_allclose(sim[:, 0], y, rtol=1e-12, atol=1e-14)
+    batch = model.simulate(np.broadcast_to(y0, (4, 2, 1)), u)
+    np.testing.assert_allclose(batch, np.broadcast_to(sim, (4, 50, 1)))
+
+
+def test_bad_structures_and_parameters():
+    with pytest.raises(DataError, match="n_hidden"):
+        RbfStructure(SISO, n_hidden=0)
+    with pytest.raises(DataError, match="target"):
+        RbfStructure(SISO, target="delta")
+    with pytest.raises(DataError, match="regressors"):
+        RbfStructure(SISO, regressors="raw")
+    m = random_model(STRUCTURES["default"])
+    with pytest.raises(SysidError, match="widths must be > 0"):
+        RbfNarx(m.structure, m.norm, m.centres, -m.widths, m.weights, m.bias, m.linear)
+    with pytest.raises(SysidError, match="centres has shape"):
+        RbfNarx(m.structure, m.norm, m.centres[:3], m.widths, m.weights, m.bias, m.linear)
+    with pytest.raises(SysidError, match="not finite"):
+        RbfNarx(m.structure, m.norm, m.centres, m.widths, m.weights * np.nan, m.bias, m.linear)
+    with pytest.raises(SysidError, match="linear=False"):
+        RbfNarx(RbfStructure.paper(SISO), m.norm, m.centres, m.widths, m.weights, m.bias, m.linear)
+    with pytest.raises(DataError, match="x_std"):
+        Normalisation(np.zeros(3), np.array([1.0, 0.0, 1.0]), np.zeros(1), np.ones(1))
+    with pytest.raises(SysidError, match="parameter vector"):
+        m.with_theta(np.zeros(3))
+
+
+def test_model_is_immutable():
+    m = random_model(STRUCTURES["default"])
+    with pytest.raises(ValueError):
+        m.centres[0, 0] = 1.0
+    assert isinstance(CtSettings(), CtSettings)
