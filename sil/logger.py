@@ -1,0 +1,466 @@
+"""The logger process: records every MAVLink message of a session to MCAP.
+
+``python -m sil.logger --out DIR/session.mcap [--metadata FILE.json]``
+
+It binds two tap sockets, ``sil`` and ``gcs`` (port file keys ``tap_sil``,
+``tap_gcs``). The autopilot copies every datagram it sends or receives on
+its two links, raw, to the matching tap, so the logger sits in the middle of
+neither link and a slow logger can never stall the lockstep loop: it can
+only fall behind, into its (large) socket buffers, and catch up.
+
+Each frame becomes one JSON message on topic ``mavlink/<NAME>`` (format in
+:mod:`sil.logfile`), stamped with simulation time. Time fields are trusted
+only from the vehicle's own components (system ``--vehicle-sysid``, 1:
+autopilot and flight), so a ground station's clock never moves the log's
+time axis; everything else gets the latest simulation time seen.
+
+Crash safety: chunks are small (64 KiB) and the open chunk is closed and
+handed to the OS every ``--flush-interval`` s (0.5), so a SIGKILL loses at
+most about half a second; ``qpsil log recover`` rebuilds the index. The
+session metadata (``--metadata``, a flat JSON dict of strings the
+supervisor may write after the logger started) is polled, mirrored beside
+the log as ``session.meta.json`` for recovery, and written into the MCAP as
+the ``session`` record at the end, with the software versions.
+
+SIGTERM or SIGINT: drain what is queued, finish the file, write ``--stats``,
+exit 0. Loss is counted, never hidden: MAVLink sequence gaps per sender and
+link, malformed frames, and the kernel's drop counter of each tap socket.
+"""
+
+from __future__ import annotations
+
+import argparse
+import errno
+import gc
+import json
+import os
+import select
+import signal
+import socket
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Sequence
+
+from .errors import ConfigError, QpsilError
+from .link import Address, Link, format_endpoint, parse_endpoint
+from .logfile import (
+    CHUNK_SIZE,
+    COMPRESSIONS,
+    LOGGER_METADATA,
+    SESSION_FILE,
+    SESSION_METADATA,
+    UNKNOWN_SCHEMA,
+    UNKNOWN_TOPIC,
+    LogWriter,
+    RecordEncoder,
+    SequenceTracker,
+    message_schema,
+    meta_path,
+    software_versions,
+    write_json_atomic,
+)
+
+LINK_NAMES = ("sil", "gcs")
+LOGGER_SYSTEM = 1
+LOGGER_COMPONENT = 26
+_DRAIN_BATCH = 512  # datagrams read from one socket before looking at the other
+_METADATA_POLL_S = 1.0
+_FINAL_DRAIN_S = 2.0
+
+
+@dataclass(frozen=True)
+class LoggerConfig:
+    """What the logger records, where, and how.
+
+    ``rcvbuf`` is requested for each tap socket (the kernel may cap it;
+    the granted size is in the stats).
+    """
+
+    out: Path
+    bind_sil: Address = ("127.0.0.1", 0)
+    bind_gcs: Address = ("127.0.0.1", 0)
+    metadata: Path | None = None
+    compression: str = "zstd"
+    chunk_size: int = CHUNK_SIZE
+    flush_interval_s: float = 0.5
+    rcvbuf: int = 32 << 20
+    vehicle_sysid: int = 1
+
+    def __post_init__(self) -> None:
+        if self.compression not in COMPRESSIONS:
+            raise ConfigError(f"--compression: expected one of {', '.join(COMPRESSIONS)}, "
+                              f"got {self.compression!r}")
+        if not 1024 <= self.chunk_size <= 64 << 20:
+            raise ConfigError(f"--chunk-size: expected 1 KiB..64 MiB, got {self.chunk_size}")
+        if not 0.01 <= self.flush_interval_s <= 60:
+            raise ConfigError(f"--flush-interval: expected 0.01..60 s, got {self.flush_interval_s}")
+        if not 0 <= self.vehicle_sysid <= 255:
+            raise ConfigError(f"--vehicle-sysid: expected 0..255, got {self.vehicle_sysid}")
+
+
+def _socket_drops(sock: socket.socket) -> int | None:
+    """Datagrams the kernel dropped on this socket (full buffer), from
+    /proc/net/udp; None where that is not available."""
+    try:
+        inode = str(os.fstat(sock.fileno()).st_ino)
+        with open("/proc/net/udp") as f:
+            next(f)
+            for line in f:
+                cols = line.split()
+                if len(cols) >= 13 and cols[9] == inode:
+                    return int(cols[12])
+    except (OSError, ValueError, StopIteration):
+        pass
+    return None
+
+
+def _grow_rcvbuf(sock: socket.socket, size: int) -> int:
+    """Ask for ``size`` bytes of receive buffer, past the sysctl cap when
+    allowed (SO_RCVBUFFORCE needs CAP_NET_ADMIN); return what was granted."""
+    force = getattr(socket, "SO_RCVBUFFORCE", None)
+    try:
+        if force is None:
+            raise PermissionError
+        sock.setsockopt(socket.SOL_SOCKET, force, size)
+    except OSError:
+        try:
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, size)
+        except OSError:
+            pass
+    return sock.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF)
+
+
+def _flat_strings(data: Any, source: Path) -> dict[str, str]:
+    """The metadata file's dict as strings (non-strings JSON-encoded)."""
+    if not isinstance(data, dict):
+        raise ValueError(f"{source}: metadata must be a JSON object, got {type(data).__name__}")
+    return {str(k): v if isinstance(v, str) else json.dumps(v, sort_keys=True)
+            for k, v in data.items()}
+
+
+class Logger:
+    """The recording loop of the logger process (see the module docstring)."""
+
+    def __init__(self, cfg: LoggerConfig) -> None:
+        self.cfg = cfg
+        self.path = cfg.out
+        self.meta_path = meta_path(cfg.out)
+        self.links: list[Link] = []
+        try:
+            for name, bind in zip(LINK_NAMES, (cfg.bind_sil, cfg.bind_gcs)):
+                self.links.append(Link(name, bind, system_id=LOGGER_SYSTEM,
+                                       component_id=LOGGER_COMPONENT, rcvbuf=1 << 20))
+        except Exception:
+            for link in self.links:
+                link.close()
+            raise
+        self.rcvbuf = [_grow_rcvbuf(link.sock, cfg.rcvbuf) for link in self.links]
+        self.encoders = [RecordEncoder(link.name) for link in self.links]
+        self.tracker = SequenceTracker()
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.writer = LogWriter(self.path, compression=cfg.compression,
+                                chunk_size=cfg.chunk_size)
+        self.versions = software_versions()
+        self.file_metadata: dict[str, str] = {}
+        self.metadata_error = ""
+        self._meta_stamp: tuple[int, int] | None = None
+        self._channels: dict[str, int] = {}
+        self.sim_ns = 0
+        self.records = 0
+        self.datagrams = [0, 0]
+        self.rx_bytes = [0, 0]
+        self.rx_errors = 0
+        self.t_start = time.time()
+        self._t0 = time.monotonic()
+        self.stop_reason = ""
+        self.finished = False
+        self._drops: list[int | None] = [None, None]
+        self._write_meta_json()
+
+    # -- addresses -----------------------------------------------------------
+    def ports(self) -> dict[str, str]:
+        return {f"tap_{link.name}": format_endpoint(link.address) for link in self.links}
+
+    # -- the loop ------------------------------------------------------------
+    def stop(self, reason: str) -> None:
+        """Ask :meth:`run` to finish (safe from a signal handler)."""
+        if not self.stop_reason:
+            self.stop_reason = reason
+
+    def run(self) -> str:
+        """Record until :meth:`stop`; then drain, finish, return the reason."""
+        socks = [link.sock for link in self.links]
+        flush_every = self.cfg.flush_interval_s
+        next_flush = time.monotonic() + flush_every
+        next_poll = time.monotonic()
+        while not self.stop_reason:
+            now = time.monotonic()
+            timeout = max(0.0, min(next_flush, next_poll) - now)
+            try:
+                ready, _, _ = select.select(socks, [], [], timeout)
+            except InterruptedError:  # pragma: no cover - PEP 475 retries select
+                continue
+            for sock in ready:
+                self._drain(socks.index(sock))
+            now = time.monotonic()
+            if now >= next_flush:
+                if self.writer.pending_messages:
+                    self.writer.flush()
+                next_flush = now + flush_every
+            if now >= next_poll:
+                self._poll_metadata()
+                next_poll = now + _METADATA_POLL_S
+        self._final_drain()
+        self.finish()
+        return self.stop_reason
+
+    def _final_drain(self) -> None:
+        deadline = time.monotonic() + _FINAL_DRAIN_S
+        while time.monotonic() < deadline:
+            if not sum(self._drain(k) for k in range(len(self.links))):
+                break
+
+    def _drain(self, k: int) -> int:
+        """Read and record what is queued on tap ``k`` (at most a batch)."""
+        link = self.links[k]
+        recv = link.sock.recv
+        encode = self.encoders[k].datagram
+        name = link.name
+        writer = self.writer
+        add = writer.add_message
+        track = self.tracker.add
+        vehicle = self.cfg.vehicle_sysid
+        time_ns = time.time_ns
+        n = 0
+        nbytes = 0
+        records = self.records
+        sim_ns = self.sim_ns
+        try:
+            while n < _DRAIN_BATCH:
+                try:
+                    data = recv(65536)
+                except BlockingIOError:
+                    break
+                except OSError as exc:
+                    if exc.errno in (errno.ECONNREFUSED, errno.ECONNRESET):
+                        continue
+                    self.rx_errors += 1
+                    link.stats.last_error = f"receive failed: {exc}"
+                    break
+                n += 1
+                nbytes += len(data)
+                now = time_ns()
+                for rec in encode(data):
+                    t = rec.time_ns
+                    if t >= 0 and rec.sysid == vehicle:
+                        sim_ns = t
+                    else:
+                        t = sim_ns
+                    codec = rec.codec
+                    c = codec.channel
+                    if c < 0:
+                        c = codec.channel = self._channel(codec)
+                    add(c, t, now, rec.data, records)
+                    records += 1
+                    track(name, rec.sysid, rec.compid, rec.seq)
+        finally:
+            self.records = records
+            self.sim_ns = sim_ns
+            self.datagrams[k] += n
+            self.rx_bytes[k] += nbytes
+        return n
+
+    def _channel(self, codec: Any) -> int:
+        """The channel of a topic, registered with its schema on first use
+        (both links share one channel per message type)."""
+        c = self._channels.get(codec.topic)
+        if c is None:
+            schema = UNKNOWN_SCHEMA if codec.topic == UNKNOWN_TOPIC else message_schema(codec.cls)
+            c = self._channels[codec.topic] = self.writer.add_json_channel(codec.topic, schema)
+        return c
+
+    # -- metadata --------------------------------------------------------------
+    def _poll_metadata(self) -> None:
+        """Re-read the metadata file if it changed; mirror it beside the log."""
+        src = self.cfg.metadata
+        if src is None:
+            return
+        try:
+            st = src.stat()
+        except FileNotFoundError:
+            return
+        except OSError as exc:
+            self.metadata_error = f"{src}: {exc.strerror or exc}"
+            return
+        stamp = (st.st_mtime_ns, st.st_size)
+        if stamp == self._meta_stamp:
+            return
+        self._meta_stamp = stamp
+        try:
+            self.file_metadata = _flat_strings(json.loads(src.read_text()), src)
+            self.metadata_error = ""
+        except (OSError, ValueError) as exc:
+            # Keep the last good content; say why the new one was refused.
+            self.metadata_error = f"{src}: unreadable metadata ({exc})"
+            print(f"logger: {self.metadata_error}", file=sys.stderr)
+            return
+        self._write_meta_json()
+
+    def session_metadata(self) -> dict[str, str]:
+        """The ``session`` record: the supervisor's metadata over the
+        versions and facts the logger knows itself."""
+        meta = {
+            **self.versions,
+            "log": str(self.path),
+            "logger_started_unix_s": f"{self.t_start:.3f}",
+        }
+        meta.update(self.file_metadata)
+        if self.metadata_error:
+            meta["metadata_error"] = self.metadata_error
+        return meta
+
+    def _write_meta_json(self) -> None:
+        try:
+            write_json_atomic(self.meta_path, self.session_metadata())
+        except OSError as exc:
+            print(f"logger: cannot write {self.meta_path}: {exc}", file=sys.stderr)
+
+    # -- the end -----------------------------------------------------------------
+    def finish(self) -> None:
+        """Write the metadata records and the summary; close the file."""
+        if self.finished:
+            return
+        self._drops = [_socket_drops(link.sock) for link in self.links]
+        self.finished = True
+        self._meta_stamp = None
+        self._poll_metadata()
+        self._write_meta_json()
+        self.writer.add_metadata(SESSION_METADATA, self.session_metadata())
+        stats = self.stats()
+        flat = {
+            "exit_reason": stats["exit_reason"], "messages": str(stats["messages"]),
+            "wall_time_s": f"{stats['wall_time_s']:.3f}", "sim_time_s": f"{stats['sim_time_s']:.6f}",
+            "seq_lost": str(stats["seq_lost"]),
+            "sequence": json.dumps(stats["sequence"], sort_keys=True),
+            "links": json.dumps(stats["links"], sort_keys=True),
+        }
+        self.writer.add_metadata(LOGGER_METADATA, flat)
+        self.writer.finish()
+        for link in self.links:
+            link.close()
+
+    def stats(self) -> dict[str, Any]:
+        """The counters for ``--stats`` (and the ``logger`` metadata record)."""
+        links = {}
+        for k, (link, enc) in enumerate(zip(self.links, self.encoders)):
+            drops = self._drops[k] if self.finished else _socket_drops(link.sock)
+            links[link.name] = {
+                "address": format_endpoint(link.address),
+                "rx_datagrams": self.datagrams[k], "rx_bytes": self.rx_bytes[k],
+                "rx_frames": enc.frames, "rx_bad": enc.bad, "rx_unknown": enc.unknown,
+                "last_error": enc.last_error or link.stats.last_error,
+                "socket_drops": drops, "rcvbuf_bytes": self.rcvbuf[k],
+            }
+        by_topic: dict[str, int] = {}
+        counts = self.writer.counts
+        for topic, cid in self._channels.items():
+            by_topic[topic] = counts.get(cid, 0)
+        return {
+            "exit_reason": self.stop_reason or "running",
+            "wall_time_s": time.monotonic() - self._t0,
+            "sim_time_s": self.sim_ns / 1e9,
+            "messages": self.records,
+            "rx_errors": self.rx_errors,
+            "seq_lost": self.tracker.lost,
+            "sequence": self.tracker.as_dict(),
+            "links": links,
+            "topics": dict(sorted(by_topic.items())),
+            "chunks": self.writer.chunk_count,
+            "file": str(self.path),
+            "file_bytes": self.path.stat().st_size if self.path.exists() else 0,
+            "metadata_error": self.metadata_error,
+        }
+
+
+# ---------------------------------------------------------------------------
+# The process
+# ---------------------------------------------------------------------------
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m sil.logger", description=__doc__.split("\n")[0])
+    p.add_argument("--out", required=True, type=Path,
+                   help=f"MCAP file to write (a directory gets {SESSION_FILE})")
+    p.add_argument("--bind-sil", default="udp:127.0.0.1:0", help="sil tap address (port 0: free)")
+    p.add_argument("--bind-gcs", default="udp:127.0.0.1:0", help="gcs tap address (port 0: free)")
+    p.add_argument("--metadata", type=Path, help="JSON object of session metadata (strings); "
+                   "may appear or change while the logger runs")
+    p.add_argument("--compression", default="zstd", choices=COMPRESSIONS)
+    p.add_argument("--chunk-size", type=int, default=CHUNK_SIZE, help="bytes per MCAP chunk")
+    p.add_argument("--flush-interval", type=float, default=0.5,
+                   help="close the open chunk at least this often (s): the most a crash loses")
+    p.add_argument("--rcvbuf", type=int, default=32 << 20, help="tap socket receive buffer (bytes)")
+    p.add_argument("--vehicle-sysid", type=int, default=1,
+                   help="MAVLink system whose time fields are simulation time")
+    p.add_argument("--port-file", type=Path, help="write the tap addresses here (JSON) once bound")
+    p.add_argument("--stats", type=Path, help="write counters here (JSON) at exit")
+    return p
+
+
+def _write_stats(path: Path | None, stats: dict[str, Any]) -> None:
+    if path is None:
+        return
+    try:
+        write_json_atomic(path, stats)
+    except OSError as exc:
+        print(f"logger: cannot write stats {path}: {exc}", file=sys.stderr)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    out = args.out / SESSION_FILE if args.out.is_dir() else args.out
+    logger: Logger | None = None
+    try:
+        cfg = LoggerConfig(
+            out=out,
+            bind_sil=parse_endpoint(args.bind_sil, what="--bind-sil"),
+            bind_gcs=parse_endpoint(args.bind_gcs, what="--bind-gcs"),
+            metadata=args.metadata, compression=args.compression, chunk_size=args.chunk_size,
+            flush_interval_s=args.flush_interval, rcvbuf=args.rcvbuf,
+            vehicle_sysid=args.vehicle_sysid)
+        logger = Logger(cfg)
+        for sig, name in ((signal.SIGTERM, "SIGTERM"), (signal.SIGINT, "SIGINT")):
+            signal.signal(sig, lambda *_a, _n=name: logger.stop(_n))  # type: ignore[union-attr]
+        if args.port_file is not None:
+            write_json_atomic(args.port_file, logger.ports())
+        print(f"logger: recording {', '.join(f'{k} {v}' for k, v in logger.ports().items())} "
+              f"to {out}", file=sys.stderr)
+        # The hot loop allocates only short-lived acyclic objects: stop the
+        # cyclic collector from scanning the setup's objects over and over.
+        gc.freeze()
+        reason = logger.run()
+    except (QpsilError, OSError) as exc:
+        msg = str(exc) if isinstance(exc, QpsilError) else f"{exc.strerror or exc}"
+        print(f"logger: error: {msg}", file=sys.stderr)
+        if logger is not None:
+            logger.stop(f"error: {msg}")
+            try:
+                logger.finish()
+            except (QpsilError, OSError) as exc2:
+                print(f"logger: could not finish {out}: {exc2}", file=sys.stderr)
+            _write_stats(args.stats, logger.stats())
+        else:
+            _write_stats(args.stats, {"exit_reason": f"error: {msg}", "messages": 0})
+        return 2
+    stats = logger.stats()
+    _write_stats(args.stats, stats)
+    lost = stats["seq_lost"]
+    print(f"logger: {reason}: {stats['messages']} messages, {stats['sim_time_s']:.3f} s simulated, "
+          f"{lost} lost by sequence, {stats['file_bytes']} bytes in {out}", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
