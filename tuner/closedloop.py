@@ -47,6 +47,7 @@ from autopilot.pid import PID
 from .errors import TunerError
 
 CMD_SUFFIX = "_cmd"
+_CHECK_EVERY = 50  # control periods between "has every lane diverged?" checks
 
 
 class NarxModel(Protocol):
@@ -471,44 +472,48 @@ class ClosedLoop:
         lo, hi = pid.out_min, pid.out_max
         bound = self.divergence_bound
         meas = self._meas
-        contiguous = bool(np.all(np.diff(meas) == 1))
-        m0, m1 = int(meas[0]), int(meas[-1]) + 1
-        frozen = np.zeros(S, dtype=bool)
-        any_frozen = False
-        y_frozen = np.zeros((S, m))
-        div_step = np.full(S, -1)
-        last = n
+        if meas.tolist() == list(range(m)):
+            sel = None  # every output has a loop, in order: measure y itself
+        elif bool(np.all(np.diff(meas) == 1)):
+            sel = slice(int(meas[0]), int(meas[-1]) + 1)
+        else:
+            sel = meas
+        z3 = z.reshape(S, p + n, nz)  # a view of the same record
+        last, checked = n, 0
+        gone = np.zeros(S, dtype=bool)
 
+        # Lanes are independent element by element (the PID, and a model
+        # evaluated row by row), so a lane that blows up cannot reach the
+        # others: divergence is found and frozen after the run, and the loop
+        # only checks now and then whether every lane is gone.
         with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
             for k in range(n):
                 off = (p + k) * nz
                 y = predict(take(z, idx[k], axis=1))
                 if k == 0:
                     y = self._check_prediction(y, S)
-                if any_frozen:
-                    y = np.where(frozen[:, None], y_frozen, y)
-                if not np.abs(y).max() <= bound:  # also catches NaN
-                    bad = ~np.all(np.abs(y) <= bound, axis=1)
-                    prev = z[:, off - nz:off - nz + m]
-                    y_frozen[bad] = prev[bad]
-                    frozen |= bad
-                    div_step[bad] = k
-                    any_frozen = True
-                    y = np.where(frozen[:, None], y_frozen, y)
-                    if frozen.all():
-                        last = k
-                        break
                 z[:, off:off + m] = y
-                c = update(sp[k], y[:, m0:m1] if contiguous else y[:, meas])
+                c = update(sp[k], y if sel is None else y[:, sel])
                 if inj is not None:
                     c = np.minimum(np.maximum(c + inj[k], lo), hi)
                 z[:, off + m:off + m + L] = c
+                if k + 1 - checked >= _CHECK_EVERY:
+                    gone |= ~(np.abs(z3[:, p + checked:p + k + 1, :m]) <= bound).all(axis=(1, 2))
+                    checked = k + 1
+                    if gone.all():
+                        last = k + 1
+                        break
 
-        z3 = z.reshape(S, p + n, nz)
-        if last < n:
-            # Every lane diverged: hold outputs and commands from here on.
-            z3[:, p + last:, :m] = y_frozen[:, None, :]
-            z3[:, p + last:, m:m + L] = z3[:, p + last - 1, m:m + L][:, None, :]
+            yv = z3[:, p:p + last, :m]
+            bad = ~(np.abs(yv) <= bound).all(axis=2)  # (S, last): also catches NaN
+        diverged = bad.any(axis=1)
+        first = np.where(diverged, np.argmax(bad, axis=1), n)
+        if diverged.any():
+            # Freeze: outputs and commands held at the last sane sample.
+            rows = p + np.maximum(first, 0) - 1
+            hold = z3[np.arange(S), rows, :m + L]
+            after = np.arange(n)[None, :] >= first[:, None]
+            z3[:, p:, :m + L] = np.where(after[:, :, None], hold[:, None, :], z3[:, p:, :m + L])
         y_rec = np.ascontiguousarray(z3[:, p:, :m])
         u_rec = np.ascontiguousarray(z3[:, p:, m:m + L])
         return Trajectory(
@@ -521,8 +526,8 @@ class ClosedLoop:
             y=y_rec,
             u=u_rec,
             saturated=(u_rec >= hi) | (u_rec <= lo),
-            diverged=frozen.copy(),
-            divergence_time=np.where(frozen, div_step * self.dt, np.inf),
+            diverged=diverged,
+            divergence_time=np.where(diverged, first * self.dt, np.inf),
             out_min=lo,
             out_max=hi,
         )
