@@ -1,0 +1,390 @@
+"""The autopilot's parameter table and the frozen configuration built from it.
+
+:data:`PARAMS` is the ordered table of every MAVLink parameter of qpsil's
+autopilot (the order is the PARAM_VALUE index and never changes while a
+process runs). :func:`build_config` turns a snapshot of the values into one
+frozen :class:`AutopilotConfig`, validated once; the process rebuilds it
+whenever the store's version changes and hands it to the control law,
+which applies it at the next control step (gains bumplessly).
+
+Units: angles rad, rates rad/s, speeds m/s, heights m, times s (simulated
+unless the name says wall), thrust as a fraction of one rotor's maximum
+thrust, throttle 0..1, ``norm`` a normalised command (-1..1).
+
+What an attitude gain means (``Q_``, ``T_``, ``F_`` = quad, transition,
+fixed wing; ``RLL``, ``PIT``, ``YAW``): ``*_P`` is normalised command per
+rad of attitude error, ``*_I`` per rad s, ``*_D`` per rad/s of the measured
+angle's rate; ``*_DAMP`` is the fixed rate damper (normalised command per
+rad/s of body rate) that is part of the plant. In quad flight a unit roll
+command moves each lift rotor's thrust by ``Q_MIX_RLL`` of its maximum
+(pitch ``Q_MIX_PIT``, yaw ``Q_MIX_YAW``); in fixed-wing flight it is a full
+surface deflection; in transition both, the rotors weighted by airspeed
+(``T_BLEND_LO`` .. ``T_BLEND_HI``). See ``autopilot.attitude`` and
+``autopilot.mixer``.
+
+:func:`params_markdown` writes the README's parameter table from
+:data:`PARAMS`, so the documentation cannot drift from the code.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Mapping
+
+from sil.telemetry import Axis, Regime
+
+from .attitude import AxisGains, RegimeGains
+from .errors import AutopilotError
+from .guidance import ClimbGains, FixedWingGains, PositionGains
+from .params import ParamSpec, ParamType
+
+_DEG = math.pi / 180.0
+
+
+def _p(name: str, default: float, lo: float, hi: float, units: str, description: str,
+       ptype: ParamType = ParamType.REAL32) -> ParamSpec:
+    return ParamSpec(name, ptype, default, lo, hi, units, description)
+
+
+# -- attitude gains ------------------------------------------------------------
+
+_REGIME_PREFIX = {Regime.QUAD: "Q", Regime.TRANSITION: "T", Regime.FW: "F"}
+_REGIME_TEXT = {Regime.QUAD: "quad", Regime.TRANSITION: "transition", Regime.FW: "fixed-wing"}
+_AXIS_CODE = {Axis.ROLL: "RLL", Axis.PITCH: "PIT", Axis.YAW: "YAW"}
+
+#: Default attitude gains (kp, ki, kd, damp) per regime and axis. The
+#: tuner's job is to improve roll and pitch; these fly the acceptance tests.
+DEFAULT_ATTITUDE: dict[Regime, dict[Axis, tuple[float, float, float, float]]] = {
+    Regime.QUAD: {
+        Axis.ROLL: (2.5, 0.5, 0.35, 0.10),
+        Axis.PITCH: (2.5, 0.5, 0.35, 0.10),
+        Axis.YAW: (1.5, 0.1, 0.0, 1.5),
+    },
+    Regime.TRANSITION: {
+        Axis.ROLL: (1.2, 0.3, 0.03, 0.10),
+        Axis.PITCH: (1.2, 0.3, 0.03, 0.10),
+        Axis.YAW: (1.0, 0.1, 0.0, 0.3),
+    },
+    Regime.FW: {
+        Axis.ROLL: (1.0, 0.2, 0.0, 0.05),
+        Axis.PITCH: (1.5, 0.5, 0.0, 0.05),
+        Axis.YAW: (1.0, 0.2, 0.0, 0.3),
+    },
+}
+
+
+def _attitude_specs() -> list[ParamSpec]:
+    specs = []
+    for regime, prefix in _REGIME_PREFIX.items():
+        for axis, code in _AXIS_CODE.items():
+            kp, ki, kd, damp = DEFAULT_ATTITUDE[regime][axis]
+            what = f"{_REGIME_TEXT[regime]} {axis.name.lower()}"
+            if regime is Regime.FW and axis is Axis.YAW:
+                err = "ball-angle error (turn coordination)"
+            elif axis is Axis.YAW:
+                err = "heading error"
+            else:
+                err = f"{axis.name.lower()} angle error"
+            base = f"{prefix}_{code}"
+            specs += [
+                _p(f"{base}_P", kp, 0.0, 10.0, "norm/rad", f"{what} PID proportional gain on the {err}"),
+                _p(f"{base}_I", ki, 0.0, 10.0, "norm/(rad s)", f"{what} PID integral gain"),
+                _p(f"{base}_D", kd, 0.0, 2.0, "norm/(rad/s)",
+                   f"{what} PID derivative gain (on the measured angle, 20 Hz low-pass)"),
+                _p(f"{base}_DAMP", damp, 0.0, 2.0, "norm/(rad/s)",
+                   f"{what} fixed rate damper after the PID (part of the identified plant)"),
+            ]
+    return specs
+
+
+PARAMS: tuple[ParamSpec, ...] = tuple(_attitude_specs() + [
+    # -- quad mixer --------------------------------------------------------
+    _p("Q_MIX_RLL", 0.2, 0.01, 0.5, "thrust/norm",
+       "thrust fraction moved per rotor by a unit roll moment command (defines the quad roll unit)"),
+    _p("Q_MIX_PIT", 0.2, 0.01, 0.5, "thrust/norm",
+       "thrust fraction moved per rotor by a unit pitch moment command (defines the quad pitch unit)"),
+    _p("Q_MIX_YAW", 0.4, 0.01, 0.5, "thrust/norm",
+       "thrust fraction moved per rotor by a unit yaw moment command"),
+    _p("Q_THR_MIN", 0.04, 0.0, 0.3, "thrust", "lowest rotor thrust fraction in flight (rotors keep spinning)"),
+    _p("Q_THR_MAX", 1.0, 0.5, 1.0, "thrust", "highest rotor thrust fraction"),
+    _p("Q_SPIN_ARM", 0.1, 0.0, 0.3, "ESC cmd", "rotor command while armed on the ground (idle spin)"),
+    # -- hover outer loops -------------------------------------------------
+    _p("Q_HOVER_THR", 0.49, 0.05, 0.9, "thrust", "collective thrust fraction that holds the vehicle in hover"),
+    _p("Q_ALT_P", 1.0, 0.0, 5.0, "(m/s)/m", "hover altitude error to climb-rate setpoint"),
+    _p("Q_VZ_P", 0.15, 0.0, 2.0, "thrust/(m/s)", "hover climb-rate loop proportional gain"),
+    _p("Q_VZ_I", 0.10, 0.0, 2.0, "thrust/m", "hover climb-rate loop integral gain"),
+    _p("Q_VZ_UP_MAX", 2.0, 0.2, 5.0, "m/s", "largest climb rate in hover and takeoff"),
+    _p("Q_VZ_DN_MAX", 1.0, 0.2, 5.0, "m/s", "largest descent rate in hover and landing"),
+    _p("Q_POS_P", 0.8, 0.0, 5.0, "(m/s)/m", "hover horizontal position error to velocity setpoint"),
+    _p("Q_VEL_P", 1.5, 0.0, 10.0, "(m/s^2)/(m/s)", "hover horizontal velocity loop proportional gain"),
+    _p("Q_VEL_I", 0.3, 0.0, 5.0, "(m/s^2)/m", "hover horizontal velocity loop integral gain"),
+    _p("Q_VEL_MAX", 3.0, 0.2, 10.0, "m/s", "largest horizontal speed the hover position loop asks for"),
+    _p("Q_ACC_MAX", 3.0, 0.2, 8.0, "m/s^2", "largest horizontal acceleration in hover"),
+    _p("Q_ANG_MAX", 25.0 * _DEG, 5.0 * _DEG, 45.0 * _DEG, "rad", "largest roll or pitch setpoint in hover"),
+    _p("Q_TKO_ALT", 10.0, 1.0, 100.0, "m", "takeoff height when the command gives none"),
+    _p("Q_LAND_VZ", 0.5, 0.1, 2.0, "m/s", "descent rate of the final landing phase"),
+    _p("Q_LAND_ALT", 3.0, 0.5, 20.0, "m", "height below which a landing descends at Q_LAND_VZ"),
+    _p("DISARM_DLY", 10.0, 0.0, 120.0, "s", "disarm after this long armed on the ground without a takeoff (0 = never)"),
+    # -- transition ----------------------------------------------------------
+    _p("T_BLEND_LO", 8.0, 0.0, 30.0, "m/s", "airspeed up to which the lift rotors get the whole attitude command"),
+    _p("T_BLEND_HI", 15.0, 1.0, 40.0, "m/s", "airspeed from which the lift rotors get none (surfaces only)"),
+    _p("T_ASPD", 17.0, 5.0, 40.0, "m/s", "airspeed that completes a forward transition"),
+    _p("T_THR", 0.8, 0.1, 1.0, "throttle", "pusher throttle during a forward transition"),
+    _p("T_PIT_SP", 0.0, -10.0 * _DEG, 15.0 * _DEG, "rad", "pitch setpoint during transitions"),
+    _p("T_ALT_MIN", 5.0, 0.0, 100.0, "m", "lowest height at which a forward transition may start"),
+    _p("T_TMO", 30.0, 5.0, 120.0, "s", "abort a forward transition not complete after this long"),
+    _p("T_BT_PIT", 10.0 * _DEG, 0.0, 20.0 * _DEG, "rad",
+       "highest pitch setpoint while a back-transition slows down on the wing"),
+    _p("T_BT_SPD", 2.0, 0.3, 10.0, "m/s", "ground speed that completes a back-transition"),
+    _p("T_BT_TMO", 40.0, 5.0, 120.0, "s", "give up braking and hover after this long in a back-transition"),
+    _p("T_RAMP", 2.0, 0.0, 10.0, "s", "lift-rotor ramp-down time on entering fixed-wing cruise"),
+    _p("T_HOLD_TOL", 1.0, 0.1, 5.0, "m/s", "airspeed tolerance of a held transition"),
+    # -- fixed wing ----------------------------------------------------------
+    _p("F_ASPD", 18.0, 10.0, 35.0, "m/s", "cruise airspeed setpoint"),
+    _p("F_ASPD_MIN", 13.0, 5.0, 35.0, "m/s", "lowest airspeed setpoint accepted in cruise"),
+    _p("F_ASPD_MAX", 26.0, 10.0, 40.0, "m/s", "highest airspeed setpoint accepted in cruise"),
+    _p("F_ASPD_P", 0.08, 0.0, 1.0, "throttle/(m/s)", "airspeed loop proportional gain (pusher)"),
+    _p("F_ASPD_I", 0.04, 0.0, 1.0, "throttle/m", "airspeed loop integral gain (pusher)"),
+    _p("F_THR_TRIM", 0.68, 0.0, 1.0, "throttle", "pusher throttle that holds the cruise airspeed in level flight"),
+    _p("F_THR_MIN", 0.0, 0.0, 1.0, "throttle", "lowest pusher throttle in cruise"),
+    _p("F_THR_MAX", 1.0, 0.0, 1.0, "throttle", "highest pusher throttle in cruise"),
+    _p("F_ALT_P", 0.05, 0.0, 1.0, "rad/m", "cruise altitude error to pitch setpoint"),
+    _p("F_ALT_I", 0.005, 0.0, 1.0, "rad/(m s)", "cruise altitude loop integral gain"),
+    _p("F_ALT_D", 0.05, 0.0, 1.0, "rad/(m/s)", "cruise altitude loop damping on the climb rate"),
+    _p("F_PIT_TRIM", 0.037, -10.0 * _DEG, 15.0 * _DEG, "rad", "pitch attitude of level cruise"),
+    _p("F_PIT_MIN", -15.0 * _DEG, -30.0 * _DEG, 0.0, "rad", "lowest pitch setpoint in cruise"),
+    _p("F_PIT_MAX", 15.0 * _DEG, 0.0, 30.0 * _DEG, "rad", "highest pitch setpoint in cruise"),
+    _p("F_HDG_P", 1.0, 0.0, 5.0, "rad/rad", "cruise heading error to bank setpoint"),
+    _p("F_RLL_MAX", 30.0 * _DEG, 5.0 * _DEG, 50.0 * _DEG, "rad", "largest bank setpoint in cruise"),
+    # -- attitude tests (ArduPilot SID_* style) --------------------------------
+    _p("SID_W_MIN", 0.3, 0.01, 100.0, "rad/s", "sweep start frequency (Table 2)"),
+    _p("SID_W_MAX", 12.0, 0.1, 200.0, "rad/s", "sweep end frequency (Table 2)"),
+    _p("SID_T_REC", 60.0, 2.0, 600.0, "s", "sweep record time T_rec (the default sweep window)"),
+    _p("SID_T_FADE_IN", 1.0, 0.0, 30.0, "s", "sweep fade-in time (inside the window)"),
+    _p("SID_T_FADE_OUT", 1.0, 0.0, 30.0, "s", "sweep fade-out time (inside the window)"),
+    _p("SID_DBL_T", 0.5, 0.02, 10.0, "s", "doublet pulse width (each half)"),
+    _p("SID_DBL_WIN", 6.0, 1.0, 60.0, "s", "default doublet window: 1 s quiet, the pulses, then settling"),
+    _p("SID_STEP_WIN", 6.0, 1.5, 120.0, "s", "default step window: 1 s quiet, then the step held"),
+    _p("SID_STEP_A", 0.2, 0.0, 1.0, "rad", "default step size on the attitude setpoint (the paper's 0.2 rad)"),
+    _p("SID_SP_A", 0.1, 0.0, 1.0, "rad", "default sweep or doublet amplitude on the attitude setpoint"),
+    _p("SID_Q_RLL_A", 0.05, 0.0, 1.0, "norm", "quad roll sweep/doublet amplitude on the controller output (Table 2)"),
+    _p("SID_Q_PIT_A", 0.10, 0.0, 1.0, "norm", "quad pitch sweep/doublet amplitude on the controller output (Table 2)"),
+    _p("SID_Q_YAW_A", 0.10, 0.0, 1.0, "norm", "quad yaw sweep/doublet amplitude on the controller output"),
+    _p("SID_T_RLL_A", 0.10, 0.0, 1.0, "norm", "transition roll amplitude on the controller output"),
+    _p("SID_T_PIT_A", 0.14, 0.0, 1.0, "norm", "transition pitch amplitude on the controller output"),
+    _p("SID_T_YAW_A", 0.10, 0.0, 1.0, "norm", "transition yaw amplitude on the controller output"),
+    _p("SID_F_RLL_A", 0.20, 0.0, 1.0, "norm", "fixed-wing roll amplitude on the controller output (Table 2)"),
+    _p("SID_F_PIT_A", 0.20, 0.0, 1.0, "norm", "fixed-wing pitch amplitude on the controller output (Table 2)"),
+    _p("SID_F_YAW_A", 0.10, 0.0, 1.0, "norm", "fixed-wing yaw amplitude on the controller output"),
+    _p("SID_FW_THR", -1.0, -1.0, 1.0, "throttle",
+       "pusher throttle held during fixed-wing tests (-1 = hold the value at the test start)"),
+    _p("SID_ABORT_ANG", 45.0 * _DEG, 5.0 * _DEG, 90.0 * _DEG, "rad",
+       "a test stops at once if roll or pitch exceeds this"),
+    # -- failsafes -------------------------------------------------------------
+    _p("FS_GCS_ACT", 0, 0, 2, "", "ground-link loss action once a GCS was seen: 0 continue, 1 hover, 2 land",
+       ParamType.UINT8),
+    _p("FS_GCS_TMO", 5.0, 1.0, 120.0, "s wall", "ground link is lost after this long without a GCS heartbeat"),
+    _p("FS_SIL_TMO", 5.0, 0.5, 120.0, "s wall",
+       "the flight process is lost after this long without a message once states flowed"),
+])
+
+_SPEC = {s.name: s for s in PARAMS}
+
+
+# -- the frozen configuration -------------------------------------------------
+
+
+@dataclass(frozen=True)
+class MixerSettings:
+    roll_gain: float
+    pitch_gain: float
+    yaw_gain: float
+    thrust_min: float
+    thrust_max: float
+    spin_arm: float
+
+
+@dataclass(frozen=True)
+class TransitionSettings:
+    blend_lo: float
+    blend_hi: float
+    airspeed: float
+    throttle: float
+    pitch_sp: float
+    alt_min: float
+    timeout: float
+    bt_pitch: float
+    bt_speed: float
+    bt_timeout: float
+    ramp: float
+    hold_tol: float
+
+
+@dataclass(frozen=True)
+class HoverSettings:
+    takeoff_alt: float
+    land_vz: float
+    land_alt: float
+    disarm_delay: float
+
+
+@dataclass(frozen=True)
+class CruiseSettings:
+    airspeed: float
+    airspeed_min: float
+    airspeed_max: float
+
+
+@dataclass(frozen=True)
+class TestSettings:
+    w_min: float
+    w_max: float
+    t_rec: float
+    fade_in: float
+    fade_out: float
+    doublet_half: float
+    doublet_window: float
+    step_window: float
+    step_amplitude: float
+    setpoint_amplitude: float
+    output_amplitude: dict[tuple[Regime, Axis], float]
+    fw_throttle: float
+    abort_angle: float
+
+
+@dataclass(frozen=True)
+class FailsafeSettings:
+    gcs_action: int
+    gcs_timeout: float
+    sil_timeout: float
+
+
+@dataclass(frozen=True)
+class AutopilotConfig:
+    """Everything the control law reads, built from one parameter snapshot."""
+
+    attitude: dict[Regime, RegimeGains]
+    mixer: MixerSettings
+    climb: ClimbGains
+    position: PositionGains
+    fixed_wing: FixedWingGains
+    transition: TransitionSettings
+    hover: HoverSettings
+    cruise: CruiseSettings
+    test: TestSettings
+    failsafe: FailsafeSettings
+
+
+def _fail(message: str) -> AutopilotError:
+    return AutopilotError(f"parameters inconsistent: {message}")
+
+
+def build_config(values: Mapping[str, float]) -> AutopilotConfig:
+    """The configuration for a {name: value} snapshot (missing names take
+    their defaults). Cross-parameter rules are checked here; a violation
+    raises AutopilotError naming the parameters (the process checks a
+    candidate snapshot before accepting a write, see :func:`check_values`)."""
+    v = {s.name: float(values.get(s.name, s.default)) for s in PARAMS}
+
+    def gains(regime: Regime) -> RegimeGains:
+        pre = _REGIME_PREFIX[regime]
+        trio = []
+        for axis in (Axis.ROLL, Axis.PITCH, Axis.YAW):
+            b = f"{pre}_{_AXIS_CODE[axis]}"
+            trio.append(AxisGains(v[b + "_P"], v[b + "_I"], v[b + "_D"], v[b + "_DAMP"]))
+        return RegimeGains(*trio)
+
+    if not v["Q_THR_MIN"] < v["Q_HOVER_THR"] < v["Q_THR_MAX"]:
+        raise _fail(f"need Q_THR_MIN < Q_HOVER_THR < Q_THR_MAX, got {v['Q_THR_MIN']:g}, "
+                    f"{v['Q_HOVER_THR']:g}, {v['Q_THR_MAX']:g}")
+    if not v["T_BLEND_LO"] < v["T_BLEND_HI"]:
+        raise _fail(f"need T_BLEND_LO < T_BLEND_HI, got {v['T_BLEND_LO']:g} >= {v['T_BLEND_HI']:g}")
+    if not v["F_ASPD_MIN"] <= v["F_ASPD"] <= v["F_ASPD_MAX"]:
+        raise _fail(f"need F_ASPD_MIN <= F_ASPD <= F_ASPD_MAX, got {v['F_ASPD_MIN']:g}, "
+                    f"{v['F_ASPD']:g}, {v['F_ASPD_MAX']:g}")
+    if not v["F_THR_MIN"] <= v["F_THR_TRIM"] <= v["F_THR_MAX"]:
+        raise _fail(f"need F_THR_MIN <= F_THR_TRIM <= F_THR_MAX, got {v['F_THR_MIN']:g}, "
+                    f"{v['F_THR_TRIM']:g}, {v['F_THR_MAX']:g}")
+    if not v["F_PIT_MIN"] <= v["F_PIT_TRIM"] <= v["F_PIT_MAX"]:
+        raise _fail(f"need F_PIT_MIN <= F_PIT_TRIM <= F_PIT_MAX, got {v['F_PIT_MIN']:g}, "
+                    f"{v['F_PIT_TRIM']:g}, {v['F_PIT_MAX']:g}")
+    if not v["SID_W_MIN"] < v["SID_W_MAX"]:
+        raise _fail(f"need SID_W_MIN < SID_W_MAX, got {v['SID_W_MIN']:g} >= {v['SID_W_MAX']:g}")
+    if v["SID_T_FADE_IN"] + v["SID_T_FADE_OUT"] > v["SID_T_REC"]:
+        raise _fail("SID_T_FADE_IN + SID_T_FADE_OUT exceed SID_T_REC")
+    if v["SID_DBL_WIN"] < 1.0 + 2.0 * v["SID_DBL_T"]:
+        raise _fail("SID_DBL_WIN is shorter than 1 s + two SID_DBL_T pulses")
+
+    amp = {}
+    for regime, pre in _REGIME_PREFIX.items():
+        for axis, code in _AXIS_CODE.items():
+            amp[(regime, axis)] = v[f"SID_{pre}_{code}_A"]
+
+    return AutopilotConfig(
+        attitude={r: gains(r) for r in (Regime.QUAD, Regime.TRANSITION, Regime.FW)},
+        mixer=MixerSettings(v["Q_MIX_RLL"], v["Q_MIX_PIT"], v["Q_MIX_YAW"], v["Q_THR_MIN"],
+                            v["Q_THR_MAX"], v["Q_SPIN_ARM"]),
+        climb=ClimbGains(alt_p=v["Q_ALT_P"], vz_p=v["Q_VZ_P"], vz_i=v["Q_VZ_I"],
+                         hover_thrust=v["Q_HOVER_THR"], vz_up_max=v["Q_VZ_UP_MAX"],
+                         vz_dn_max=v["Q_VZ_DN_MAX"], thrust_min=v["Q_THR_MIN"],
+                         thrust_max=v["Q_THR_MAX"]),
+        position=PositionGains(pos_p=v["Q_POS_P"], vel_p=v["Q_VEL_P"], vel_i=v["Q_VEL_I"],
+                               vel_max=v["Q_VEL_MAX"], acc_max=v["Q_ACC_MAX"], tilt_max=v["Q_ANG_MAX"]),
+        fixed_wing=FixedWingGains(alt_p=v["F_ALT_P"], alt_i=v["F_ALT_I"], alt_d=v["F_ALT_D"],
+                                  pitch_trim=v["F_PIT_TRIM"], pitch_min=v["F_PIT_MIN"],
+                                  pitch_max=v["F_PIT_MAX"], aspd_p=v["F_ASPD_P"], aspd_i=v["F_ASPD_I"],
+                                  thr_trim=v["F_THR_TRIM"], thr_min=v["F_THR_MIN"],
+                                  thr_max=v["F_THR_MAX"], hdg_p=v["F_HDG_P"], roll_max=v["F_RLL_MAX"]),
+        transition=TransitionSettings(
+            blend_lo=v["T_BLEND_LO"], blend_hi=v["T_BLEND_HI"], airspeed=v["T_ASPD"],
+            throttle=v["T_THR"], pitch_sp=v["T_PIT_SP"], alt_min=v["T_ALT_MIN"], timeout=v["T_TMO"],
+            bt_pitch=v["T_BT_PIT"], bt_speed=v["T_BT_SPD"], bt_timeout=v["T_BT_TMO"], ramp=v["T_RAMP"],
+            hold_tol=v["T_HOLD_TOL"]),
+        hover=HoverSettings(takeoff_alt=v["Q_TKO_ALT"], land_vz=v["Q_LAND_VZ"],
+                            land_alt=v["Q_LAND_ALT"], disarm_delay=v["DISARM_DLY"]),
+        cruise=CruiseSettings(airspeed=v["F_ASPD"], airspeed_min=v["F_ASPD_MIN"],
+                              airspeed_max=v["F_ASPD_MAX"]),
+        test=TestSettings(
+            w_min=v["SID_W_MIN"], w_max=v["SID_W_MAX"], t_rec=v["SID_T_REC"],
+            fade_in=v["SID_T_FADE_IN"], fade_out=v["SID_T_FADE_OUT"], doublet_half=v["SID_DBL_T"],
+            doublet_window=v["SID_DBL_WIN"], step_window=v["SID_STEP_WIN"],
+            step_amplitude=v["SID_STEP_A"], setpoint_amplitude=v["SID_SP_A"],
+            output_amplitude=amp, fw_throttle=v["SID_FW_THR"], abort_angle=v["SID_ABORT_ANG"]),
+        failsafe=FailsafeSettings(gcs_action=int(v["FS_GCS_ACT"]), gcs_timeout=v["FS_GCS_TMO"],
+                                  sil_timeout=v["FS_SIL_TMO"]),
+    )
+
+
+def check_values(values: Mapping[str, float], name: str, value: float) -> None:
+    """Raise AutopilotError if setting ``name`` to ``value`` would make the
+    table inconsistent (the single-parameter bounds are the store's job)."""
+    trial = dict(values)
+    trial[name] = value
+    build_config(trial)
+
+
+def default_config() -> AutopilotConfig:
+    """The configuration of an untouched parameter table."""
+    return build_config({})
+
+
+def attitude_param_names(regime: Regime, axis: Axis) -> tuple[str, str, str]:
+    """The ``(kp, ki, kd)`` parameter names of one attitude loop, e.g.
+    ``("Q_RLL_P", "Q_RLL_I", "Q_RLL_D")`` (for ``qpsil push`` and the tuner)."""
+    base = f"{_REGIME_PREFIX[Regime(regime)]}_{_AXIS_CODE[Axis(axis)]}"
+    return (base + "_P", base + "_I", base + "_D")
+
+
+def params_markdown() -> str:
+    """The README's parameter table (Markdown), generated from :data:`PARAMS`."""
+    lines = ["| name | type | default | min | max | units | meaning |",
+             "|---|---|---|---|---|---|---|"]
+
+    def fmt(x: float) -> str:
+        return f"{x:.4g}"
+
+    for s in PARAMS:
+        lines.append(f"| `{s.name}` | {s.type.name} | {fmt(s.default)} | {fmt(s.min)} | "
+                     f"{fmt(s.max)} | {s.units} | {s.description} |")
+    return "\n".join(lines) + "\n"
