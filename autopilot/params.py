@@ -62,6 +62,8 @@ from enum import IntEnum
 from pathlib import Path
 from typing import Callable, Iterable, Iterator, Mapping, Union
 
+import numpy as np
+
 from .errors import ParamError
 
 Number = Union[int, float]
@@ -131,13 +133,12 @@ def format_value(value: Number) -> str:
     """Shortest text that reads back as the same float32 (or the integer)."""
     if isinstance(value, int):
         return str(value)
-    if math.isnan(value) or math.isinf(value):
+    if not math.isfinite(value):
         return str(value)
-    for digits in range(1, 10):
-        text = f"{value:.{digits}g}"
-        if float32(float(text)) == float32(value):
-            return text
-    return repr(value)
+    f = np.float32(value)
+    if f == 0 or 1e-5 <= abs(f) < 1e16:
+        return np.format_float_positional(f, trim="-")
+    return np.format_float_scientific(f, trim="-")
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,363 @@
+"""Name maps ("profiles"): from qpsil's attitude gains to a target's parameters.
+
+qpsil (and the paper) fly ONE attitude PID per axis and flight mode::
+
+    u = kp*e + ki*integral(e) - kd*d(theta)/dt - damp*omega     (e = sp - theta, rad)
+
+with ``u`` the normalised moment (quad) or surface (fw) command and
+``damp`` the fixed rate damper that was part of the identified plant
+(``*_DAMP``). ArduPilot and PX4 fly a CASCADE instead: an angle loop turns
+the angle error into a rate setpoint (``P_ang * e``, or ``e / tau``), and a
+rate PID with feed-forward turns the rate error into the command::
+
+    u = FF*P_ang*e + Kp_r*(P_ang*e - omega) + Ki_r*integral(P_ang*e - omega) + Kd_r*d(...)/dt
+
+Conversion (:class:`CascadeProfile`): keep the target's angle loop as it is
+(``P_ang`` is read from the target) and choose the rate loop so that, for a
+constant setpoint and small angles (omega = -de/dt), the cascade's feedback
+equals qpsil's exactly::
+
+    Kp_r = kd + damp            Ki_r = ki / P_ang
+    FF   = (kp - Ki_r)/P_ang - Kp_r           Kd_r = 0
+
+(ArduPilot's own ``convert_pid`` from its old angle PID to its rate PID is
+the same algebra.) Same feedback means the same closed-loop poles, margins
+and disturbance response; the setpoint path differs by the ``Ki_r*e`` term
+(``Ki_r`` is small) and by the target's input shaping. A negative ``FF``
+cannot be flown honestly: the profile refuses and says which angle gains
+would make the conversion possible. Then target units: ArduPlane's rate
+loop outputs degrees of deflection (+-45 = full), so its gains are divided
+by 180/pi/45; ArduPlane and PX4 fixed-wing scale P/I/D by ``s**2`` and FF
+by ``s`` with ``s = reference_speed / airspeed``, so the gains are divided
+by the ``s`` of the tuning airspeed (``airspeed_mps`` in the gains file);
+PX4's multicopter ``MC_*RATE_K`` multiplies P, I and D (not FF).
+
+Refused outright: the transition regime (neither autopilot has a
+transition-specific attitude loop: both run their multicopter and
+fixed-wing loops blended), fixed-wing yaw (a yaw damper / turn
+coordinator, not an attitude loop), and ArduPlane before 4.1
+(``RLL2SRV_P/I/D``: the names are not on the target, so the push aborts).
+
+What a push to them means: these gains are valid for the airframe whose
+model they were tuned on, and ``u`` means the same fraction of authority
+only if the target's mixer normalises like qpsil's. The converted values
+are the honest linear equivalent, not a guarantee: fly the step tests.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Mapping, Protocol, Sequence
+
+from .errors import TunerError
+from .gainsfile import Gains
+
+_REGIME_PREFIX = {"quad": "Q", "transition": "T", "fw": "F"}
+_AXIS_CODE = {"roll": "RLL", "pitch": "PIT", "yaw": "YAW"}
+_TERM_CODE = {"kp": "P", "ki": "I", "kd": "D"}
+ARDUPLANE_OUT_SCALE = (180.0 / math.pi) / 45.0  # AP_FW_Controller: degrees of deflection, +-45 = full
+_FF_TOL = 1e-9
+
+
+class ProfileError(TunerError, ValueError):
+    """Gains that a profile cannot map honestly onto its target (says why)."""
+
+
+@dataclass(frozen=True)
+class Conversion:
+    """Target parameter values with where each came from, and caveats."""
+
+    values: Mapping[str, float]
+    sources: Mapping[str, str]
+    notes: tuple[str, ...] = ()
+
+
+class Profile(Protocol):
+    name: str
+    summary: str
+
+    def check(self, gains: Sequence[Gains]) -> None:
+        """Raise ProfileError for gains this profile refuses (before connecting)."""
+
+    def context_params(self, gains: Sequence[Gains]) -> tuple[str, ...]:
+        """Target parameters the conversion reads (never written)."""
+
+    def convert(self, gains: Sequence[Gains], context: Mapping[str, float]) -> Conversion:
+        """The parameter values to push. ``context`` holds the values of
+        :meth:`context_params` as the target will have them (read from it,
+        overridden by the gains file's [params])."""
+
+
+def qpsil_name(mode: str, axis: str, term: str) -> str:
+    """qpsil autopilot parameter name: ``<Q|T|F>_<RLL|PIT|YAW>_<P|I|D>``."""
+    return f"{_REGIME_PREFIX[mode]}_{_AXIS_CODE[axis]}_{_TERM_CODE[term]}"
+
+
+def qpsil_damp_name(mode: str, axis: str) -> str:
+    """The rate damper of that loop on qpsil's autopilot: ``<Q|T|F>_<AX>_DAMP``."""
+    return f"{_REGIME_PREFIX[mode]}_{_AXIS_CODE[axis]}_DAMP"
+
+
+@dataclass(frozen=True)
+class QpsilProfile:
+    """qpsil's own autopilot: one parameter per gain, no conversion.
+
+    A gains entry that records its ``damp`` is checked against the target's
+    ``*_DAMP``: the damper is part of the plant the gains were tuned on,
+    so with another damper the same numbers mean another controller.
+    """
+
+    name: str = "qpsil"
+    summary: str = "qpsil autopilot: <Q|T|F>_<RLL|PIT|YAW>_<P|I|D>, the gains as tuned"
+
+    def check(self, gains: Sequence[Gains]) -> None:
+        return None
+
+    def context_params(self, gains: Sequence[Gains]) -> tuple[str, ...]:
+        return tuple(qpsil_damp_name(g.mode, g.axis) for g in gains if g.damp is not None)
+
+    def convert(self, gains: Sequence[Gains], context: Mapping[str, float]) -> Conversion:
+        values: dict[str, float] = {}
+        sources: dict[str, str] = {}
+        for g in gains:
+            damp_name = qpsil_damp_name(g.mode, g.axis)
+            if g.damp is not None and damp_name in context:
+                have = float(context[damp_name])
+                if abs(have - g.damp) > 1e-6 * max(1.0, abs(g.damp)):
+                    raise ProfileError(
+                        f"{g.label} gains were tuned with damp {g.damp:g} but the target's "
+                        f"{damp_name} is {have:g}: set {damp_name} = {g.damp:g} in [params], or retune"
+                    )
+            for term in ("kp", "ki", "kd"):
+                name = qpsil_name(g.mode, g.axis, term)
+                values[name] = float(getattr(g, term))
+                sources[name] = f"{g.label} {term}"
+        return Conversion(values, sources)
+
+
+@dataclass(frozen=True)
+class AxisMap:
+    """How one (mode, axis) of a cascade autopilot is parameterised.
+
+    ``angle`` is the angle-loop parameter, read as a gain (1/s) or, with
+    ``angle_is_time_constant``, as a time constant tau (P_ang = 1/tau).
+    ``rate_p/i/d/ff`` are written. ``rate_k``: a gain multiplying P, I, D
+    (read). ``speed_ref``: the reference airspeed parameter of speed
+    scaling (read), enabled unless ``speed_enable`` (read) is 0.
+    ``out_scale``: target command units per normalised unit.
+    """
+
+    angle: str
+    rate_p: str
+    rate_i: str
+    rate_d: str
+    rate_ff: str
+    angle_is_time_constant: bool = False
+    rate_k: str | None = None
+    speed_ref: str | None = None
+    speed_enable: str | None = None
+    out_scale: float = 1.0
+
+    def reads(self) -> tuple[str, ...]:
+        return tuple(n for n in (self.angle, self.rate_k, self.speed_ref, self.speed_enable) if n)
+
+
+@dataclass(frozen=True)
+class CascadeProfile:
+    """A cascade autopilot (angle P -> rate PID + FF); see the module doc."""
+
+    name: str
+    summary: str
+    axes: Mapping[tuple[str, str], AxisMap]
+    refusals: Mapping[tuple[str, str], str] = field(default_factory=dict)
+
+    def check(self, gains: Sequence[Gains]) -> None:
+        for g in gains:
+            if g.key in self.refusals:
+                raise ProfileError(f"{self.name} profile: {g.label} gains: {self.refusals[g.key]}")
+            m = self.axes.get(g.key)
+            if m is None:
+                raise ProfileError(f"{self.name} profile has no mapping for {g.label} gains")
+            if g.damp is None:
+                raise ProfileError(
+                    f"{self.name} profile: {g.label} needs 'damp' (the rate damper the gains were "
+                    "tuned with) in its [[gains]] entry to convert to a rate loop"
+                )
+            if m.speed_ref is not None and g.airspeed_mps is None:
+                raise ProfileError(
+                    f"{self.name} profile: {g.label} needs 'airspeed_mps' (the tuning airspeed): "
+                    f"the target scales its gains with airspeed ({m.speed_ref})"
+                )
+
+    def context_params(self, gains: Sequence[Gains]) -> tuple[str, ...]:
+        self.check(gains)
+        names: list[str] = []
+        for g in gains:
+            names += [n for n in self.axes[g.key].reads() if n not in names]
+        return tuple(names)
+
+    def convert(self, gains: Sequence[Gains], context: Mapping[str, float]) -> Conversion:
+        self.check(gains)
+        values: dict[str, float] = {}
+        sources: dict[str, str] = {}
+        notes: list[str] = []
+        for g in gains:
+            m = self.axes[g.key]
+            rate = cascade_rate_gains(g, _angle_gain(m, context, self.name, g))
+            scale = m.out_scale
+            speed = 1.0
+            if m.speed_ref is not None and (m.speed_enable is None or context[m.speed_enable] != 0):
+                ref = context[m.speed_ref]
+                if not ref > 0:
+                    raise ProfileError(f"{self.name} profile: {m.speed_ref} = {ref} on the target: must be > 0")
+                speed = ref / g.airspeed_mps  # type: ignore[operator]
+                notes.append(
+                    f"{g.label}: speed scaler {m.speed_ref}/airspeed = {ref:g}/{g.airspeed_mps:g} = {speed:.3f}"
+                )
+            k = 1.0
+            if m.rate_k is not None:
+                k = context[m.rate_k]
+                if not k > 0:
+                    raise ProfileError(f"{self.name} profile: {m.rate_k} = {k} on the target: must be > 0")
+            pid_div = scale * speed * speed * k
+            out = {
+                m.rate_p: rate.kp / pid_div,
+                m.rate_i: rate.ki / pid_div,
+                m.rate_d: 0.0,
+                m.rate_ff: rate.ff / (scale * speed),
+            }
+            why = (
+                f"{g.label} kp={g.kp:g} ki={g.ki:g} kd={g.kd:g} damp={g.damp:g} "
+                f"with {m.angle}={context[m.angle]:g}"
+            )
+            for name, v in out.items():
+                values[name] = v
+                sources[name] = why
+        return Conversion(values, sources, tuple(notes))
+
+
+@dataclass(frozen=True)
+class RateGains:
+    """The rate loop equivalent to an attitude PID, normalised units per rad/s."""
+
+    angle_gain: float  # P_ang, 1/s (kept from the target)
+    kp: float
+    ki: float
+    ff: float
+
+
+def cascade_rate_gains(g: Gains, angle_gain: float) -> RateGains:
+    """Kp_r = kd + damp, Ki_r = ki/P, FF = (kp - Ki_r)/P - Kp_r (module doc).
+
+    Raises ProfileError when FF would be negative, naming the range of
+    angle gains for which the conversion exists.
+    """
+    if not (math.isfinite(angle_gain) and angle_gain > 0):
+        raise ProfileError(f"{g.label}: angle gain {angle_gain!r} on the target must be > 0")
+    damp = g.damp or 0.0
+    kp_r = g.kd + damp
+    ki_r = g.ki / angle_gain
+    ff = (g.kp - ki_r) / angle_gain - kp_r
+    if ff < -_FF_TOL:
+        raise ProfileError(f"{g.label}: {_infeasible(g, kp_r, angle_gain)}")
+    return RateGains(angle_gain, kp_r, ki_r, max(ff, 0.0))
+
+
+def _infeasible(g: Gains, kp_r: float, p: float) -> str:
+    """Why no non-negative feed-forward exists at angle gain ``p``, and which would do."""
+    head = (
+        f"needs a negative rate feed-forward at angle gain {p:g}/s "
+        f"(kp={g.kp:g}, ki={g.ki:g}, kd+damp={kp_r:g})"
+    )
+    if kp_r <= 0:
+        return f"{head}; an angle gain >= {g.ki / g.kp:.3g}/s would work" if g.kp > 0 else head
+    disc = g.kp * g.kp - 4.0 * kp_r * g.ki
+    if disc < 0:
+        return f"{head}; no angle gain works (kp^2 < 4 (kd+damp) ki): cannot be converted honestly"
+    lo = (g.kp - math.sqrt(disc)) / (2.0 * kp_r)
+    hi = (g.kp + math.sqrt(disc)) / (2.0 * kp_r)
+    return f"{head}; set the target's angle gain within {lo:.3g}..{hi:.3g}/s first"
+
+
+def _angle_gain(m: AxisMap, context: Mapping[str, float], profile: str, g: Gains) -> float:
+    v = float(context[m.angle])
+    if not (math.isfinite(v) and v > 0):
+        raise ProfileError(f"{profile} profile: {m.angle} = {v} on the target: must be > 0 for {g.label}")
+    return 1.0 / v if m.angle_is_time_constant else v
+
+
+_TRANSITION = (
+    "no transition-specific attitude loop on this autopilot (it blends its multicopter and "
+    "fixed-wing loops): push the quad and fw gains"
+)
+
+
+def _refuse_transition_and_fw_yaw(fw_yaw: str) -> dict[tuple[str, str], str]:
+    out = {("transition", ax): _TRANSITION for ax in ("roll", "pitch", "yaw")}
+    out[("fw", "yaw")] = fw_yaw
+    return out
+
+
+def _copter_axes(angle: str, rate: str, k: str | None = None) -> AxisMap:
+    return AxisMap(angle, f"{rate}_P", f"{rate}_I", f"{rate}_D", f"{rate}_FF", rate_k=k)
+
+
+ARDUPILOT = CascadeProfile(
+    name="ardupilot",
+    summary=(
+        "ArduPilot QuadPlane >= 4.1: quad Q_A_ANG_*_P (kept) -> Q_A_RAT_*_P/I/D/FF; "
+        "fw RLL2SRV/PTCH2SRV_TCONST (kept) -> RLL_RATE_*, PTCH_RATE_* (deg output, SCALING_SPEED)"
+    ),
+    axes={
+        ("quad", "roll"): _copter_axes("Q_A_ANG_RLL_P", "Q_A_RAT_RLL"),
+        ("quad", "pitch"): _copter_axes("Q_A_ANG_PIT_P", "Q_A_RAT_PIT"),
+        ("quad", "yaw"): _copter_axes("Q_A_ANG_YAW_P", "Q_A_RAT_YAW"),
+        ("fw", "roll"): AxisMap(
+            "RLL2SRV_TCONST", "RLL_RATE_P", "RLL_RATE_I", "RLL_RATE_D", "RLL_RATE_FF",
+            angle_is_time_constant=True, speed_ref="SCALING_SPEED", out_scale=ARDUPLANE_OUT_SCALE,
+        ),
+        ("fw", "pitch"): AxisMap(
+            "PTCH2SRV_TCONST", "PTCH_RATE_P", "PTCH_RATE_I", "PTCH_RATE_D", "PTCH_RATE_FF",
+            angle_is_time_constant=True, speed_ref="SCALING_SPEED", out_scale=ARDUPLANE_OUT_SCALE,
+        ),
+    },
+    refusals=_refuse_transition_and_fw_yaw(
+        "ArduPlane's YAW2SRV_* loop is a yaw damper / turn coordinator, not an attitude loop"
+    ),
+)
+
+PX4 = CascadeProfile(
+    name="px4",
+    summary=(
+        "PX4 VTOL: quad MC_*_P (kept) -> MC_*RATE_P/I/D/FF (/ MC_*RATE_K); "
+        "fw FW_R_TC/FW_P_TC (kept) -> FW_RR_*, FW_PR_* (FW_AIRSPD_TRIM scaling)"
+    ),
+    axes={
+        ("quad", "roll"): _copter_axes("MC_ROLL_P", "MC_ROLLRATE", "MC_ROLLRATE_K"),
+        ("quad", "pitch"): _copter_axes("MC_PITCH_P", "MC_PITCHRATE", "MC_PITCHRATE_K"),
+        ("quad", "yaw"): _copter_axes("MC_YAW_P", "MC_YAWRATE", "MC_YAWRATE_K"),
+        ("fw", "roll"): AxisMap(
+            "FW_R_TC", "FW_RR_P", "FW_RR_I", "FW_RR_D", "FW_RR_FF", angle_is_time_constant=True,
+            speed_ref="FW_AIRSPD_TRIM", speed_enable="FW_ARSP_SCALE_EN",
+        ),
+        ("fw", "pitch"): AxisMap(
+            "FW_P_TC", "FW_PR_P", "FW_PR_I", "FW_PR_D", "FW_PR_FF", angle_is_time_constant=True,
+            speed_ref="FW_AIRSPD_TRIM", speed_enable="FW_ARSP_SCALE_EN",
+        ),
+    },
+    refusals=_refuse_transition_and_fw_yaw(
+        "PX4's fixed-wing yaw loop (FW_YR_*) is a turn coordinator / yaw damper, not an attitude loop"
+    ),
+)
+
+QPSIL = QpsilProfile()
+PROFILES: dict[str, Profile] = {"qpsil": QPSIL, "ardupilot": ARDUPILOT, "px4": PX4}
+
+
+def get(name: str) -> Profile:
+    """The profile called ``name``; ProfileError listing the choices otherwise."""
+    try:
+        return PROFILES[name]
+    except KeyError:
+        raise ProfileError(f"unknown profile {name!r}: choose {', '.join(PROFILES)}") from None

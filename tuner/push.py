@@ -1,0 +1,784 @@
+"""Push parameters to any MAVLink autopilot: read, set, verify, all or nothing.
+
+:class:`ParamClient` is a MAVLink parameter-protocol client on one
+:class:`sil.link.Link` (system 255, component 190, as every qpsil tool):
+
+* :meth:`ParamClient.connect` opens the link, either *to* an address (the
+  autopilot listens there; we send from an ephemeral port, with a GCS
+  HEARTBEAT so it learns us) or *listening* on an address (the autopilot
+  sends its telemetry there, as PX4 SITL and ArduPilot do to 14550; we
+  answer the source of its HEARTBEAT). It waits for the autopilot's
+  HEARTBEAT (a clear timeout naming the address otherwise) and picks the
+  integer encoding: PX4 byte-wise, ArduPilot C-cast, any other autopilot
+  what its AUTOPILOT_VERSION capabilities announce, else C-cast.
+* :meth:`ParamClient.read` reads by name (PARAM_REQUEST_READ, index -1),
+  all names in flight at once, re-requesting the missing ones on timeout.
+* :meth:`ParamClient.write` sends PARAM_SET and verifies the echoed
+  PARAM_VALUE: same name, same type, and a value equal within float32
+  precision (an echo with the name alone verifies nothing; pymavlink's
+  ``mavparm`` accepts that). A consistently different echo is a rejection
+  (the target echoes its unchanged value), with the STATUSTEXT it sent as
+  the reason.
+* :meth:`ParamClient.list_all` streams PARAM_REQUEST_LIST and re-requests
+  gaps by index.
+
+:func:`push` applies a mapping {name: value} all or nothing: every current
+value is read first (a name the target does not have aborts before any
+write), then each change is written and verified in turn; on the first
+failure every parameter already changed (and the failed one, if its state
+is uncertain) is set back to its old value, verified too. The frozen
+:class:`PushResult` lists each parameter's old, requested and final value
+and status, and says whether the target is as it was.
+
+The pure parts (encoding choice, planning, value comparison, the result)
+are functions of their inputs; the I/O is the client.
+"""
+
+from __future__ import annotations
+
+import ipaddress
+import math
+import socket
+import time
+from dataclasses import dataclass, field, replace
+from enum import Enum
+from typing import Callable, Iterable, Mapping, Sequence
+
+from autopilot.errors import ParamError
+from autopilot.param_service import (
+    STATUSTEXT_LEN,
+    Encoding,
+    decode_value,
+    encode_value,
+    param_id_bytes,
+    param_id_text,
+)
+from autopilot.params import Number, ParamType, check_name, float32, format_value
+from sil.errors import ConfigError
+from sil.link import Address, Link, format_endpoint, parse_endpoint
+from sil.mavlink import Message, mavlink
+
+from .errors import TunerError
+
+GCS_SYSTEM_ID = 255
+GCS_COMPONENT_ID = 190
+_HEARTBEAT_PERIOD_S = 1.0
+_F32_REL_TOL = 2.0**-22  # two float32 ulps
+
+
+class PushError(TunerError):
+    """A push or parameter operation could not be done (names what and where)."""
+
+
+class PushTimeout(PushError, TimeoutError):
+    """The target stayed silent past the configured waits."""
+
+
+@dataclass(frozen=True)
+class ClientConfig:
+    """Waits and retries of a :class:`ParamClient`.
+
+    ``timeout_s`` is the wait for each reply before a request is resent;
+    ``retries`` the number of attempts per request (rollback writes get
+    twice as many); ``heartbeat_timeout_s`` the wait for the target's
+    HEARTBEAT; ``mismatch_limit`` how many echoes of the same wrong value
+    make a rejection (one could be a stale reply).
+    """
+
+    timeout_s: float = 1.0
+    retries: int = 5
+    heartbeat_timeout_s: float = 5.0
+    mismatch_limit: int = 2
+    system_id: int = GCS_SYSTEM_ID
+    component_id: int = GCS_COMPONENT_ID
+
+    def __post_init__(self) -> None:
+        for name in ("timeout_s", "heartbeat_timeout_s"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise PushError(f"{name} must be a positive number of seconds, got {v!r}")
+        if not (isinstance(self.retries, int) and self.retries >= 1):
+            raise PushError(f"retries must be an integer >= 1, got {self.retries!r}")
+        if not (isinstance(self.mismatch_limit, int) and self.mismatch_limit >= 1):
+            raise PushError(f"mismatch_limit must be an integer >= 1, got {self.mismatch_limit!r}")
+
+
+@dataclass(frozen=True)
+class ParamReading:
+    """One PARAM_VALUE as decoded: name, value, type, index and count."""
+
+    name: str
+    value: Number
+    type: ParamType
+    index: int
+    count: int
+
+
+@dataclass(frozen=True)
+class Target:
+    """The autopilot a client talks to and how integers travel to it."""
+
+    address: Address
+    system_id: int
+    component_id: int
+    autopilot: int
+    vehicle_type: int
+    encoding: Encoding
+    encoding_reason: str
+
+    @property
+    def autopilot_name(self) -> str:
+        entry = mavlink.enums["MAV_AUTOPILOT"].get(self.autopilot)
+        return entry.name if entry is not None else f"MAV_AUTOPILOT {self.autopilot}"
+
+    def describe(self) -> str:
+        return (
+            f"{format_endpoint(self.address)} system {self.system_id} component "
+            f"{self.component_id}, {self.autopilot_name}, {self.encoding.value} integers "
+            f"({self.encoding_reason})"
+        )
+
+
+# -- pure logic -------------------------------------------------------------
+def encoding_for(autopilot: int, capabilities: int | None) -> tuple[Encoding, str]:
+    """The integer encoding to use with an autopilot, and why.
+
+    PX4 encodes byte-wise and ArduPilot C-cast whatever they announce;
+    others are asked (``capabilities`` from AUTOPILOT_VERSION, None if it
+    never came) and default to C-cast.
+    """
+    if autopilot == mavlink.MAV_AUTOPILOT_PX4:
+        return Encoding.BYTEWISE, "PX4 heartbeat"
+    if autopilot == mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA:
+        return Encoding.C_CAST, "ArduPilot heartbeat"
+    if capabilities is None:
+        return Encoding.C_CAST, "no AUTOPILOT_VERSION reply: C-cast assumed"
+    if capabilities & mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE:
+        return Encoding.BYTEWISE, "AUTOPILOT_VERSION announces byte-wise"
+    if capabilities & mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST:
+        return Encoding.C_CAST, "AUTOPILOT_VERSION announces C-cast"
+    return Encoding.C_CAST, "AUTOPILOT_VERSION announces no encoding: C-cast assumed"
+
+
+def values_equal(a: Number, b: Number, ptype: ParamType) -> bool:
+    """Equal as parameter values: integers exactly, REAL32 within float32 precision."""
+    if ParamType(ptype).is_integer:
+        return int(a) == int(b) and float(a) == int(a) and float(b) == int(b)
+    fa, fb = float(a), float(b)
+    if not (math.isfinite(fa) and math.isfinite(fb)):
+        return False
+    try:
+        fa, fb = float32(fa), float32(fb)
+    except OverflowError:
+        return False
+    return fa == fb or abs(fa - fb) <= _F32_REL_TOL * max(abs(fa), abs(fb))
+
+
+def check_requested(requested: Mapping[str, object]) -> dict[str, float]:
+    """Validate a {name: value} request: names of 1..16 characters, finite numbers."""
+    if not requested:
+        raise PushError("nothing to push: no parameters requested")
+    out: dict[str, float] = {}
+    for name, value in requested.items():
+        try:
+            check_name(name)
+        except ParamError as exc:
+            raise PushError(str(exc)) from None
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise PushError(f"{name}: value must be a number, got {value!r}")
+        if not math.isfinite(value):
+            raise PushError(f"{name}: value {value} is not finite")
+        out[name] = value
+    return out
+
+
+class Status(str, Enum):
+    """What happened to one parameter in a push."""
+
+    UNCHANGED = "unchanged"  # already at the requested value: not written
+    WOULD_SET = "would set"  # dry run
+    SET = "set"  # written and verified
+    REJECTED = "rejected"  # the target refused; it echoed its value
+    FAILED = "failed"  # no verifying echo, or the target stored something else
+    NOT_WRITTEN = "not written"  # skipped: an earlier write failed
+    ROLLED_BACK = "rolled back"  # was changed, restored and verified
+    ROLLBACK_FAILED = "ROLLBACK FAILED"  # could not be restored: check the target
+
+
+class Outcome(str, Enum):
+    APPLIED = "applied"
+    NOTHING_TO_DO = "nothing to do"
+    DRY_RUN = "dry run"
+    ROLLED_BACK = "failed, rolled back"
+    ROLLBACK_FAILED = "failed, ROLLBACK INCOMPLETE"
+
+
+@dataclass(frozen=True)
+class ParamChange:
+    """One parameter of a push. ``final`` is the last value the target
+    confirmed (None if unknown: a write whose effect was never confirmed)."""
+
+    name: str
+    type: ParamType
+    old: Number
+    requested: Number
+    final: Number | None
+    status: Status
+    source: str = ""
+    reason: str = ""
+
+
+@dataclass(frozen=True)
+class PushResult:
+    target: str
+    autopilot: str
+    encoding: Encoding
+    outcome: Outcome
+    changes: tuple[ParamChange, ...]
+    message: str
+
+    @property
+    def ok(self) -> bool:
+        return self.outcome in (Outcome.APPLIED, Outcome.NOTHING_TO_DO, Outcome.DRY_RUN)
+
+    @property
+    def target_unchanged(self) -> bool:
+        """True when every parameter is confirmed at its old value."""
+        return all(
+            c.final is not None and values_equal(c.final, c.old, c.type) for c in self.changes
+        )
+
+
+def plan_changes(
+    current: Mapping[str, ParamReading],
+    requested: Mapping[str, Number],
+    sources: Mapping[str, str] | None = None,
+) -> tuple[ParamChange, ...]:
+    """One :class:`ParamChange` per requested name, status UNCHANGED or
+    NOT_WRITTEN (to be written), values typed as the target types them.
+
+    Raises PushError (before anything is written) for a value the target's
+    type cannot hold: a non-integral value for an integer parameter, or an
+    integer outside its type's range.
+    """
+    sources = sources or {}
+    plan = []
+    for name, value in requested.items():
+        reading = current[name]
+        ptype = reading.type
+        if ptype.is_integer:
+            if float(value) != int(value):
+                raise PushError(
+                    f"{name}: {format_value(value)} is not an integer, the target types it {ptype.name}"
+                )
+            value = int(value)
+        else:
+            value = float32(float(value))
+        status = Status.UNCHANGED if values_equal(reading.value, value, ptype) else Status.NOT_WRITTEN
+        plan.append(
+            ParamChange(name, ptype, reading.value, value, reading.value, status, sources.get(name, ""))
+        )
+    return tuple(plan)
+
+
+# -- the client -------------------------------------------------------------
+class WriteOutcome(str, Enum):
+    VERIFIED = "verified"
+    REJECTED = "rejected"
+    TIMEOUT = "timeout"
+
+
+@dataclass(frozen=True)
+class WriteResult:
+    name: str
+    requested: Number
+    outcome: WriteOutcome
+    echoed: Number | None  # the last value the target echoed, if any
+    reason: str = ""
+    attempts: int = 0
+
+
+@dataclass
+class _Inbox:
+    values: list[ParamReading] = field(default_factory=list)
+    texts: list[tuple[int, str]] = field(default_factory=list)  # (severity, text)
+    others: list[Message] = field(default_factory=list)
+
+
+def _bind_for(peer: Address) -> Address:
+    """Loopback peers are answered from loopback; anyone else needs 0.0.0.0."""
+    try:
+        loop = ipaddress.ip_address(peer[0]).is_loopback
+    except ValueError:
+        loop = peer[0] == "localhost"
+    return ("127.0.0.1", 0) if loop else ("0.0.0.0", 0)
+
+
+def _resolve(addr: Address, what: str) -> Address:
+    try:
+        info = socket.getaddrinfo(addr[0], addr[1], socket.AF_INET, socket.SOCK_DGRAM)
+    except socket.gaierror as exc:
+        raise PushError(f"{what} {format_endpoint(addr)}: cannot resolve host: {exc.strerror}") from None
+    return info[0][4][0], addr[1]
+
+
+class ParamClient:
+    """A MAVLink parameter client bound to one target (see the module doc).
+
+    Build one with :meth:`connect`. ``on_event`` receives one-line progress
+    notes (resends, rejections) for the command line to show.
+    """
+
+    def __init__(
+        self,
+        link: Link,
+        target: Target,
+        config: ClientConfig = ClientConfig(),
+        on_event: Callable[[str], None] | None = None,
+    ) -> None:
+        self.link = link
+        self.target = target
+        self.config = config
+        self.on_event = on_event
+        self._next_heartbeat = 0.0
+        self._chunks: dict[int, list[str]] = {}
+        self.sent_sets = 0
+
+    # -- connection ----------------------------------------------------------
+    @classmethod
+    def connect(
+        cls,
+        *,
+        to: str | None = None,
+        listen: str | None = None,
+        config: ClientConfig = ClientConfig(),
+        target_system: int | None = None,
+        target_component: int | None = None,
+        encoding: Encoding | None = None,
+        on_event: Callable[[str], None] | None = None,
+    ) -> "ParamClient":
+        """Open the link and wait for the target's HEARTBEAT.
+
+        Exactly one of ``to`` ("udp:HOST:PORT" the autopilot listens on) and
+        ``listen`` ("udp:HOST:PORT" the autopilot sends to) is required.
+        ``target_system``/``target_component`` pick one vehicle when several
+        talk on the link; ``encoding`` overrides the automatic choice.
+        Raises PushTimeout naming the address if no HEARTBEAT comes.
+        """
+        if (to is None) == (listen is None):
+            raise PushError("give exactly one of --to udp:HOST:PORT or --listen udp:HOST:PORT")
+        try:
+            if to is not None:
+                peer: Address | None = _resolve(parse_endpoint(to, what="--to"), "--to")
+                bind = _bind_for(peer)
+                where = f"from {format_endpoint(peer)}"
+            else:
+                bind = parse_endpoint(listen, what="--listen")  # type: ignore[arg-type]
+                peer = None
+                where = f"on {format_endpoint(bind)}"
+            link = Link(
+                "push",
+                bind,
+                peers=[peer] if peer else [],
+                system_id=config.system_id,
+                component_id=config.component_id,
+            )
+        except ConfigError as exc:
+            raise PushError(str(exc)) from None
+        except OSError as exc:  # LinkError
+            raise PushError(str(exc)) from None
+        try:
+            heartbeat, addr = cls._wait_heartbeat(link, config, target_system, target_component, where)
+            if peer is None:
+                link.peers.append(addr)
+            peer = addr if peer is None else peer
+            client = cls(
+                link,
+                Target(
+                    peer,
+                    heartbeat.get_srcSystem(),
+                    heartbeat.get_srcComponent(),
+                    heartbeat.autopilot,
+                    heartbeat.type,
+                    Encoding.C_CAST,
+                    "",
+                ),
+                config,
+                on_event,
+            )
+            if encoding is not None:
+                enc, why = Encoding(encoding), "forced by the caller"
+            elif heartbeat.autopilot in (mavlink.MAV_AUTOPILOT_PX4, mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA):
+                enc, why = encoding_for(heartbeat.autopilot, None)
+            else:
+                enc, why = encoding_for(heartbeat.autopilot, client._request_capabilities())
+            client.target = Target(
+                peer, client.target.system_id, client.target.component_id,
+                heartbeat.autopilot, heartbeat.type, enc, why,
+            )
+        except BaseException:
+            link.close()
+            raise
+        return client
+
+    @staticmethod
+    def _wait_heartbeat(
+        link: Link,
+        config: ClientConfig,
+        target_system: int | None,
+        target_component: int | None,
+        where: str,
+    ) -> tuple[Message, Address]:
+        deadline = time.monotonic() + config.heartbeat_timeout_s
+        next_beat = 0.0
+        while True:
+            now = time.monotonic()
+            if now >= deadline:
+                raise PushTimeout(
+                    f"no autopilot HEARTBEAT {where} within {config.heartbeat_timeout_s:g} s "
+                    "(is the autopilot running, and is this its MAVLink address?)"
+                )
+            if link.peers and now >= next_beat:
+                # Our heartbeat is how the autopilot learns where we are: on a
+                # lossy link, repeat it as often as we would repeat a request.
+                link.send(_gcs_heartbeat())
+                next_beat = now + min(_HEARTBEAT_PERIOD_S, max(config.timeout_s, 0.1))
+            for msg, addr in link.recv_from(min(0.05, deadline - now)):
+                if msg.get_type() != "HEARTBEAT":
+                    continue
+                if msg.autopilot == mavlink.MAV_AUTOPILOT_INVALID or msg.type == mavlink.MAV_TYPE_GCS:
+                    continue  # a ground station, camera, gimbal...: not an autopilot
+                if target_system is not None and msg.get_srcSystem() != target_system:
+                    continue
+                if target_component is not None and msg.get_srcComponent() != target_component:
+                    continue
+                return msg, addr
+
+    def _request_capabilities(self) -> int | None:
+        """AUTOPILOT_VERSION.capabilities, or None if the target never answers."""
+        t = self.target
+        asks = (
+            mavlink.MAVLink_command_long_message(
+                t.system_id, t.component_id, mavlink.MAV_CMD_REQUEST_MESSAGE, 0,
+                mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION, 0, 0, 0, 0, 0, 0,
+            ),
+            mavlink.MAVLink_command_long_message(
+                t.system_id, t.component_id, mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, 0,
+                1, 0, 0, 0, 0, 0, 0,
+            ),
+        )
+        for _ in range(min(self.config.retries, 3)):
+            self.link.send(*asks)
+            deadline = time.monotonic() + self.config.timeout_s
+            while time.monotonic() < deadline:
+                inbox = self._pump(deadline)
+                for msg in inbox.others:
+                    if msg.get_type() == "AUTOPILOT_VERSION":
+                        return int(msg.capabilities)
+        return None
+
+    def close(self) -> None:
+        self.link.close()
+
+    def __enter__(self) -> "ParamClient":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # -- receiving -----------------------------------------------------------
+    def _pump(self, deadline: float) -> _Inbox:
+        """Messages from the target that arrive before ``deadline`` (returns
+        at the first datagram batch), keeping our HEARTBEAT going."""
+        inbox = _Inbox()
+        now = time.monotonic()
+        if now >= self._next_heartbeat:
+            self.link.send(_gcs_heartbeat())
+            self._next_heartbeat = now + _HEARTBEAT_PERIOD_S
+        t = self.target
+        for msg in self.link.recv(max(0.0, min(deadline - now, 0.1))):
+            if msg.get_srcSystem() != t.system_id or msg.get_srcComponent() != t.component_id:
+                continue
+            kind = msg.get_type()
+            if kind == "PARAM_VALUE":
+                reading = self._decode_value(msg)
+                if reading is not None:
+                    inbox.values.append(reading)
+            elif kind == "STATUSTEXT":
+                text = self._statustext(msg)
+                if text is not None:
+                    inbox.texts.append((msg.severity, text))
+            else:
+                inbox.others.append(msg)
+        return inbox
+
+    def _decode_value(self, msg: Message) -> ParamReading | None:
+        try:
+            ptype = ParamType(msg.param_type)
+            value = decode_value(msg.param_value, ptype, self.target.encoding)
+        except (ValueError, ParamError):
+            return None  # a value we cannot interpret verifies nothing
+        return ParamReading(param_id_text(msg.param_id), value, ptype, msg.param_index, msg.param_count)
+
+    def _statustext(self, msg: Message) -> str | None:
+        text = param_id_text(msg.text)
+        if not msg.id:
+            return text
+        parts = self._chunks.setdefault(msg.id, [])
+        parts.append(text)
+        if len(text) < STATUSTEXT_LEN:
+            return "".join(self._chunks.pop(msg.id))
+        return None
+
+    def _note(self, line: str) -> None:
+        if self.on_event is not None:
+            self.on_event(line)
+
+    # -- operations ----------------------------------------------------------
+    def read(self, names: Iterable[str]) -> tuple[dict[str, ParamReading], tuple[str, ...]]:
+        """Read ``names`` by name; returns (readings, names never answered).
+
+        All requests are in flight at once; the unanswered ones are resent
+        after each ``timeout_s``, ``retries`` times in all.
+        """
+        pending = list(dict.fromkeys(names))
+        got: dict[str, ParamReading] = {}
+        t = self.target
+        for attempt in range(self.config.retries):
+            if not pending:
+                break
+            if attempt:
+                self._note(f"resending {len(pending)} read request(s) (attempt {attempt + 1})")
+            for name in pending:
+                self.link.send(
+                    mavlink.MAVLink_param_request_read_message(
+                        t.system_id, t.component_id, param_id_bytes(name), -1
+                    )
+                )
+            deadline = time.monotonic() + self.config.timeout_s
+            while pending and time.monotonic() < deadline:
+                for reading in self._pump(deadline).values:
+                    if reading.name in pending:
+                        got[reading.name] = reading
+                        pending.remove(reading.name)
+        return got, tuple(pending)
+
+    def write(
+        self, name: str, value: Number, ptype: ParamType, *, retries: int | None = None
+    ) -> WriteResult:
+        """PARAM_SET ``name`` and wait for a PARAM_VALUE that verifies it.
+
+        Resent on timeout, and at once after an echo of another value (it
+        may be a stale reply); ``mismatch_limit`` echoes of the same other
+        value make a rejection. Raises PushError if the value cannot be
+        encoded exactly for the target (nothing is sent then).
+        """
+        t = self.target
+        try:
+            wire = encode_value(value, ptype, t.encoding)
+        except ParamError as exc:
+            raise PushError(f"{name}: {exc}") from None
+        msg = mavlink.MAVLink_param_set_message(
+            t.system_id, t.component_id, param_id_bytes(name), wire, int(ptype)
+        )
+        retries = self.config.retries if retries is None else retries
+        wrong: list[Number] = []
+        reasons: list[str] = []
+        for attempt in range(1, retries + 1):
+            self.link.send(msg)
+            self.sent_sets += 1
+            deadline = time.monotonic() + self.config.timeout_s
+            answered = False
+            while not answered and time.monotonic() < deadline:
+                inbox = self._pump(deadline)
+                for severity, text in inbox.texts:
+                    if name in text or severity <= mavlink.MAV_SEVERITY_WARNING:
+                        reasons.append(text)
+                for reading in inbox.values:
+                    if reading.name != name:
+                        continue
+                    if reading.type == ptype and values_equal(reading.value, value, ptype):
+                        return WriteResult(name, value, WriteOutcome.VERIFIED, reading.value, "", attempt)
+                    wrong.append(reading.value if reading.type == ptype else math.nan)
+                    answered = True
+                    break
+            if len(wrong) >= self.config.mismatch_limit and _same(wrong[-self.config.mismatch_limit :]):
+                echoed = wrong[-1]
+                reason = _reason(name, reasons) or f"target kept {format_value(echoed)}"
+                self._note(f"{name}: rejected by the target: {reason}")
+                return WriteResult(name, value, WriteOutcome.REJECTED, echoed, reason, attempt)
+            if attempt < retries:
+                why = f"echoed {format_value(wrong[-1])}" if answered else "no PARAM_VALUE"
+                self._note(f"{name}: {why}, resending (attempt {attempt + 1})")
+        echoed = wrong[-1] if wrong else None
+        reason = _reason(name, reasons)
+        if wrong:
+            return WriteResult(
+                name, value, WriteOutcome.REJECTED, echoed,
+                reason or f"target echoed {format_value(echoed)}", retries,
+            )
+        return WriteResult(
+            name, value, WriteOutcome.TIMEOUT, None,
+            reason or f"no PARAM_VALUE after {retries} attempt(s) of {self.config.timeout_s:g} s",
+            retries,
+        )
+
+    def list_all(self) -> tuple[dict[int, ParamReading], int, tuple[int, ...]]:
+        """Every parameter: (readings by index, param_count, indexes still missing).
+
+        PARAM_REQUEST_LIST first; the stream is over when nothing new comes
+        for ``timeout_s``; gaps are then re-requested by index in rounds.
+        """
+        t = self.target
+        got: dict[int, ParamReading] = {}
+        count = -1
+        request = mavlink.MAVLink_param_request_list_message(t.system_id, t.component_id)
+        for attempt in range(self.config.retries):
+            self.link.send(request)
+            idle_until = time.monotonic() + self.config.timeout_s
+            while time.monotonic() < idle_until:
+                for r in self._pump(idle_until).values:
+                    if r.index < r.count and r.index not in got:
+                        got[r.index] = r
+                        count = r.count
+                        idle_until = time.monotonic() + self.config.timeout_s
+            if count >= 0:
+                break
+            self._note(f"no reply to PARAM_REQUEST_LIST, resending (attempt {attempt + 2})")
+        if count < 0:
+            raise PushTimeout(
+                f"no PARAM_VALUE from {format_endpoint(t.address)} after "
+                f"{self.config.retries} PARAM_REQUEST_LIST of {self.config.timeout_s:g} s"
+            )
+        for attempt in range(self.config.retries):
+            missing = [i for i in range(count) if i not in got]
+            if not missing:
+                break
+            self._note(f"re-requesting {len(missing)} missing parameter(s) by index")
+            for i in missing:
+                self.link.send(
+                    mavlink.MAVLink_param_request_read_message(t.system_id, t.component_id, b"", i)
+                )
+            deadline = time.monotonic() + self.config.timeout_s
+            while time.monotonic() < deadline and len(got) < count:
+                for r in self._pump(deadline).values:
+                    if r.index < count and r.index not in got:
+                        got[r.index] = r
+        missing = tuple(i for i in range(count) if i not in got)
+        return got, count, missing
+
+
+def _gcs_heartbeat() -> Message:
+    return mavlink.MAVLink_heartbeat_message(
+        mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, mavlink.MAV_STATE_ACTIVE, 3
+    )
+
+
+def _same(values: Sequence[Number]) -> bool:
+    first = values[0]
+    return all(
+        (isinstance(v, float) and math.isnan(v) and isinstance(first, float) and math.isnan(first))
+        or v == first
+        for v in values
+    )
+
+
+def _reason(name: str, texts: Sequence[str]) -> str:
+    """The target's own words about ``name``, if it said anything."""
+    about = [t for t in texts if name in t]
+    chosen = about or list(texts)
+    return chosen[-1] if chosen else ""
+
+
+# -- all or nothing ---------------------------------------------------------
+def push(
+    client: ParamClient,
+    requested: Mapping[str, Number],
+    *,
+    dry_run: bool = False,
+    sources: Mapping[str, str] | None = None,
+    on_plan: Callable[[tuple[ParamChange, ...]], None] | None = None,
+) -> PushResult:
+    """Set every parameter of ``requested`` on the client's target, or none.
+
+    ``sources`` says where each value came from (shown in the result);
+    ``on_plan`` is called with the plan (old and requested values) after
+    the reads and before the first write, e.g. to print the change.
+
+    Raises PushError before anything is written when a value is invalid,
+    a name is unknown on the target, or its current value cannot be read.
+    Afterwards never raises for the target's behaviour: the result tells.
+    """
+    values = check_requested(requested)
+    found, missing = client.read(values)
+    if missing:
+        cfg = client.config
+        raise PushError(
+            f"not on the target {format_endpoint(client.target.address)}: {', '.join(missing)} "
+            f"(no PARAM_VALUE after {cfg.retries} request(s) of {cfg.timeout_s:g} s); nothing written"
+        )
+    plan = list(plan_changes(found, values, sources))
+    if on_plan is not None:
+        on_plan(tuple(plan))
+    base = dict(
+        target=client.target.describe(),
+        autopilot=client.target.autopilot_name,
+        encoding=client.target.encoding,
+    )
+    todo = [i for i, c in enumerate(plan) if c.status is Status.NOT_WRITTEN]
+    if not todo:
+        return PushResult(**base, outcome=Outcome.NOTHING_TO_DO, changes=tuple(plan),
+                          message="every parameter already has the requested value")
+    if dry_run:
+        for i in todo:
+            plan[i] = _with(plan[i], status=Status.WOULD_SET)
+        return PushResult(**base, outcome=Outcome.DRY_RUN, changes=tuple(plan),
+                          message=f"{len(todo)} parameter(s) would change; nothing written")
+
+    written: list[int] = []
+    failure: tuple[int, WriteResult] | None = None
+    for i in todo:
+        c = plan[i]
+        r = client.write(c.name, c.requested, c.type)
+        if r.outcome is WriteOutcome.VERIFIED:
+            plan[i] = _with(c, final=r.echoed, status=Status.SET)
+            written.append(i)
+            continue
+        failure = (i, r)
+        break
+    if failure is None:
+        return PushResult(**base, outcome=Outcome.APPLIED, changes=tuple(plan),
+                          message=f"{len(written)} parameter(s) set and verified")
+
+    i_fail, r_fail = failure
+    c = plan[i_fail]
+    status = Status.REJECTED if r_fail.outcome is WriteOutcome.REJECTED else Status.FAILED
+    # The failed one needs restoring unless the target confirmed its old value.
+    restore = [i_fail] if r_fail.echoed is None or not values_equal(r_fail.echoed, c.old, c.type) else []
+    plan[i_fail] = _with(c, final=r_fail.echoed, status=status, reason=r_fail.reason)
+    rollback_ok = True
+    for i in restore + written[::-1]:
+        c = plan[i]
+        r = client.write(c.name, c.old, c.type, retries=2 * client.config.retries)
+        if r.outcome is WriteOutcome.VERIFIED:
+            if i in written:
+                plan[i] = _with(c, final=r.echoed, status=Status.ROLLED_BACK)
+            else:
+                plan[i] = _with(c, final=r.echoed, reason=c.reason + "; old value restored")
+        else:
+            rollback_ok = False
+            plan[i] = _with(c, final=r.echoed, status=Status.ROLLBACK_FAILED,
+                            reason=f"restoring {format_value(c.old)} failed: {r.reason}")
+    first = plan[i_fail]
+    what = f"{first.name} {first.status.value} ({first.reason})"
+    if rollback_ok:
+        undone = f"{len(written)} parameter(s) rolled back" if written else "nothing else was written"
+        return PushResult(**base, outcome=Outcome.ROLLED_BACK, changes=tuple(plan),
+                          message=f"{what}; {undone}; target unchanged")
+    stuck = [c.name for c in plan if c.status is Status.ROLLBACK_FAILED]
+    return PushResult(**base, outcome=Outcome.ROLLBACK_FAILED, changes=tuple(plan),
+                      message=f"{what}; ROLLBACK FAILED for {', '.join(stuck)}: check the target")
+
+
+def _with(c: ParamChange, **changes: object) -> ParamChange:
+    return replace(c, **changes)
