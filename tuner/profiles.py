@@ -204,7 +204,10 @@ class CascadeProfile:
         notes: list[str] = []
         for g in gains:
             m = self.axes[g.key]
-            rate = cascade_rate_gains(g, _angle_gain(m, context, self.name, g))
+            try:
+                rate = cascade_rate_gains(g, _angle_gain(m, context, self.name, g))
+            except ProfileError as exc:
+                raise ProfileError(f"{self.name} profile: {exc}; {_infeasible_hint(m, g)}") from None
             scale = m.out_scale
             speed = 1.0
             if m.speed_ref is not None and (m.speed_enable is None or context[m.speed_enable] != 0):
@@ -250,8 +253,8 @@ class RateGains:
 def cascade_rate_gains(g: Gains, angle_gain: float) -> RateGains:
     """Kp_r = kd + damp, Ki_r = ki/P, FF = (kp - Ki_r)/P - Kp_r (module doc).
 
-    Raises ProfileError when FF would be negative, naming the range of
-    angle gains for which the conversion exists.
+    Raises ProfileError when FF would be negative (see
+    :func:`feasible_angle_gains` for the angle gains that work).
     """
     if not (math.isfinite(angle_gain) and angle_gain > 0):
         raise ProfileError(f"{g.label}: angle gain {angle_gain!r} on the target must be > 0")
@@ -260,24 +263,37 @@ def cascade_rate_gains(g: Gains, angle_gain: float) -> RateGains:
     ki_r = g.ki / angle_gain
     ff = (g.kp - ki_r) / angle_gain - kp_r
     if ff < -_FF_TOL:
-        raise ProfileError(f"{g.label}: {_infeasible(g, kp_r, angle_gain)}")
+        raise ProfileError(
+            f"{g.label}: needs a negative rate feed-forward at angle gain {angle_gain:.4g}/s "
+            f"(kp={g.kp:g}, ki={g.ki:g}, kd+damp={kp_r:g})"
+        )
     return RateGains(angle_gain, kp_r, ki_r, max(ff, 0.0))
 
 
-def _infeasible(g: Gains, kp_r: float, p: float) -> str:
-    """Why no non-negative feed-forward exists at angle gain ``p``, and which would do."""
-    head = (
-        f"needs a negative rate feed-forward at angle gain {p:g}/s "
-        f"(kp={g.kp:g}, ki={g.ki:g}, kd+damp={kp_r:g})"
-    )
+def feasible_angle_gains(g: Gains) -> tuple[float, float] | None:
+    """The angle gains P (1/s) for which the conversion has FF >= 0, or None.
+
+    FF >= 0  <=>  (kd+damp) P^2 - kp P + ki <= 0: P between the two roots.
+    """
+    kp_r = g.kd + (g.damp or 0.0)
     if kp_r <= 0:
-        return f"{head}; an angle gain >= {g.ki / g.kp:.3g}/s would work" if g.kp > 0 else head
+        return (g.ki / g.kp, math.inf) if g.kp > 0 else None
     disc = g.kp * g.kp - 4.0 * kp_r * g.ki
     if disc < 0:
-        return f"{head}; no angle gain works (kp^2 < 4 (kd+damp) ki): cannot be converted honestly"
-    lo = (g.kp - math.sqrt(disc)) / (2.0 * kp_r)
-    hi = (g.kp + math.sqrt(disc)) / (2.0 * kp_r)
-    return f"{head}; set the target's angle gain within {lo:.3g}..{hi:.3g}/s first"
+        return None
+    root = math.sqrt(disc)
+    return ((g.kp - root) / (2.0 * kp_r), (g.kp + root) / (2.0 * kp_r))
+
+
+def _infeasible_hint(m: AxisMap, g: Gains) -> str:
+    span = feasible_angle_gains(g)
+    if span is None:
+        return "no angle gain works (kp^2 < 4 (kd+damp) ki): cannot be converted honestly"
+    lo, hi = span
+    if m.angle_is_time_constant:
+        t_lo, t_hi = 1.0 / hi, (1.0 / lo if lo > 0 else math.inf)
+        return f"set {m.angle} within {t_lo:.3g}..{t_hi:.3g} s first (on the target or in [params])"
+    return f"set {m.angle} within {lo:.3g}..{hi:.3g} /s first (on the target or in [params])"
 
 
 def _angle_gain(m: AxisMap, context: Mapping[str, float], profile: str, g: Gains) -> float:
