@@ -378,6 +378,7 @@ class FlightServer:
         self._last_state: VehicleState | None = None
         self._next_heartbeat = 0.0
         self._wall_start = 0.0
+        self._wall_first_state = 0.0
         self._wall_end = 0.0
 
     # -- control -------------------------------------------------------------
@@ -556,7 +557,7 @@ class FlightServer:
         s = self.model.state()
         link = self.link
         try:
-            data = (link.pack_fields(HIL_SENSOR, *self.sensors.sample(s, t_us).fields())
+            data = (link.pack_fields(HIL_SENSOR, *self.sensors.fields(s, t_us))
                     + link.pack_fields(HIL_STATE, *state_fields(s, t_us)))
         except ValueError as exc:  # a NaN or infinite truth state cannot be sent
             raise PhysicsDiverged(
@@ -566,6 +567,8 @@ class FlightServer:
         self._datagram = data
         self._sent_usec = t_us
         link.send_raw(data, self.peer, msgs=2)
+        if not self.counters.states_sent:
+            self._wall_first_state = time.monotonic()
         self.counters.states_sent += 1
 
     def _heartbeat(self, now: float) -> None:
@@ -676,7 +679,9 @@ class FlightServer:
     def stats(self) -> dict[str, Any]:
         """JSON-ready counters (the ``--stats`` file)."""
         c = self.counters
-        wall = (self._wall_end or time.monotonic()) - self._wall_start if self._wall_start else 0.0
+        end = self._wall_end or time.monotonic()
+        wall = end - self._wall_start if self._wall_start else 0.0
+        run_wall = end - self._wall_first_state if self._wall_first_state else 0.0
         return {
             "process": "flight",
             "exit_reason": self.exit_reason,
@@ -687,6 +692,7 @@ class FlightServer:
             "steps": c.steps,
             "sim_time_s": self.sim_time_s,
             "wall_time_s": wall,
+            "run_wall_s": run_wall,  # from the t = 0 state to the end (no discovery or pre-start pause)
             "control_rate_hz": self.config.control_rate_hz,
             "physics_rate_hz": self.config.physics_rate_hz,
             "physics_steps_per_s": c.physics_steps / c.physics_wall_s if c.physics_wall_s else None,

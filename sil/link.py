@@ -83,8 +83,8 @@ class FrameCodec:
     signed or MAVLink 1 frames.
     """
 
-    __slots__ = ("msg_cls", "msg_id", "crc_extra", "size", "_struct", "_wire_order",
-                 "_arrays", "_slices", "_crc_byte", "_identity")
+    __slots__ = ("msg_cls", "msg_id", "crc_extra", "size", "_struct", "_runs", "_slices",
+                 "_crc_byte", "_identity")
 
     def __init__(self, msg_cls: type[Message]) -> None:
         self.msg_cls = msg_cls
@@ -96,13 +96,19 @@ class FrameCodec:
         names = list(msg_cls.fieldnames)
         orders = list(msg_cls.orders)  # constructor index -> wire index
         lengths = list(msg_cls.lengths)  # wire index -> struct items (char[N] is one)
-        # Constructor indices in wire order (largest type first), and how
-        # many struct items each spans (0 = a scalar or a char string).
-        self._wire_order = tuple(names.index(n) for n in msg_cls.ordered_fieldnames)
-        self._arrays = tuple(lengths[orders[i]] if lengths[orders[i]] > 1 else 0
-                             for i in self._wire_order)
-        self._identity = (self._wire_order == tuple(range(len(names)))
-                          and not any(self._arrays) and "char" not in msg_cls.fieldtypes)
+        # Packing plan: the constructor arguments in wire order (largest type
+        # first) as runs (start, stop, is_array): consecutive scalars are one
+        # slice, an array is spliced in whole. Strings are scalars to struct.
+        wire_order = [names.index(n) for n in msg_cls.ordered_fieldnames]
+        runs: list[list[Any]] = []
+        for i in wire_order:
+            is_array = lengths[orders[i]] > 1
+            if runs and not is_array and not runs[-1][2] and runs[-1][1] == i:
+                runs[-1][1] = i + 1
+            else:
+                runs.append([i, i + 1, is_array])
+        self._runs = tuple((a, b, arr) for a, b, arr in runs)
+        self._identity = self._runs == ((0, len(names), False),) and "char" not in msg_cls.fieldtypes
         # Per constructor argument: (first struct item, items, is a string).
         self._slices = tuple(
             (sum(lengths[: orders[i]]), lengths[orders[i]], msg_cls.fieldtypes[i] == "char")
@@ -116,13 +122,15 @@ class FrameCodec:
             data = self._struct.pack(*args)
         else:
             flat: list[Any] = []
-            for i, n_arr in zip(self._wire_order, self._arrays):
-                if n_arr:
-                    flat.extend(args[i])
+            for start, stop, is_array in self._runs:
+                if is_array:
+                    flat.extend(args[start])
                 else:
-                    v = args[i]
-                    flat.append(v.encode() if isinstance(v, str) else v)
-            data = self._struct.pack(*flat)
+                    flat.extend(args[start:stop])
+            try:
+                data = self._struct.pack(*flat)
+            except struct.error:  # a str for a char field: what pymavlink accepts too
+                data = self._struct.pack(*[v.encode() if isinstance(v, str) else v for v in flat])
         stripped = data.rstrip(b"\x00")
         return stripped if stripped else data[:1]
 

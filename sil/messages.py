@@ -125,6 +125,30 @@ def _state_args(time_usec: int, qw: float, qx: float, qy: float, qz: float, p: f
                 vn: float, ve: float, vd: float, ias_mps: float, airspeed_mps: float,
                 ax: float, ay: float, az: float) -> tuple:
     """SI values to ``HIL_STATE_QUATERNION`` constructor arguments."""
+    # Fast path (every control step): all conversions at once, one range
+    # check; the per-field path below only runs to saturate or to name the
+    # field that cannot be sent.
+    k = _MG_PER_MPS2
+    try:
+        ints = (round(lat_deg * 1e7), round(lon_deg * 1e7), round(alt_msl_m * 1000.0),
+                round(vn * 100.0), round(ve * 100.0), round(vd * 100.0),
+                round(ias_mps * 100.0), round(airspeed_mps * 100.0),
+                round(ax * k), round(ay * k), round(az * k))
+    except (ValueError, OverflowError):
+        ints = None
+    # The sum of the float fields is finite exactly when each one is (bar an
+    # overflow no flyable state comes near).
+    if ints is not None and math.isfinite(qw + qx + qy + qz + p + q + r):
+        lat, lon, alt, ivn, ive, ivd, ias, tas, iax, iay, iaz = ints
+        if (-32768 <= ivn <= 32767 and -32768 <= ive <= 32767 and -32768 <= ivd <= 32767
+                and 0 <= ias <= 65535 and 0 <= tas <= 65535 and -32768 <= iax <= 32767
+                and -32768 <= iay <= 32767 and -32768 <= iaz <= 32767
+                and -(2**31) <= alt < 2**31 and -(2**31) <= lat < 2**31 and -(2**31) <= lon < 2**31):
+            return (time_usec, (qw, qx, qy, qz), p, q, r, lat, lon, alt, ivn, ive, ivd, ias, tas,
+                    iax, iay, iaz)
+    for name, v in (("qw", qw), ("qx", qx), ("qy", qy), ("qz", qz), ("p", p), ("q", q), ("r", r)):
+        if not math.isfinite(v):
+            raise ValueError(f"{name} = {v!r} cannot be sent")
     return (
         time_usec,
         (qw, qx, qy, qz),
@@ -137,9 +161,9 @@ def _state_args(time_usec: int, qw: float, qx: float, qy: float, qz: float, p: f
         _sat("vd", vd, 100.0, _INT16),
         _sat("ias_mps", ias_mps, 100.0, _UINT16),
         _sat("airspeed_mps", airspeed_mps, 100.0, _UINT16),
-        _sat("ax", ax, _MG_PER_MPS2, _INT16),
-        _sat("ay", ay, _MG_PER_MPS2, _INT16),
-        _sat("az", az, _MG_PER_MPS2, _INT16),
+        _sat("ax", ax, k, _INT16),
+        _sat("ay", ay, k, _INT16),
+        _sat("az", az, k, _INT16),
     )
 
 

@@ -141,17 +141,23 @@ class SensorModel:
 
     def sample(self, s: VehicleState, time_usec: int) -> SensorSample:
         """The reading at truth state ``s``, stamped ``time_usec``."""
+        return SensorSample(*self.fields(s, time_usec))
+
+    def fields(self, s: VehicleState, time_usec: int) -> tuple:
+        """The same reading as ``HIL_SENSOR`` constructor arguments (the
+        flight's per-step path: no dataclass in between)."""
         mx, my, mz = body_field(s.qw, s.qx, s.qy, s.qz, self.field)
-        vals = [s.ax, s.ay, s.az, s.p, s.q, s.r, mx, my, mz,
-                s.static_pressure_pa * 0.01, s.dynamic_pressure_pa * 0.01, s.temperature_c]
-        if self._sigma is not None:
-            draw = self._rng.standard_normal(12) * self._sigma  # type: ignore[union-attr]
-            vals = [v + float(w) for v, w in zip(vals, draw)]
-        p_hpa = vals[9]
-        return SensorSample(time_usec, vals[0], vals[1], vals[2], vals[3], vals[4], vals[5],
-                            vals[6], vals[7], vals[8], p_hpa, vals[10],
-                            pressure_altitude_m(p_hpa), vals[11],
-                            SENSOR_FIELDS_ALL, self.sensor_id)
+        p_hpa = s.static_pressure_pa * 0.01
+        if self._sigma is None:
+            return (time_usec, s.ax, s.ay, s.az, s.p, s.q, s.r, mx, my, mz, p_hpa,
+                    s.dynamic_pressure_pa * 0.01, pressure_altitude_m(p_hpa), s.temperature_c,
+                    SENSOR_FIELDS_ALL, self.sensor_id)
+        w = (self._rng.standard_normal(12) * self._sigma).tolist()  # type: ignore[union-attr]
+        p_hpa += w[9]
+        return (time_usec, s.ax + w[0], s.ay + w[1], s.az + w[2], s.p + w[3], s.q + w[4],
+                s.r + w[5], mx + w[6], my + w[7], mz + w[8], p_hpa,
+                s.dynamic_pressure_pa * 0.01 + w[10], pressure_altitude_m(p_hpa),
+                s.temperature_c + w[11], SENSOR_FIELDS_ALL, self.sensor_id)
 
 
 __all__ = ["SensorModel", "SensorNoise", "EarthField", "HOME_FIELD", "body_field",

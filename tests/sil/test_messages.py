@@ -93,6 +93,10 @@ def test_state_saturates_integers_and_rejects_nan():
         StateSample.from_vehicle_state(make_state(vd=math.nan), 0).encode()
     with pytest.raises(ValueError, match="alt_msl_m"):
         state_fields(make_state(alt_msl_m=math.inf), 0)
+    with pytest.raises(ValueError, match="q = nan"):
+        state_fields(make_state(q=math.nan), 0)
+    with pytest.raises(ValueError, match="qx"):
+        StateSample.from_vehicle_state(make_state(qx=math.inf), 0).encode()
 
 
 def test_position_relative_to_another_home():

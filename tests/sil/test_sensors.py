@@ -77,3 +77,10 @@ def test_noise_config_is_validated():
     with pytest.raises(ValueError, match="Generator"):
         SensorModel(SensorNoise.typical(1.0))
     assert SensorNoise.typical(0.0).is_zero
+
+
+def test_fields_path_equals_sample_path():
+    vs = make_state()
+    assert SensorModel().fields(vs, 3) == SensorModel().sample(vs, 3).fields()
+    noisy = [SensorModel(SensorNoise.typical(1.0), np.random.default_rng(1)) for _ in range(2)]
+    assert noisy[0].fields(vs, 3) == noisy[1].sample(vs, 3).fields()
