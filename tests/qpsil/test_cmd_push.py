@@ -1,0 +1,188 @@
+"""``qpsil push`` and ``qpsil params`` end to end: the real command line against a
+parameter server with the autopilot's own table over loopback UDP."""
+
+import pytest
+
+from autopilot.param_service import ParamServer
+from autopilot.params import ParamSpec, ParamStore, ParamType, float32, format_value
+from qpsil.cli import main
+from sil.mavlink import mavlink
+
+config = pytest.importorskip("autopilot.config")
+
+FAST = ["--timeout", "0.2", "--retries", "3", "--heartbeat-timeout", "3"]
+
+GAINS = """\
+format = "qpsil-gains"
+version = 1
+
+[provenance]
+tool = "test"
+
+[[gains]]
+mode = "quad"
+axis = "roll"
+kp = 1.8
+ki = 0.25
+kd = 0.07
+
+[[gains]]
+mode = "fw"
+axis = "pitch"
+kp = {fw_kp}
+ki = 0.4
+kd = 0.0
+"""
+
+
+def quiet(_line):
+    pass
+
+
+@pytest.fixture
+def server():
+    with ParamServer(ParamStore(config.PARAMS, warn=quiet), heartbeat_hz=20.0) as srv:
+        yield srv
+
+
+def to(srv):
+    return ["--to", f"udp:127.0.0.1:{srv.address[1]}"]
+
+
+def gains_file(tmp_path, text=None, **fmt):
+    path = tmp_path / "gains.toml"
+    path.write_text(text if text is not None else GAINS.format(**{"fw_kp": 1.2, **fmt}))
+    return str(path)
+
+
+def writes(srv):
+    return srv.service.stats.sets_accepted + srv.service.stats.sets_rejected
+
+
+def test_push_applies_and_prints_old_to_new(server, tmp_path, capsys):
+    rc = main(["push", gains_file(tmp_path), *to(server), *FAST])
+    out = capsys.readouterr().out
+    assert rc == 0, out
+    assert server.store["Q_RLL_P"] == float32(1.8) and server.store["F_PIT_P"] == float32(1.2)
+    assert server.store["Q_RLL_I"] == float32(0.25) and server.store["F_PIT_I"] == float32(0.4)
+    assert "->" in out and "quad/roll kp" in out and "applied" in out
+    assert "MAV_AUTOPILOT_GENERIC" in out and "c-cast" in out
+
+
+def test_dry_run_writes_nothing(server, tmp_path, capsys):
+    before = server.store.values()
+    assert main(["push", gains_file(tmp_path), *to(server), *FAST, "--dry-run"]) == 0
+    assert "would set" in capsys.readouterr().out
+    assert writes(server) == 0 and server.store.values() == before
+
+
+def test_rejected_value_rolls_back_and_exits_non_zero(server, tmp_path, capsys):
+    before = server.store.values()
+    rc = main(["push", gains_file(tmp_path, fw_kp=50.0), *to(server), *FAST])  # F_PIT_P max 10
+    out = capsys.readouterr().out
+    assert rc == 1
+    assert "failed, rolled back" in out and "above max 10" in out and "target unchanged" in out
+    assert server.store.values() == before
+
+
+@pytest.mark.parametrize(
+    "text, match",
+    [
+        (GAINS.format(fw_kp="nan"), "kp = nan: must be finite"),
+        (GAINS.format(fw_kp=1.0).replace("kd = 0.07\n", ""), "missing kd"),
+        (GAINS.format(fw_kp=1.0).replace("version = 1", "version = 7"), "format version 7 is not supported"),
+        (GAINS.format(fw_kp=1.0).replace('axis = "pitch"', 'axis = "yaw"'), None),  # with --axes below
+    ],
+    ids=["nan", "missing-key", "wrong-version", "wrong-axis-set"],
+)
+def test_bad_gains_files_are_one_line_errors_and_write_nothing(server, tmp_path, capsys, text, match):
+    before = server.store.values()
+    rc = main(["push", gains_file(tmp_path, text), *to(server), *FAST, "--axes", "roll,pitch"])
+    err = capsys.readouterr().err
+    assert rc == 2
+    lines = [line for line in err.splitlines() if line.strip()]
+    assert len(lines) == 1 and lines[0].startswith("qpsil push: error: ")
+    assert (match or "gains are for axes {roll, yaw}, expected {pitch, roll}") in lines[0]
+    assert writes(server) == 0 and server.store.values() == before
+
+
+def test_unreachable_target_is_a_clear_one_line_timeout(tmp_path, capsys):
+    import socket
+
+    probe = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    probe.bind(("127.0.0.1", 0))
+    port = probe.getsockname()[1]
+    try:
+        rc = main(["push", gains_file(tmp_path), "--to", f"udp:127.0.0.1:{port}", "--heartbeat-timeout", "0.3"])
+    finally:
+        probe.close()
+    err = capsys.readouterr().err.strip()
+    assert rc == 2
+    assert err == (f"qpsil push: error: no autopilot HEARTBEAT from udp:127.0.0.1:{port} within 0.3 s "
+                   "(is the autopilot running, and is this its MAVLink address?)")
+
+
+def test_damper_mismatch_is_refused_before_writing(server, tmp_path, capsys):
+    text = GAINS.format(fw_kp=1.2).replace("kd = 0.07\n", "kd = 0.07\ndamp = 0.3\n")
+    rc = main(["push", gains_file(tmp_path, text), *to(server), *FAST])
+    assert rc == 2
+    have = format_value(server.store["Q_RLL_DAMP"])
+    assert f"tuned with damp 0.3 but the target's Q_RLL_DAMP is {have}" in capsys.readouterr().err
+    assert writes(server) == 0
+
+
+def test_profile_refusal_needs_no_connection(tmp_path, capsys):
+    text = GAINS.format(fw_kp=1.2).replace('mode = "fw"', 'mode = "transition"')
+    text = text.replace("kd = 0.07\n", "kd = 0.07\ndamp = 0.1\n")
+    rc = main(["push", gains_file(tmp_path, text), "--to", "udp:127.0.0.1:9", "--profile", "px4"])
+    assert rc == 2 and "no transition-specific attitude loop" in capsys.readouterr().err
+
+
+PX4_TABLE = (
+    ParamSpec("MC_ROLL_P", ParamType.REAL32, 6.5, 0.0, 12.0),
+    ParamSpec("MC_ROLLRATE_P", ParamType.REAL32, 0.15, 0.0, 0.6),
+    ParamSpec("MC_ROLLRATE_I", ParamType.REAL32, 0.2, 0.0, 10.0),
+    ParamSpec("MC_ROLLRATE_D", ParamType.REAL32, 0.003, 0.0, 0.01),
+    ParamSpec("MC_ROLLRATE_FF", ParamType.REAL32, 0.0, 0.0, 5.0),
+    ParamSpec("MC_ROLLRATE_K", ParamType.REAL32, 1.0, 0.01, 5.0),
+    ParamSpec("MAV_SYS_ID", ParamType.INT32, 1, 1, 250),
+)
+
+
+def test_px4_profile_converts_and_pushes_byte_wise(tmp_path, capsys):
+    text = GAINS.format(fw_kp=1.2).split("[[gains]]\nmode = \"fw\"")[0].replace("kd = 0.07\n", "kd = 0.07\ndamp = 0.12\n")
+    text += "[params]\nMAV_SYS_ID = 7\n"
+    store = ParamStore(PX4_TABLE, warn=quiet)
+    with ParamServer(store, autopilot=mavlink.MAV_AUTOPILOT_PX4, heartbeat_hz=20.0) as srv:
+        rc = main(["push", gains_file(tmp_path, text), *to(srv), *FAST, "--profile", "px4"])
+    out = capsys.readouterr().out
+    assert rc == 0, out
+    assert "PX4" in out and "bytewise" in out
+    p_ang = 6.5
+    assert store["MC_ROLLRATE_P"] == float32(0.07 + 0.12)
+    assert store["MC_ROLLRATE_I"] == float32(0.25 / p_ang)
+    assert store["MC_ROLLRATE_D"] == 0.0
+    assert store["MC_ROLLRATE_FF"] == float32((1.8 - 0.25 / p_ang) / p_ang - 0.19)
+    assert store["MC_ROLL_P"] == 6.5 and store["MAV_SYS_ID"] == 7  # angle loop kept; raw param set
+
+
+def test_params_list_get_set(server, capsys):
+    assert main(["params", "list", "Q_RLL_*", *to(server), *FAST]) == 0
+    out = capsys.readouterr().out
+    assert "Q_RLL_P" in out and "Q_RLL_DAMP" in out and "Q_PIT_P" not in out
+    assert f"of {len(config.PARAMS)} parameters" in out
+
+    assert main(["params", "get", "Q_RLL_P", "F_ASPD", *to(server), *FAST]) == 0
+    out = capsys.readouterr().out
+    assert "Q_RLL_P" in out and "F_ASPD" in out
+
+    assert main(["params", "set", "Q_RLL_P", "2.5", *to(server), *FAST]) == 0
+    assert server.store["Q_RLL_P"] == 2.5
+    capsys.readouterr()
+
+    assert main(["params", "set", "Q_RLL_P", "nan", *to(server), *FAST]) == 2
+    assert main(["params", "set", "Q_RLL_P", "-1", *to(server), *FAST]) == 1
+    assert "below min 0" in capsys.readouterr().out and server.store["Q_RLL_P"] == 2.5
+
+    assert main(["params", "get", "NO_SUCH", *to(server), "--timeout", "0.1", "--retries", "2"]) == 1
+    assert "not on the target: NO_SUCH" in capsys.readouterr().err
