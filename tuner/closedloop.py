@@ -468,7 +468,7 @@ class ClosedLoop:
         pid = self.pid.build(g[:, :, 0], g[:, :, 1], g[:, :, 2], self.dt)
         if i0 is not None:
             pid.reset(np.array(i0, dtype=float))
-        update, predict, take = pid.update, self.model.predict, np.take
+        update, predict, gather = pid.update, self.model.predict, z.take
         lo, hi = pid.out_min, pid.out_max
         bound = self.divergence_bound
         meas = self._meas
@@ -489,7 +489,7 @@ class ClosedLoop:
         with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
             for k in range(n):
                 off = (p + k) * nz
-                y = predict(take(z, idx[k], axis=1))
+                y = predict(gather(idx[k], axis=1))
                 if k == 0:
                     y = self._check_prediction(y, S)
                 z[:, off:off + m] = y

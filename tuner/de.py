@@ -192,7 +192,8 @@ def tune(objective: Objective, settings: DESettings = DESettings(), *,
     ``objective`` maps (S, 3) gains ``[kp, ki, kd]`` to (S,) finite costs
     (e.g. :class:`tuner.cost.StepObjective`). ``progress(generation,
     generations, best_cost, best_gains)`` is called after the initial
-    population and after each generation; returning True stops the run.
+    population and after each generation; returning True stops the run
+    after the generation in progress (at once, if returned after one).
     """
     seeds = np.random.SeedSequence(settings.seed).spawn(2)
     init = settings.initial_population(np.random.default_rng(seeds[0]))
