@@ -183,10 +183,6 @@ def test_scheduling_input_is_held_at_its_value():
     assert np.allclose(run.y, fast.y)
 
 
-class NoLoopModel(LinearNarx):
-    pass
-
-
 @pytest.mark.parametrize("build, message", [
     (lambda: ClosedLoop(JointPlant(), scheduling=SCHED), "give its fixed gains in hold"),
     (lambda: ClosedLoop(JointPlant(), hold=HOLD), "inputs ['airspeed'] with no PID"),
@@ -200,7 +196,7 @@ class NoLoopModel(LinearNarx):
     (lambda: ClosedLoop(roll_plant(), divergence_bound=0.0), "divergence_bound"),
 ])
 def test_bad_configuration_is_one_clear_error(build, message):
-    with pytest.raises(TunerError, match=None) as err:
+    with pytest.raises(TunerError) as err:
         build()
     assert message in str(err.value)
     assert "\n" not in str(err.value)
