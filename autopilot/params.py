@@ -25,7 +25,9 @@ reaches every parameter the user never touched.
 :meth:`ParamStore.load` never raises on bad content: an unknown name or a
 value the spec rejects is reported as one warning line and skipped (the
 default stays); a file that cannot be parsed at all is moved aside to
-``<path>.corrupt`` and the store keeps its defaults, with a warning saying so.
+``<path>.corrupt`` and the store keeps its defaults, with a warning saying so
+(likewise ``<path>.rejected`` when the values fail
+:meth:`ParamStore.check_table` as a set: cross-parameter rules).
 
 File format (JSON, UTF-8)::
 
@@ -436,31 +438,46 @@ class ParamStore:
             return LoadReport(source, found=True, warnings=tuple(warnings), corrupt=True)
         entries, problem = _parse_file(raw)
         if problem is not None:
-            aside = source.with_name(source.name + ".corrupt")
-            try:
-                os.replace(source, aside)
-                where = f"moved to {aside.name}"
-            except OSError as exc:
-                where = f"could not move it aside: {exc.strerror or exc}"
+            where = _move_aside(source, ".corrupt")
             note(f"{source}: corrupt ({problem}): using defaults; {where}")
             return LoadReport(source, found=True, warnings=tuple(warnings), corrupt=True)
-        loaded: list[str] = []
+        accepted: dict[str, Number] = {}
         for name, value in entries.items():
             if name not in self._index:
                 note(f"{source}: unknown parameter {name!r} skipped")
                 continue
             i = self._index[name]
             try:
-                v = self.specs[i].check(value)
+                accepted[name] = self.specs[i].check(value)
             except ParamError as exc:
                 default = format_value(self.specs[i].default)
                 note(f"{source}: {exc}: skipped (default {default} kept)")
-                continue
+        trial = self.values()
+        trial.update(accepted)
+        try:
+            self.check_table(trial)
+        except ParamError as exc:
+            where = _move_aside(source, ".rejected")
+            note(f"{source}: the stored values do not fit together ({exc}): using defaults; {where}")
+            return LoadReport(source, found=True, warnings=tuple(warnings), corrupt=True)
+        for name, v in accepted.items():
+            i = self._index[name]
             if v != self._values[i]:
                 self._values[i] = v
                 self._changed(name, v)
-            loaded.append(name)
-        return LoadReport(source, found=True, loaded=tuple(loaded), warnings=tuple(warnings))
+        return LoadReport(source, found=True, loaded=tuple(accepted), warnings=tuple(warnings))
+
+    def check_table(self, values: Mapping[str, Number]) -> None:
+        """Hook: raise ParamError if ``values`` (a full {name: value} table)
+        is inconsistent as a whole (e.g. a lower limit above an upper one).
+
+        :meth:`load` calls it before taking a file's values, so a file that
+        passes entry by entry but not as a set leaves the defaults in place
+        instead of crashing the process later. The base store accepts all;
+        a store with cross-parameter rules overrides it (and checks
+        :meth:`set` the same way).
+        """
+        return None
 
 
 def _parse_file(raw: bytes) -> tuple[Mapping[str, object], str | None]:
@@ -479,6 +496,16 @@ def _parse_file(raw: bytes) -> tuple[Mapping[str, object], str | None]:
     if not isinstance(params, dict):
         return {}, "'params' is not an object"
     return params, None
+
+
+def _move_aside(source: Path, suffix: str) -> str:
+    """Keep an unusable file for inspection (the next save would replace it)."""
+    aside = source.with_name(source.name + suffix)
+    try:
+        os.replace(source, aside)
+    except OSError as exc:
+        return f"could not move it aside: {exc.strerror or exc}"
+    return f"moved to {aside.name}"
 
 
 def _fsync_dir(directory: Path) -> None:

@@ -200,6 +200,23 @@ def test_corrupt_file_falls_back_to_defaults(tmp_path, content, why):
     assert store(path).load().loaded == ("Q_RLL_P",)
 
 
+def test_values_that_do_not_fit_together_leave_the_defaults(tmp_path):
+    class Ordered(ParamStore):
+        def check_table(self, values):
+            if values["Q_RLL_I"] > values["Q_RLL_P"]:
+                raise ParamError("Q_RLL_I above Q_RLL_P")
+
+    path = tmp_path / "params.json"
+    path.write_text(json.dumps({"format": "qpsil-params", "version": 1,
+                                "params": {"Q_RLL_P": 0.05, "SYSID_THISMAV": 3}}))
+    lines = []
+    s = Ordered(EXAMPLE, path, warn=lines.append)
+    report = s.load()
+    assert report.corrupt and not report.loaded and len(lines) == 1
+    assert "do not fit together (Q_RLL_I above Q_RLL_P): using defaults; moved to params.json.rejected" in lines[0]
+    assert s.values() == store().values() and s.version == 0
+
+
 def test_failed_save_keeps_value_in_memory_and_says_so(tmp_path):
     lines = []
     s = ParamStore(EXAMPLE, tmp_path / "no-such-dir" / "params.json", warn=lines.append)
