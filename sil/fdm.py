@@ -58,6 +58,7 @@ _TURB_TUSTIN = 4  # FGWinds::ttTustin: Dryden spectra, bilinear discretisation
 MAX_BODY_RATE_RADPS = 50.0
 MAX_SPEED_MPS = 100.0
 
+_CANONICAL_IC = "canonical_ic.xml"  # in the aircraft folder
 _CHANNEL_PROPS = tuple(f"fcs/channel/{name}" for name in channels.NAMES)
 
 
@@ -192,6 +193,10 @@ class FlightModel:
         self.ic: InitialCondition | None = None
         self.wind = Wind()
         self.seed = 0
+        # The IC setters branch on which kind of quantity was set last; one
+        # throw-away placement makes the first real reset take the same
+        # branches as every later one.
+        self._place(1.0, 0.0, 0.0, None, Wind())
 
     # -- loading -------------------------------------------------------------
 
@@ -237,6 +242,10 @@ class FlightModel:
         level, moving at ``air_body`` relative to the air (body axes, m/s),
         or at rest relative to the ground if ``air_body`` is None."""
         f = self._fdm
+        # Start from the same IC state every time: JSBSim's IC setters blend
+        # each new value with the previous state (see canonical_ic.xml).
+        if not f.load_ic(_CANONICAL_IC, True):
+            raise ModelError(f"{self.aircraft_dir / _CANONICAL_IC}: JSBSim could not load it")
         f["ic/lat-geod-deg"] = HOME_LAT_DEG
         f["ic/long-gc-deg"] = HOME_LON_DEG
         f["ic/terrain-elevation-ft"] = HOME_ELEVATION_M / FT
@@ -248,9 +257,6 @@ class FlightModel:
         f["ic/q-rad_sec"] = 0.0
         f["ic/r-rad_sec"] = 0.0
         wind_ned = np.array([wind.north_mps, wind.east_mps, wind.down_mps])
-        f["ic/vw-north-fps"] = wind_ned[0] / FT
-        f["ic/vw-east-fps"] = wind_ned[1] / FT
-        f["ic/vw-down-fps"] = wind_ned[2] / FT
         if air_body is None:
             ground_ned = np.zeros(3)
         else:
@@ -258,6 +264,15 @@ class FlightModel:
         f["ic/vn-fps"] = ground_ned[0] / FT
         f["ic/ve-fps"] = ground_ned[1] / FT
         f["ic/vd-fps"] = ground_ned[2] / FT
+        # The IC's wind (what the zero-length IC frame flies in) is the
+        # true-air vector minus the ground vector; of its setters only the
+        # horizontal magnitude and direction are writable, and both keep the
+        # ground velocity. A vertical wind reaches the physics only from the
+        # first step on (sil.fdm sets the atmosphere's wind after the IC).
+        horizontal = math.hypot(wind_ned[0], wind_ned[1])
+        if horizontal > 0.0:
+            f["ic/vw-mag-fps"] = horizontal / FT
+            f["ic/vw-dir-deg"] = math.degrees(math.atan2(wind_ned[1], wind_ned[0]))
 
     def _initialize(self, controls: Sequence[float]) -> None:
         """Reset every JSBSim model and run the zero-length IC frame with the
@@ -344,13 +359,15 @@ class FlightModel:
 
     def _set_weather(self, wind: Wind, seed: int) -> None:
         f = self._fdm
+        # The wind azimuth orients the turbulence axes; JSBSim re-derives it
+        # only when the north component is non-zero, and setting it rescales
+        # the horizontal wind and zeroes the vertical one: so first the
+        # azimuth, then the exact components (the IC frame leaves round-off
+        # wind of order 1e-13 ft/s behind).
+        f["atmosphere/psiw-rad"] = math.atan2(wind.east_mps, wind.north_mps) % (2 * math.pi)
         f["atmosphere/wind-north-fps"] = wind.north_mps / FT
         f["atmosphere/wind-east-fps"] = wind.east_mps / FT
         f["atmosphere/wind-down-fps"] = wind.down_mps / FT
-        if wind.north_mps or wind.east_mps:
-            # JSBSim re-derives the wind azimuth (which orients the turbulence
-            # axes) only when the north component is non-zero.
-            f["atmosphere/psiw-rad"] = math.atan2(wind.east_mps, wind.north_mps) % (2 * math.pi)
         w20_fps, severity = TURBULENCE_LEVELS[wind.turbulence]
         f["simulation/randomseed"] = seed
         # Writing the seed re-creates the turbulence generator: exactly once per run.

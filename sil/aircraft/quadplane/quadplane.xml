@@ -761,14 +761,19 @@
       </sum>
     </function>
 
+    <!-- Lift, drag and pitching moment act on the flow in the aircraft's
+         x-z plane (qbarUW = rho (u^2 + w^2) / 2, the same plane alpha is
+         measured in); side force, roll and yaw on the whole flow. Identical
+         to qbar in cruise (cos^2 beta), but a wing in a pure crosswind,
+         as in a hover with the wind abeam, makes no lift. -->
     <axis name="LIFT">
       <function name="aero/force/lift">
-        <product> <property>aero/qbar-psf</property> <property>metrics/Sw-sqft</property> <property>aero/coefficient/CL</property> </product>
+        <product> <property>aero/qbarUW-psf</property> <property>metrics/Sw-sqft</property> <property>aero/coefficient/CL</property> </product>
       </function>
     </axis>
     <axis name="DRAG">
       <function name="aero/force/drag">
-        <product> <property>aero/qbar-psf</property> <property>metrics/Sw-sqft</property> <property>aero/coefficient/CD</property> </product>
+        <product> <property>aero/qbarUW-psf</property> <property>metrics/Sw-sqft</property> <property>aero/coefficient/CD</property> </product>
       </function>
     </axis>
     <axis name="SIDE">
@@ -783,7 +788,7 @@
     </axis>
     <axis name="PITCH">
       <function name="aero/moment/pitch">
-        <product> <property>aero/qbar-psf</property> <property>metrics/Sw-sqft</property> <property>metrics/cbarw-ft</property> <property>aero/coefficient/Cm</property> </product>
+        <product> <property>aero/qbarUW-psf</property> <property>metrics/Sw-sqft</property> <property>metrics/cbarw-ft</property> <property>aero/coefficient/Cm</property> </product>
       </function>
     </axis>
     <axis name="YAW">
