@@ -19,7 +19,7 @@ exact for a float32 (re-packing gives the original bits) and three times
 faster to format than ``repr``; ``double`` fields use ``repr``. JSON has no
 NaN or infinity, so NaN is written as ``null`` (read back as NaN) and
 +-infinity as ``1e999``/``-1e999`` (which JSON parsers, Foxglove's included,
-read as infinity).
+read as infinity); -0.0 keeps its sign.
 
 Writing is on the hot path of a lockstep session (thousands of messages per
 second), so :class:`RecordEncoder` formats each message type with a cached
@@ -265,11 +265,14 @@ def _tuple_getter(indices: list[int]) -> Callable[[tuple], tuple]:
 
 
 def _json_number(v: float, kind: str) -> str:
-    """One float as JSON, non-finite values included (see module docstring)."""
+    """One float as JSON, non-finite values and -0.0 included (see module
+    docstring)."""
     if v != v:
         return "null"
     if v in (math.inf, -math.inf):
         return "1e999" if v > 0 else "-1e999"
+    if v == 0.0:
+        return "-0.0" if math.copysign(1.0, v) < 0 else "0"
     return "%.9g" % v if kind == "f" else repr(v)
 
 
@@ -343,10 +346,12 @@ class _Codec:
                 lst[k] = s
             vals = tuple(lst)
         text = self.template % (*vals, sysid, compid, seq)
-        # "%.9g" and repr write non-finite values as nan/inf: a C-speed search
-        # finds them (a field name or string holding those letters only costs
-        # the careful path, never a wrong record).
-        if self.has_floats and ("nan" in text or "inf" in text):
+        # "%.9g" writes non-finite values as nan/inf and -0.0 as -0 (which JSON
+        # reads as the integer 0, losing the sign a replayed atan2 may need):
+        # C-speed searches find them (a name or string holding those letters
+        # only costs the careful path, never a wrong record).
+        if self.has_floats and ("nan" in text or "inf" in text or "-0," in text
+                                or "-0]" in text):
             out = [v if k == "s" else "%d" % v if k == "i" else _json_number(v, k)
                    for v, k in zip(vals, self.kinds)]
             text = self.slow_template % (*out, sysid, compid, seq)
@@ -991,6 +996,10 @@ class LogReader:
                 counts[self._topic.get(cid, f"channel {cid}")] += n
         return dict(sorted(counts.items()))
 
+    def channel_topics(self) -> dict[int, str]:
+        """Topic of each channel id (as :meth:`raw` yields them)."""
+        return dict(self._topic)
+
     @property
     def message_count(self) -> int:
         stats = self._summary.statistics
@@ -1034,7 +1043,6 @@ class LogReader:
             chunks = [c for c in chunks
                       if not c.message_index_offsets or want & c.message_index_offsets.keys()]
         buf: list[tuple[int, int, int, int, bytes]] = []
-        order = 0
         unpack = _MSG_HEAD.unpack_from
         with open(self.path, "rb") as f:
             for k, ci in enumerate(chunks):
@@ -1047,6 +1055,8 @@ class LogReader:
                 except (ValueError, struct.error, zstandard.ZstdError, RuntimeError) as exc:
                     raise LogError(f"{self.path}: corrupt chunk at byte {ci.chunk_start_offset} "
                                    f"({exc}); {_recover_hint(self.path)}") from None
+                # Ties in log time go in file order, as mcap's reader has it.
+                order = ci.chunk_start_offset << 24
                 pos, n = 0, len(data)
                 while pos < n:
                     op = data[pos]

@@ -1,0 +1,78 @@
+"""``qpsil replay FILE``: re-emit a logged session so a ground station
+watches the flight again.
+
+Messages go out in simulation-time order, paced to simulation time x
+``--speed`` (0: as fast as possible), to ``--to`` (default
+udp:127.0.0.1:14550, where QGroundControl and MAVProxy listen). See
+:mod:`sil.replay` for what is re-numbered, kept alive and left out.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+
+def register(p: argparse.ArgumentParser) -> None:
+    p.add_argument("file", metavar="FILE", type=Path, help="session .mcap")
+    p.add_argument("--speed", type=float, default=1.0, metavar="X",
+                   help="x simulation time (default 1 = as flown; 0 = as fast as possible)")
+    p.add_argument("--to", default="udp:127.0.0.1:14550", metavar="udp:HOST:PORT",
+                   help="where to send (default udp:127.0.0.1:14550)")
+    p.add_argument("--link", choices=("sil", "gcs", "all"), default="all",
+                   help="which recorded link to re-emit (default all)")
+    p.add_argument("--include-ground", action="store_true",
+                   help="also re-send what ground stations sent to the vehicle (commands!)")
+    p.add_argument("--keep-seq", action="store_true",
+                   help="keep the recorded sequence numbers (byte-identical frames)")
+    p.add_argument("--no-heartbeat", action="store_true",
+                   help="do not repeat heartbeats to keep the ground station's link alive")
+    p.add_argument("--start", type=float, metavar="S", help="from this simulation time (s)")
+    p.add_argument("--end", type=float, metavar="S", help="up to this simulation time (s)")
+    p.add_argument("--check", action="store_true",
+                   help="feed the recorded states to a fresh autopilot in lockstep and report "
+                        "the largest difference from the recorded actuator commands")
+    p.add_argument("--quiet", action="store_true", help="no progress line")
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.check:
+        print("qpsil replay --check: not available yet (the lockstep re-run check is still "
+              "being wired; sil.replay.lockstep_steps() is its input)", file=sys.stderr)
+        return 2
+    from rich.console import Console
+
+    from sil.link import parse_endpoint
+    from sil.logfile import LogReader
+    from sil.replay import ReplayConfig, replay
+
+    target = parse_endpoint(args.to, what="--to")
+    cfg = ReplayConfig(speed=args.speed, links=("sil", "gcs") if args.link == "all" else (args.link,),
+                       include_ground=args.include_ground, renumber=not args.keep_seq,
+                       heartbeat_s=0.0 if args.no_heartbeat else 1.0,
+                       start_s=args.start, end_s=args.end)
+    reader = LogReader(args.file)  # fail on a bad file before printing anything
+    t0, t1 = (v / 1e9 for v in reader.time_range_ns())
+    con = Console(stderr=True)
+    pace = "as fast as possible" if args.speed == 0 else f"x{args.speed:g}"
+    con.print(f"replaying {args.file} ({t0:.3f} .. {t1:.3f} s simulated) to {args.to}, {pace}")
+    status = con.status("starting") if not args.quiet else None
+
+    def progress(sim_s: float, stats) -> None:
+        if status is not None:
+            status.update(f"t = {sim_s:8.3f} / {t1:.3f} s   {stats.messages} messages")
+
+    if status is not None:
+        status.start()
+    try:
+        stats = replay(args.file, target, cfg, progress=progress)
+    finally:
+        if status is not None:
+            status.stop()
+    extra = f", {stats.heartbeats_added} keep-alive heartbeats" if stats.heartbeats_added else ""
+    errors = f", {stats.send_errors} send errors" if stats.send_errors else ""
+    con.print(f"sent {stats.messages} messages in {stats.datagrams} datagrams "
+              f"({stats.sim_start_s:.3f} .. {stats.sim_end_s:.3f} s simulated, "
+              f"{stats.wall_s:.2f} s wall){extra}{errors}; skipped {stats.skipped}")
+    return 0 if stats.send_errors == 0 else 1
