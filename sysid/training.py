@@ -48,6 +48,7 @@ from dataclasses import dataclass
 from typing import Callable, Sequence
 
 import numpy as np
+from scipy.linalg import blas
 
 from .errors import DataError, SysidError
 from .narx import DataLike, check_excitation
@@ -258,23 +259,25 @@ def ct_pass(st: RbfStructure, theta: np.ndarray, P: np.ndarray, z: np.ndarray, t
 def _constant_trace(P: np.ndarray, diag: np.ndarray, span: float, alpha_min: float) -> None:
     """P = (alpha_max - alpha_min) P' / trace(P') + alpha_min I, in place
     (``diag`` a view of P's diagonal, ``span`` = alpha_max - alpha_min)."""
-    P *= span / np.trace(P)
+    P *= span / diag.sum()
     diag += alpha_min
 
 
 def _gaussians(zt: np.ndarray, C: np.ndarray, logw: np.ndarray):
     """d = z - c_j (H, nz), |d|^2 (H,), 1/s^2 (H,), h (H,) at one sample."""
     d = zt - C
-    r2 = np.einsum("ij,ij->i", d, d)
+    r2 = (d * d).sum(1)
     inv2 = np.exp(-2.0 * logw)
     return d, r2, inv2, np.exp(-0.5 * r2 * inv2)
 
 
 def _ct_pass_siso(st, theta, P, z, target, order, amin, amax, callback, step0) -> int:
     # One output: Pi is a vector and the gain's inverse a scalar. Written for
-    # the ~25 small-array operations per sample that set the training time;
+    # the ~20 small-array operations per sample that set the training time:
     # the parameter blocks are views into theta and into Pi, so an update of
-    # theta or a write into Pi needs no copying or reassembly.
+    # theta or a write into Pi needs no copying or reassembly, and the
+    # covariance update is one in-place BLAS rank-1 update (dger on P's
+    # Fortran view; P - v v^T / den is symmetric, so either view will do).
     n = st.n_params
     C, logw, W, b, L = unpack_theta(st, theta)
     w0 = W[0]
@@ -283,7 +286,9 @@ def _ct_pass_siso(st, theta, P, z, target, order, amin, amax, callback, step0) -
     piC, piw, piW, pib, piL = unpack_theta(st, pi)
     pib[0] = 1.0
     diag = P.reshape(-1)[::n + 1]  # a view: P is C-contiguous (checked by ct_pass)
+    PF = P.T
     span = amax - amin
+    trace = float(diag.sum())
     linear = st.linear
     k = step0
     for t in order:
@@ -297,12 +302,17 @@ def _ct_pass_siso(st, theta, P, z, target, order, amin, amax, callback, step0) -
         np.multiply(g[:, None], d, out=piC)
         np.multiply(g, r2, out=piw)
         piW[0] = h
-        # Eq. 25 with a scalar (1 + Pi^T P Pi); v = P Pi, K = v / den
+        # Eq. 25 with a scalar (1 + Pi^T P Pi): v = P Pi, K = v / den,
+        # P' = P - v v^T / den, trace(P') = trace(P) - v.v / den, then the
+        # constant-trace rescale P = span P' / trace(P') + alpha_min I.
         v = P @ pi
         den = 1.0 + pi @ v
         theta += v * ((target[t] - o) / den)
-        P -= np.outer(v, v / den)
-        _constant_trace(P, diag, span, amin)
+        scale = span / (trace - (v @ v) / den)
+        P *= scale
+        blas.dger(-scale / den, v, v, a=PF, overwrite_a=True)
+        diag += amin
+        trace = span + n * amin
         k += 1
         if callback is not None:
             callback(k, P)

@@ -10,11 +10,12 @@ from sysid.signals import Doublet, Sweep
 from sysid.training import (CtSettings, kmeans, refine_simulation, simulate_sensitivity,
                             simulation_windows, train_rbf)
 
-from .conftest import DT, FW, attitude_loop, closed_loop_r2
+from sysid.synthetic import FW_PITCH, FW_ROLL
+
+from .conftest import DT, closed_loop_r2
 
 ROLL = RegressorLayout(("roll",), ("roll_cmd",), ny=2, nu=1, dt=DT)
 JOINT = RegressorLayout(("roll", "pitch"), ("roll_cmd", "pitch_cmd"), ny=2, nu=1, dt=DT)
-PITCH = dict(tau=0.2, b=8.0, ws=2.0, k_damp=0.1, sat=0.4, kp=1.0)
 
 
 def narx_system(u: np.ndarray) -> np.ndarray:
@@ -33,14 +34,14 @@ def narx_data(n: int, seed: int):
 @pytest.fixture(scope="module")
 def joint_data():
     t = np.arange(3000) * DT
-    ry, ru = attitude_loop(Sweep(0.2, duration_s=30.0).values(t), **FW)
-    py, pu = attitude_loop(Sweep(0.2, duration_s=30.0).values(t), **PITCH)
+    ry, ru = FW_ROLL.fly(Sweep(0.2, duration_s=30.0).values(t))
+    py, pu = FW_PITCH.fly(Sweep(0.2, duration_s=30.0).values(t))
     z = np.zeros_like(t)
     train = [(np.column_stack([ry, z]), np.column_stack([ru, z])),
              (np.column_stack([z, py]), np.column_stack([z, pu]))]
     tv = np.arange(800) * DT
-    rv = attitude_loop(Doublet(0.14).values(tv), **FW)
-    pv = attitude_loop(Doublet(-0.14).values(tv), **PITCH)
+    rv = FW_ROLL.fly(Doublet(0.14).values(tv))
+    pv = FW_PITCH.fly(Doublet(-0.14).values(tv))
     return train, (np.column_stack([rv[0], pv[0]]), np.column_stack([rv[1], pv[1]]))
 
 
