@@ -383,7 +383,13 @@ class ParamStore:
         if target is None:
             raise ParamError("no parameter file configured")
         target = Path(target)
-        doc = {"format": FILE_FORMAT, "version": FILE_VERSION, "params": self.non_defaults()}
+        # The shortest text that reads back as the same float32 keeps the file
+        # readable (1.8, not 1.7999999523162842) and the round trip exact.
+        params = {
+            k: float(format_value(v)) if isinstance(v, float) else v
+            for k, v in self.non_defaults().items()
+        }
+        doc = {"format": FILE_FORMAT, "version": FILE_VERSION, "params": params}
         data = (json.dumps(doc, indent=1) + "\n").encode()
         tmp = target.with_name(target.name + ".tmp")
         try:

@@ -131,6 +131,13 @@ def test_version_and_listeners():
     assert s.version == 3 and len(heard) == 2 and s["Q_RLL_P"] == 1.5
 
 
+def test_format_value_reads_back_as_the_same_float32():
+    rng = random.Random(5)
+    for _ in range(2000):
+        v = float32(rng.uniform(-1, 1) * 10.0 ** rng.randint(-40, 38))
+        assert float32(float(format_value(v))) == v, v
+
+
 def test_format_value_is_shortest_float32_text():
     assert format_value(float32(0.1)) == "0.1"
     assert format_value(float32(2.2)) == "2.2"
@@ -147,10 +154,12 @@ def test_save_load_round_trip_keeps_only_non_defaults(tmp_path):
     doc = json.loads(path.read_text())
     assert doc == {"format": "qpsil-params", "version": 1, "params": {"Q_RLL_P": 2.25, "SYSID_THISMAV": 7}}
     assert not (tmp_path / "params.json.tmp").exists()
+    a.set("Q_RLL_I", 0.1)
+    assert '"Q_RLL_I": 0.1,' in path.read_text()  # readable, and exact as float32
     b = store(path)
     report = b.load()
     assert report.found and not report.warnings and not report.corrupt
-    assert set(report.loaded) == {"Q_RLL_P", "SYSID_THISMAV"}
+    assert set(report.loaded) == {"Q_RLL_P", "Q_RLL_I", "SYSID_THISMAV"}
     assert b.values() == a.values()
 
 
