@@ -62,7 +62,8 @@ command senders once per wall-clock second.
 Exit codes
 ----------
 0 the ``--duration`` was flown or SIGTERM/SIGINT/stop() ended the run;
-1 a link or model error; 2 a bad command line; 3 lockstep timeout;
+1 a link or model error; 2 a bad command line or an initial condition that
+cannot be trimmed; 3 lockstep timeout;
 4 the physics diverged (:class:`~sil.errors.PhysicsDiverged`, the message
 names the simulation time and the state). Every exit (but 2) prints a
 summary on stderr and writes ``--stats`` (JSON: counters, ``exit_reason``).
@@ -134,7 +135,7 @@ class FlightConfig:
     speed: float = 1.0
     physics_rate_hz: float = 400.0
     control_rate_hz: float = 100.0
-    ic: InitialCondition = field(default_factory=lambda: InitialCondition("hover", height_m=10.0))
+    ic: InitialCondition = field(default_factory=lambda: InitialCondition("ground"))
     wind: Wind = field(default_factory=Wind)
     seed: int = 0
     noise: float = 0.0
@@ -212,6 +213,8 @@ def _ic_arg(text: str) -> InitialCondition:
             return InitialCondition("hover", height_m=float(parts[1]))
         if parts[0] == "cruise" and len(parts) == 3:
             return InitialCondition("cruise", height_m=float(parts[2]), airspeed_mps=float(parts[1]))
+    except ConfigError as exc:  # the FDM's own range checks
+        raise argparse.ArgumentTypeError(str(exc)) from None
     except ValueError:
         pass
     raise argparse.ArgumentTypeError(
@@ -249,8 +252,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--physics-rate", type=float, default=400.0, metavar="HZ", help="default 400")
     p.add_argument("--control-rate", type=float, default=100.0, metavar="HZ",
                    help="state/actuator exchange rate; must divide the physics rate (default 100)")
-    p.add_argument("--ic", type=_ic_arg, default=InitialCondition("hover", height_m=10.0),
-                   metavar="ground|hover:H|cruise:V:H", help="initial condition (default hover:10)")
+    p.add_argument("--ic", type=_ic_arg, default=InitialCondition("ground"),
+                   metavar="ground|hover:H|cruise:V:H",
+                   help="initial condition: on the ground (default), hovering H m above it, or "
+                        "trimmed level cruise at V m/s true airspeed, H m above ground")
     p.add_argument("--heading", type=float, default=0.0, metavar="DEG", help="initial heading (default 0)")
     p.add_argument("--wind", type=_wind_arg, default=(0.0, 0.0, 0.0), metavar="N,E,D",
                    help="steady wind towards N, E, D in m/s (default 0,0,0)")
@@ -278,13 +283,20 @@ def parse_args(argv: Sequence[str]) -> FlightConfig:
     a = build_parser().parse_args(list(argv))
     if a.speed is not None and a.lockstep:
         raise ConfigError("--speed: only applies with --realtime")
-    ic = InitialCondition(a.ic.kind, height_m=a.ic.height_m, airspeed_mps=a.ic.airspeed_mps,
-                          heading_deg=a.heading)
+    try:
+        ic = InitialCondition(a.ic.kind, height_m=a.ic.height_m, airspeed_mps=a.ic.airspeed_mps,
+                              heading_deg=a.heading)
+    except ConfigError as exc:
+        raise ConfigError(f"--heading: {exc}") from None
+    try:
+        wind = Wind(*a.wind, turbulence=a.turbulence)
+    except ConfigError as exc:
+        raise ConfigError(f"--wind: {exc}") from None
     return FlightConfig(
         bind=a.bind, autopilot=a.autopilot, lockstep=a.lockstep,
         speed=1.0 if a.speed is None else a.speed,
         physics_rate_hz=a.physics_rate, control_rate_hz=a.control_rate, ic=ic,
-        wind=Wind(*a.wind, turbulence=a.turbulence), seed=a.seed, noise=a.noise,
+        wind=wind, seed=a.seed, noise=a.noise,
         duration_s=a.duration, timeout_s=a.timeout, resend_s=a.resend, paused=a.paused,
         aircraft_dir=a.aircraft, port_file=a.port_file, stats_path=a.stats,
     )
@@ -351,7 +363,10 @@ class FlightServer:
 
             model = FlightModel(config.aircraft_dir, physics_rate_hz=config.physics_rate_hz)
         self.model = model
-        model.reset(config.ic, config.wind, seed=config.seed)
+        try:
+            model.reset(config.ic, config.wind, seed=config.seed)
+        except ConfigError as exc:  # e.g. a cruise below the stall speed: no trim
+            raise ConfigError(f"--ic {describe_ic(config.ic)}: {exc}") from None
         noise = SensorNoise.typical(config.noise)
         rng = None if noise.is_zero else np.random.default_rng(
             np.random.SeedSequence([config.seed, 0x5E75]))  # a stream apart from turbulence
@@ -730,6 +745,15 @@ class FlightServer:
         write_json_atomic(path, self.stats())
 
 
+def describe_ic(ic: InitialCondition) -> str:
+    """An initial condition as its ``--ic`` text."""
+    if ic.kind == "hover":
+        return f"hover:{ic.height_m:g}"
+    if ic.kind == "cruise":
+        return f"cruise:{ic.airspeed_mps:g}:{ic.height_m:g}"
+    return ic.kind
+
+
 def describe_state(s: VehicleState | None) -> str:
     """A one-line summary of a truth state for error messages."""
     if s is None:
@@ -761,7 +785,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         server = FlightServer(cfg)
     except (QpsilError, OSError) as exc:
         print(f"flight: error: {exc}", file=sys.stderr)
-        return EXIT_ERROR
+        return EXIT_USAGE if isinstance(exc, ConfigError) else EXIT_ERROR
     with server:
         if cfg.port_file is not None:
             write_json_atomic(cfg.port_file, {"sil": format_endpoint(server.address)})

@@ -165,6 +165,8 @@ def test_defaults_and_cli():
     (["--ic", "hover:high"], "--ic"),
     (["--ic", "hover:-3"], "--ic"),
     (["--ic", "cruise:0:50"], "--ic"),
+    (["--ic", "cruise:90:50"], "--ic"),  # the FDM's own range check, reason kept
+    (["--wind", "80,0,0"], "--wind"),
     (["--wind", "1,2"], "--wind"),
     (["--turbulence", "hurricane"], "--turbulence"),
     (["--seed", "-1"], "--seed"),
@@ -185,6 +187,15 @@ def test_main_bad_option_prints_one_line(capsys):
     assert main(["--control-rate", "300"]) == EXIT_USAGE
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "--control-rate" in err[0] and "divide" in err[0]
+    assert main(["--ic", "cruise:90:50"]) == EXIT_USAGE
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--ic" in err[0] and "airspeed" in err[0]
+
+
+def test_untrimmable_cruise_is_a_usage_error(capsys):
+    assert main(["--ic", "cruise:6:50"]) == EXIT_USAGE  # below the stall speed
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("flight: error: --ic cruise:6:50: "), err
 
 
 # -- lockstep ------------------------------------------------------------------
@@ -333,7 +344,7 @@ def test_malformed_frames_and_unknown_ids_are_counted_not_fatal():
     with Flight(duration_s=0.05) as f:
         pilot = Pilot(f.server.address, held_law(f.server.model.trim_controls))
         raw = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        good = pilot.link.pack(ActuatorCommand(0, tuple(f.server.model.trim_controls)).encode())
+        good = pilot.link.pack(ActuatorCommand(0, (0.3,) * 5 + (0.1,) * 3).encode())
         bad_crc = bytearray(good)
         bad_crc[14] ^= 0xFF
         unknown = bytearray(pilot.link.pack(mavlink.MAVLink_system_time_message(1, 2)))
@@ -543,3 +554,60 @@ def test_port_file_written_after_bind(tmp_path):
             proc.kill()
             proc.wait()
     assert not any(p.name.startswith("ports.json.tmp") for p in tmp_path.iterdir())
+
+
+@pytest.mark.sil
+def test_real_fdm_divergence_exits_4_with_time_and_state(tmp_path):
+    """Full roll torque and every surface hard over at a 50 Hz physics step:
+    the real model spins up past its attitude-rate limit."""
+    stats, ports = tmp_path / "stats.json", tmp_path / "ports.json"
+    proc = subprocess.Popen([sys.executable, "-m", "sil.flight", "--physics-rate", "50",
+                             "--control-rate", "50", "--ic", "hover:100", "--duration", "60",
+                             "--stats", str(stats), "--port-file", str(ports)],
+                            stderr=subprocess.PIPE, text=True, cwd=REPO)
+    try:
+        end = time.monotonic() + 30
+        while not ports.exists() and time.monotonic() < end:
+            time.sleep(0.05)
+        pilot = Pilot(parse_endpoint(json.loads(ports.read_text())["sil"]),
+                      held_law((1.0, 0.0, 0.0, 1.0, 1.0, 1.0, -1.0, -1.0)))
+        pilot.hello()
+        pilot.serve(lambda: proc.poll() is not None)
+        pilot.close()
+        err = proc.communicate(timeout=20)[1]
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == EXIT_DIVERGED, err
+    (line,) = [x for x in err.splitlines() if x.startswith("flight: error")]
+    assert "physics diverged between t = " in line and "rad/s" in line and "last good state: height" in line
+    data = json.loads(stats.read_text())
+    assert data["exit_reason"] == "physics diverged" and 0 < data["sim_time_s"] < 60
+
+
+@pytest.mark.sil
+def test_realtime_counts_late_replies_and_applies_the_freshest():
+    """A pilot one period behind: every reply arrives after its period ended."""
+    applied = []
+    with Flight(lockstep=False, speed=2.0, duration_s=1.0) as f:
+        model = f.server.model
+        real_set = model.set_controls
+        model.set_controls = lambda u: (applied.append(tuple(u)), real_set(u))
+        pilot = Pilot(f.server.address, lambda s: [0.5] * 4 + [0.0, s.time_usec * 1e-6, 0.0, 0.0],
+                      lockstep=False)
+        pilot.hello()
+        previous = None
+        end = time.monotonic() + 30
+        while not f.done() and time.monotonic() < end:
+            for msg in pilot.link.recv(timeout=0.05):
+                if msg.get_msgId() != HIL_STATE_ID:
+                    continue
+                if previous is not None:  # answer the state before this one
+                    pilot.link.send_raw(pilot.reply_bytes(previous), f.server.address)
+                previous = StateSample.decode(msg)
+        pilot.close()
+    c = f.server.counters
+    assert f.code == EXIT_OK and c.steps == 100
+    assert c.accepted <= 5 and c.late >= 90 and c.missing >= 95
+    ailerons = [u[5] for u in applied[1:]]
+    assert ailerons == sorted(ailerons) and ailerons[-1] > 0.9  # the freshest late reply flies
