@@ -186,3 +186,50 @@ def test_params_list_get_set(server, capsys):
 
     assert main(["params", "get", "NO_SUCH", *to(server), "--timeout", "0.1", "--retries", "2"]) == 1
     assert "not on the target: NO_SUCH" in capsys.readouterr().err
+
+
+# -- against the real autopilot process ----------------------------------------------
+def _start_autopilot(tmp_path, params):
+    import json
+    import os
+    import subprocess
+    import sys
+    import time
+
+    port_file = tmp_path / f"ports-{time.monotonic_ns()}.json"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "autopilot", "--sim", "udp:127.0.0.1:9", "--gcs-bind", "udp:127.0.0.1:0",
+         "--gcs-target", "udp:127.0.0.1:9", "--params", str(params), "--port-file", str(port_file)],
+        stderr=subprocess.DEVNULL, env=dict(os.environ),
+    )
+    deadline = time.monotonic() + 20
+    while not port_file.exists():
+        assert proc.poll() is None and time.monotonic() < deadline, "autopilot did not start"
+        time.sleep(0.05)
+    return proc, json.loads(port_file.read_text())["gcs"]
+
+
+@pytest.mark.sil
+def test_push_to_the_autopilot_process_persists_across_restarts(tmp_path, capsys):
+    pytest.importorskip("autopilot.process")
+    params = tmp_path / "params.json"
+    gains = gains_file(tmp_path)
+    proc, gcs = _start_autopilot(tmp_path, params)
+    try:
+        assert main(["push", gains, "--to", gcs, *FAST]) == 0
+        assert main(["params", "set", "F_PIT_P", "50", "--to", gcs, *FAST]) == 1  # rejected: unchanged
+    finally:
+        proc.terminate()
+        proc.wait(timeout=10)
+    capsys.readouterr()
+    proc, gcs = _start_autopilot(tmp_path, params)
+    try:
+        assert main(["params", "get", "Q_RLL_P", "F_PIT_P", "F_PIT_I", "--to", gcs, *FAST]) == 0
+    finally:
+        proc.terminate()
+        proc.wait(timeout=10)
+    rows = {line.split("│")[2].strip(): line.split("│")[3].strip()
+            for line in capsys.readouterr().out.splitlines() if line.count("│") == 5}
+    assert rows == {"Q_RLL_P": "1.8", "F_PIT_P": "1.2", "F_PIT_I": "0.4"}
+    stored = ParamStore(config.PARAMS, params, warn=quiet)
+    assert not stored.load().warnings and stored["Q_RLL_P"] == float32(1.8)
