@@ -21,6 +21,7 @@ Models:
 from __future__ import annotations
 
 import math
+import os
 import platform
 import statistics
 import sys
@@ -132,7 +133,8 @@ def bench(name: str, loop: ClosedLoop) -> None:
 
 def main() -> None:
     print(f"bench_de: python {platform.python_version()}, numpy {np.__version__}, "
-          f"{platform.machine()}, {__import__('os').cpu_count()} cores")
+          f"{platform.machine()}, {os.cpu_count()} cores, load average {os.getloadavg()[0]:.2f} "
+          f"(other work on the machine inflates every figure)")
     lanes = np.random.default_rng(0).uniform(0.0, 1.0, (20, 1))
     pid = PID(lanes, lanes, lanes, dt=DT)
     y = np.full((20, 1), 0.05)
@@ -144,6 +146,7 @@ def main() -> None:
     bench("rbf", ClosedLoop(rbf_siso()))
     bench("joint", ClosedLoop(rbf_joint(), tuned="roll", hold={"pitch": PAPER_MANUAL["pitch"]},
                               scheduling={"airspeed": 0.0}))
+    print(f"load average at the end {os.getloadavg()[0]:.2f}")
 
 
 if __name__ == "__main__":
