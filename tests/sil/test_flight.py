@@ -374,7 +374,7 @@ def test_silent_peer_times_out_with_one_clear_line_and_stats(tmp_path):
     errors = [line for line in proc.stderr.splitlines() if line.startswith("flight: error")]
     assert len(errors) == 1, proc.stderr
     assert "lockstep timeout" in errors[0] and "time_usec 0" in errors[0]
-    assert f"udp:127.0.0.1:{silent.address[1]}" in errors[0] and "1.0 s" in errors[0]
+    assert f"udp:127.0.0.1:{silent.address[1]}" in errors[0] and "(--timeout 1 s" in errors[0]
     data = json.loads(stats.read_text())
     assert data["exit_reason"] == "lockstep timeout" and data["exit_code"] == EXIT_TIMEOUT
     assert data["counters"]["resends"] >= 2 and data["steps"] == 0
@@ -490,28 +490,45 @@ def test_disarmed_autopilot_stops_the_motors():
 # -- the process: SIGTERM, real time -----------------------------------------------
 
 
+class FlightProcess:
+    """``python -m sil.flight ARGS --port-file --stats`` as a child process."""
+
+    def __init__(self, tmp_path, *args):
+        self.stats, ports = tmp_path / "stats.json", tmp_path / "ports.json"
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "sil.flight", *args, "--stats", str(self.stats),
+             "--port-file", str(ports)], stderr=subprocess.PIPE, text=True, cwd=REPO)
+        end = time.monotonic() + 30
+        while not ports.exists() and time.monotonic() < end and self.proc.poll() is None:
+            time.sleep(0.05)
+        self.ports = json.loads(ports.read_text())
+        self.address = parse_endpoint(self.ports["sil"])
+
+    def finish(self, timeout=20):
+        """Wait for the exit; (exit code, stderr, stats dict)."""
+        err = self.proc.communicate(timeout=timeout)[1]
+        return self.proc.returncode, err, json.loads(self.stats.read_text())
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        if self.proc.poll() is None:
+            self.proc.kill()
+            self.proc.wait()
+
+
 @pytest.mark.sil
 def test_sigterm_writes_stats_and_exits_cleanly(tmp_path):
-    stats, ports = tmp_path / "stats.json", tmp_path / "ports.json"
-    proc = subprocess.Popen([sys.executable, "-m", "sil.flight", "--stats", str(stats),
-                             "--port-file", str(ports)], stderr=subprocess.PIPE, text=True, cwd=REPO)
-    try:
-        end = time.monotonic() + 30
-        while not ports.exists() and time.monotonic() < end:
-            time.sleep(0.05)
-        addr = parse_endpoint(json.loads(ports.read_text())["sil"])
-        pilot = Pilot(addr, held_law((0.0,) * 8))
+    with FlightProcess(tmp_path) as fp:
+        pilot = Pilot(fp.address, held_law((0.0,) * 8))
         pilot.hello()
         pilot.serve(lambda: len(pilot.samples) >= 50)
-        proc.send_signal(signal.SIGTERM)
-        pilot.serve(lambda: proc.poll() is not None, wall_timeout=10)
+        fp.proc.send_signal(signal.SIGTERM)
+        pilot.serve(lambda: fp.proc.poll() is not None, wall_timeout=10)
         pilot.close()
-        err = proc.communicate(timeout=20)[1]
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-    assert proc.returncode == EXIT_OK, err
-    data = json.loads(stats.read_text())
+        code, err, data = fp.finish()
+    assert code == EXIT_OK, err
     assert data["exit_reason"] == "signal SIGTERM" and data["steps"] >= 49
     assert "flight: lockstep" in err and "replies" in err
 
@@ -536,52 +553,30 @@ def test_realtime_paces_holds_and_counts_missing():
     assert c.resends == 0
 
 
-def test_port_file_written_after_bind(tmp_path):
-    ports = tmp_path / "ports.json"
-    proc = subprocess.Popen([sys.executable, "-m", "sil.flight", "--paused", "--port-file", str(ports),
-                             "--bind", "udp:127.0.0.1:0"], stderr=subprocess.PIPE, text=True, cwd=REPO)
-    try:
-        end = time.monotonic() + 30
-        while not ports.exists() and time.monotonic() < end:
-            time.sleep(0.05)
-        data = json.loads(ports.read_text())
-        host, port = parse_endpoint(data["sil"])
-        assert host == "127.0.0.1" and port > 0 and list(data) == ["sil"]
-        proc.send_signal(signal.SIGINT)
-        assert proc.wait(20) == EXIT_OK
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
-    assert not any(p.name.startswith("ports.json.tmp") for p in tmp_path.iterdir())
+def test_port_file_written_after_bind_and_sigint(tmp_path):
+    with FlightProcess(tmp_path, "--paused", "--bind", "udp:127.0.0.1:0") as fp:
+        host, port = fp.address
+        assert host == "127.0.0.1" and port > 0 and list(fp.ports) == ["sil"]
+        fp.proc.send_signal(signal.SIGINT)
+        code, _, data = fp.finish()
+    assert code == EXIT_OK and data["exit_reason"] == "signal SIGINT" and data["steps"] == 0
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["ports.json", "stats.json"]  # no tmp left
 
 
 @pytest.mark.sil
 def test_real_fdm_divergence_exits_4_with_time_and_state(tmp_path):
     """Full roll torque and every surface hard over at a 50 Hz physics step:
     the real model spins up past its attitude-rate limit."""
-    stats, ports = tmp_path / "stats.json", tmp_path / "ports.json"
-    proc = subprocess.Popen([sys.executable, "-m", "sil.flight", "--physics-rate", "50",
-                             "--control-rate", "50", "--ic", "hover:100", "--duration", "60",
-                             "--stats", str(stats), "--port-file", str(ports)],
-                            stderr=subprocess.PIPE, text=True, cwd=REPO)
-    try:
-        end = time.monotonic() + 30
-        while not ports.exists() and time.monotonic() < end:
-            time.sleep(0.05)
-        pilot = Pilot(parse_endpoint(json.loads(ports.read_text())["sil"]),
-                      held_law((1.0, 0.0, 0.0, 1.0, 1.0, 1.0, -1.0, -1.0)))
+    with FlightProcess(tmp_path, "--physics-rate", "50", "--control-rate", "50",
+                       "--ic", "hover:100", "--duration", "60") as fp:
+        pilot = Pilot(fp.address, held_law((1.0, 0.0, 0.0, 1.0, 1.0, 1.0, -1.0, -1.0)))
         pilot.hello()
-        pilot.serve(lambda: proc.poll() is not None)
+        pilot.serve(lambda: fp.proc.poll() is not None)
         pilot.close()
-        err = proc.communicate(timeout=20)[1]
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-    assert proc.returncode == EXIT_DIVERGED, err
+        code, err, data = fp.finish()
+    assert code == EXIT_DIVERGED, err
     (line,) = [x for x in err.splitlines() if x.startswith("flight: error")]
     assert "physics diverged between t = " in line and "rad/s" in line and "last good state: height" in line
-    data = json.loads(stats.read_text())
     assert data["exit_reason"] == "physics diverged" and 0 < data["sim_time_s"] < 60
 
 
