@@ -158,8 +158,8 @@ class Autopilot:
                    duration: float) -> Outcome:
         """MAV_CMD_USER_1. ``axis`` -1 stops a running test."""
         if axis == -1.0:
-            if self.test.stop("stopped by command"):
-                self._end_test("stopped by command")
+            if self.test.active:
+                self._abort_test("stopped by command")
             return Outcome(0)
         why = self.modes.can_test()
         if why:
@@ -180,6 +180,10 @@ class Autopilot:
                                f"{t.signal.name.lower()} on the {t.injection.name.lower()}, "
                                f"amplitude {t.amplitude:g}, {t.duration:g} s, {regime.name.lower()}")
         return Outcome(0)
+
+    def _abort_test(self, reason: str) -> None:
+        self.test.stop(reason)
+        self._end_test(reason)
 
     def _end_test(self, reason: str) -> None:
         """Back to normal flight after a test (any reason)."""
@@ -216,8 +220,7 @@ class Autopilot:
             self._last_mode = mode
         test = self.test
         if test.active and (test.regime != regime or mode == FlightMode.BACK_TRANSITION):
-            test.stop("flight regime changed")
-            self._end_test("aborted: flight regime changed")
+            self._abort_test("aborted: flight regime changed")
 
         if not modes.armed:
             return self._safe(mode, regime)
@@ -301,8 +304,7 @@ class Autopilot:
         if test.active:
             lim = cfg.test.abort_angle
             if abs(nav.roll) > lim or abs(nav.pitch) > lim:
-                test.stop("attitude limit")
-                self._end_test(f"aborted: attitude beyond SID_ABORT_ANG {math.degrees(lim):.0f} deg")
+                self._abort_test(f"aborted: attitude beyond SID_ABORT_ANG {math.degrees(lim):.0f} deg")
             else:
                 v = test.sample(nav.t)
                 if test.active:
@@ -384,8 +386,8 @@ class Autopilot:
         self.climb.reset()
         self.pos.reset()
         self.fw.reset()
-        if self.test.stop("disarmed"):
-            self._end_test("aborted: disarmed")
+        if self.test.active:
+            self._abort_test("aborted: disarmed")
         self.att_sp[0] = self.att_sp[1] = self.att_sp[2] = 0.0
         self.sp_base[0] = self.sp_base[1] = self.sp_base[2] = 0.0
 

@@ -51,6 +51,8 @@ class TestMode:
     ``regime`` (of the running test).
     """
 
+    __test__ = False  # not a pytest class, despite the name
+
     def __init__(self) -> None:
         self.test_id = 0
         self.active = False
