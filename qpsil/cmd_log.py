@@ -376,7 +376,7 @@ def _export(args: argparse.Namespace) -> int:
 
 _MODE_COLOURS = {
     "DISARMED": "#9e9e9e", "TAKEOFF": "#8bc34a", "HOVER": "#4caf50", "TRANSITION": "#ff9800",
-    "CRUISE": "#2196f3", "BACK_TRANSITION": "#ffc107", "LAND": "#795548", "FAILSAFE": "#f44336",
+    "CRUISE": "#2196f3", "BACK_TRANSITION": "#9c27b0", "LAND": "#795548", "FAILSAFE": "#f44336",
 }
 
 

@@ -510,8 +510,9 @@ def _as_float(v: Any) -> float:
 
 def message_from_record(data: dict[str, Any]) -> Message:
     """Rebuild the pymavlink message of a logged record (``data`` as
-    :meth:`LogReader.messages` yields it). Raises :class:`LogError` for a
-    record that is not a known MAVLink message."""
+    :meth:`LogReader.messages` yields it), with the sender ids and sequence
+    of the logged frame in its header. Raises :class:`LogError` for a record
+    that is not a known MAVLink message."""
     name = data.get("mavpackettype")
     cls = _BY_NAME.get(name)  # type: ignore[arg-type]
     if cls is None:
@@ -527,7 +528,11 @@ def message_from_record(data: dict[str, Any]) -> Message:
             args.append(v)
     except KeyError as exc:
         raise LogError(f"{name} record lacks field {exc.args[0]!r}") from None
-    return cls(*args)
+    msg = cls(*args)
+    if "_sysid" in data:  # get_srcSystem() & co. answer as for the received frame
+        msg._header = mavlink.MAVLink_header(cls.id, 0, 0, 0, data.get("_seq", 0),
+                                             data["_sysid"], data.get("_compid", 0))
+    return msg
 
 
 def record_header(data: dict[str, Any]) -> tuple[str, int, int, int]:

@@ -201,10 +201,10 @@ def replay(path: str | os.PathLike[str], target: Address, cfg: ReplayConfig = Re
                 if cfg.speed > 0:
                     due = t0_wall + (lt - t0_log) / 1e9 / cfg.speed
                     while True:
-                        out.keep_alive()
                         wait = due - clock()
                         if wait <= 0:
                             break
+                        out.keep_alive()  # only while waiting: a recorded one may be due now
                         sleep(min(wait, _MAX_SLEEP_S))
                 last_time = lt
             ids = (d["_sysid"], d["_compid"])

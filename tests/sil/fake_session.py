@@ -220,6 +220,32 @@ class TapRig:
 
 
 
+def canonical(d: dict) -> str:
+    """A record (logged, or ``to_dict()`` plus the header fields) as
+    comparable text: float fields at float32 precision, where pymavlink's
+    doubles and the log's 9 digits agree; the rest as they are."""
+    import json
+
+    cls = _CLASSES[d["mavpackettype"]]
+    floats = {n for n, t in zip(cls.fieldnames, cls.fieldtypes) if t in ("float", "double")}
+
+    def c(name, v):
+        if name not in floats:
+            return v
+        return ["%.9g" % x for x in v] if isinstance(v, list) else "%.9g" % v
+    return json.dumps({k: c(k, v) for k, v in d.items()}, sort_keys=True)
+
+
+_CLASSES = {c.msgname: c for c in mavlink.mavlink_map.values()}
+
+
+def expected_records(sent: list[Datagram]) -> list[str]:
+    """:func:`canonical` of every message in ``sent``, in order."""
+    return [canonical(dict(m.to_dict(), _link=d.link, _sysid=m.get_srcSystem(),
+                           _compid=m.get_srcComponent(), _seq=m.get_seq()))
+            for d in sent for m in d.msgs]
+
+
 def record_session(path, session: FakeSession | None = None, *, metadata: dict | None = None,
                    **cfg) -> list[Datagram]:
     """Record ``session`` to ``path`` with the real :class:`sil.logger.Logger`

@@ -31,7 +31,7 @@ from sil.logfile import (
 )
 from sil.mavlink import mavlink
 from sil.telemetry import CTRL_FIELDS, Axis, FlightMode, Injection, Signal, ctrl_index
-from tests.sil.fake_session import FakeSession, record_session
+from tests.sil.fake_session import FakeSession, canonical, expected_records, record_session
 
 ALL_TYPES = sorted(mavlink.mavlink_map.values(), key=lambda c: c.id)
 _RANGES = {"int8_t": (-128, 127), "uint8_t": (0, 255), "int16_t": (-32768, 32767),
@@ -268,35 +268,15 @@ def session_log(tmp_path_factory):
     return path, sent
 
 
-def _canon(d: dict) -> str:
-    """A record as comparable text: float fields at float32 precision (where
-    to_dict's doubles and the log's 9 digits agree), the rest as they are."""
-    cls = mavlink.mavlink_map[next(c.id for c in ALL_TYPES if c.msgname == d["mavpackettype"])]
-    floats = {n for n, t in zip(cls.fieldnames, cls.fieldtypes) if t in ("float", "double")}
-
-    def c(name, v):
-        if name not in floats:
-            return v
-        if isinstance(v, list):
-            return ["%.9g" % x for x in v]
-        return "%.9g" % v
-    return json.dumps({k: c(k, v) for k, v in d.items()}, sort_keys=True)
-
-
 def test_recorded_session_holds_every_message(session_log):
     from collections import Counter
 
     path, sent = session_log
     r = LogReader(path)
-    expected = Counter()
-    for d in sent:
-        for m in d.msgs:
-            rec = dict(m.to_dict(), _link=d.link, _sysid=m.get_srcSystem(),
-                       _compid=m.get_srcComponent(), _seq=m.get_seq())
-            expected[_canon(rec)] += 1
+    expected = Counter(expected_records(sent))
     got = list(r.messages())
     assert len(got) == sum(expected.values()) == r.message_count
-    assert Counter(_canon(g.data) for g in got) == expected
+    assert Counter(canonical(g.data) for g in got) == expected
     assert [g.log_time_ns for g in got] == sorted(g.log_time_ns for g in got)
     step_times = {k * 4_000_000 for k in range(1500)}
     for g in got:
@@ -414,7 +394,7 @@ def _messages_in(path: Path, chunk) -> int:
 @pytest.mark.parametrize("keep", [0.3, 0.75, 0.999])
 def test_recover_keeps_every_complete_chunk(session_log, tmp_path, keep):
     src, _ = session_log
-    full = {_canon(g.data) for g in LogReader(src).messages()}
+    full = {canonical(g.data) for g in LogReader(src).messages()}
     data = src.read_bytes()
     cut = tmp_path / "session.mcap"
     cut.write_bytes(data[:int(len(data) * keep)])
@@ -428,7 +408,7 @@ def test_recover_keeps_every_complete_chunk(session_log, tmp_path, keep):
     r = LogReader(result)  # a Recovery is a path
     got = list(r.messages())
     assert len(got) == result.messages
-    assert {_canon(g.data) for g in got} <= full  # unchanged, nothing invented
+    assert {canonical(g.data) for g in got} <= full  # unchanged, nothing invented
     meta = r.metadata()
     assert meta["session"]["scenario_name"] == "fake"  # from session.meta.json
     assert meta["recovery"]["messages"] == str(result.messages)
