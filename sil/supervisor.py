@@ -218,8 +218,16 @@ class Session:
     """One SIL session. ``await Session(cfg).run()`` returns a SessionResult."""
 
     def __init__(self, cfg: SessionConfig, *, status: Callable[[dict[str, Any]], None] | None = None,
-                 event: Callable[[float, str], None] | None = None) -> None:
+                 event: Callable[[float, str], None] | None = None,
+                 before_release: Callable[[dict[str, str]], Any] | None = None) -> None:
+        """``before_release(autopilot_ports)`` runs (in a worker thread) once the
+        autopilot is up and the scenario parameters are set, before the
+        mission is uploaded and the simulation released: the place to push
+        gains over MAVLink to the autopilot's ``gcs`` port. Its exception
+        fails the session with its message."""
         self.cfg = cfg
+        self.before_release = before_release
+        self.autopilot_ports: dict[str, str] = {}
         self.scenario = cfg.scenario
         self.items: list[MissionItem] = scenario_items(cfg.scenario)
         self.out = cfg.out_dir
@@ -463,6 +471,7 @@ class Session:
             self.flight_addr = parse_endpoint(flight_ports["sil"], what="flight port file")
             await autopilot.start(self.cfg.python, "autopilot",
                                   self._autopilot_args(flight_ports["sil"], logger_ports))
+            self.autopilot_ports = await autopilot.ports(self.cfg.startup_timeout_s)
             for child in self.children.values():
                 watchers.append(asyncio.create_task(self._watch(child)))
             hb = await self._expect(lambda m: m.get_type() == "HEARTBEAT"
@@ -476,6 +485,11 @@ class Session:
             params = {**self.scenario.params, **self.cfg.extra_params}
             if params:
                 await self._set_params(params)
+            if self.before_release is not None:
+                try:
+                    await loop.run_in_executor(None, self.before_release, dict(self.autopilot_ports))
+                except Exception as exc:  # the hook's own error, reported as the session's
+                    raise SessionFailed(f"before release: {exc}") from None
             all_params = await self._read_params()
             self._write_metadata(all_params)
             await self._upload_mission()
