@@ -187,12 +187,15 @@ class FlightModel:
             "velocities/vtrue-fps", "velocities/v-north-fps", "velocities/v-east-fps",
             "velocities/v-down-fps",
         )]
+        # Trims are deterministic functions of the IC: solved once, cached.
         self._cruise_trims: dict[tuple[float, float], trim.CruiseTrim] = {}
+        self._trims: dict[tuple, object] = {}
         self._steps = 0
         self.trim_controls: tuple[float, ...] = channels.SAFE
         self.ic: InitialCondition | None = None
         self.wind = Wind()
         self.seed = 0
+        self._ready = False  # reset() puts the model in a state to fly
         # The IC setters branch on which kind of quantity was set last; one
         # throw-away placement makes the first real reset take the same
         # branches as every later one.
@@ -237,10 +240,11 @@ class FlightModel:
         return self._fdm
 
     def _place(self, height_m: float, heading_rad: float, pitch_rad: float,
-               air_body: Sequence[float] | None, wind: Wind) -> None:
-        """Write the JSBSim IC: at home, ``height_m`` CG above ground, wings
-        level, moving at ``air_body`` relative to the air (body axes, m/s),
-        or at rest relative to the ground if ``air_body`` is None."""
+               air_body: Sequence[float] | None, wind: Wind, roll_rad: float = 0.0,
+               rates: Sequence[float] = (0.0, 0.0, 0.0)) -> None:
+        """Write the JSBSim IC: at home, ``height_m`` CG above ground, moving
+        at ``air_body`` relative to the air (body axes, m/s), or at rest
+        relative to the ground if ``air_body`` is None; body ``rates`` rad/s."""
         f = self._fdm
         # Start from the same IC state every time: JSBSim's IC setters blend
         # each new value with the previous state (see canonical_ic.xml).
@@ -250,17 +254,17 @@ class FlightModel:
         f["ic/long-gc-deg"] = HOME_LON_DEG
         f["ic/terrain-elevation-ft"] = HOME_ELEVATION_M / FT
         f["ic/h-agl-ft"] = height_m / FT
-        f["ic/phi-rad"] = 0.0
+        f["ic/phi-rad"] = roll_rad
         f["ic/theta-rad"] = pitch_rad
         f["ic/psi-true-rad"] = heading_rad
-        f["ic/p-rad_sec"] = 0.0
-        f["ic/q-rad_sec"] = 0.0
-        f["ic/r-rad_sec"] = 0.0
+        f["ic/p-rad_sec"] = rates[0]
+        f["ic/q-rad_sec"] = rates[1]
+        f["ic/r-rad_sec"] = rates[2]
         wind_ned = np.array([wind.north_mps, wind.east_mps, wind.down_mps])
         if air_body is None:
             ground_ned = np.zeros(3)
         else:
-            ground_ned = _body_to_ned(0.0, pitch_rad, heading_rad) @ np.asarray(air_body) + wind_ned
+            ground_ned = _body_to_ned(roll_rad, pitch_rad, heading_rad) @ np.asarray(air_body) + wind_ned
         f["ic/vn-fps"] = ground_ned[0] / FT
         f["ic/ve-fps"] = ground_ned[1] / FT
         f["ic/vd-fps"] = ground_ned[2] / FT
@@ -296,23 +300,48 @@ class FlightModel:
         a[:3] *= FT
         return a
 
+    def _evaluate(self, controls: Sequence[float], height_m: float, pitch_rad: float = 0.0,
+                  air_body: Sequence[float] | None = None, roll_rad: float = 0.0,
+                  rates: Sequence[float] = (0.0, 0.0, 0.0), heading_rad: float = 0.0) -> np.ndarray:
+        self._ready = False
+        self._place(height_m, heading_rad, pitch_rad, air_body, Wind(), roll_rad, rates)
+        self._initialize(controls)
+        return self._accelerations()
+
+    def body_accelerations(self, controls: Sequence[float], *, height_m: float = 100.0,
+                           air_body_mps: Sequence[float] | None = None,
+                           rates_radps: Sequence[float] = (0.0, 0.0, 0.0),
+                           roll_rad: float = 0.0, pitch_rad: float = 0.0) -> np.ndarray:
+        """The six body accelerations of the aircraft at one instant:
+        ``(udot, vdot, wdot)`` m/s^2 and ``(pdot, qdot, rdot)`` rad/s^2.
+
+        Still air, ``height_m`` above home, heading north, attitude
+        ``roll_rad``/``pitch_rad``, velocity relative to the air
+        ``air_body_mps`` (body axes; None = at rest), body rates
+        ``rates_radps``, every rotor and surface settled at ``controls``.
+        This is what the trim solves on; use it for control effectiveness
+        and numerical linearisation. Call ``reset`` before flying again.
+        """
+        if len(controls) != channels.N_CHANNELS:
+            raise ConfigError(f"body_accelerations needs {channels.N_CHANNELS} channels, got {len(controls)}")
+        return self._evaluate(controls, float(height_m), float(pitch_rad), air_body_mps,
+                              float(roll_rad), rates_radps)
+
     def _cruise_trim(self, airspeed: float, height: float) -> trim.CruiseTrim:
         key = (airspeed, height)
         if key not in self._cruise_trims:
             def accelerations(alpha: float, beta: float, controls: Sequence[float]) -> np.ndarray:
                 air = airspeed * np.array([
                     math.cos(alpha) * math.cos(beta), math.sin(beta), math.sin(alpha) * math.cos(beta)])
-                self._place(height, 0.0, alpha, air, Wind())
-                self._initialize(controls)
-                return self._accelerations()
+                return self._evaluate(controls, height, alpha, air)
 
             self._cruise_trims[key] = trim.trim_cruise(accelerations, airspeed, self._alpha_max)
         return self._cruise_trims[key]
 
     def cruise_trim(self, airspeed_mps: float, height_m: float = 100.0) -> trim.CruiseTrim:
-        """Solve (and cache) the level cruise trim; raises ConfigError below
-        the stall speed or beyond the pusher's authority. Leaves the model in
-        an undefined state: call ``reset`` afterwards."""
+        """Solve (and cache) the level cruise trim in still air; raises
+        ConfigError below the stall speed or beyond the pusher's authority.
+        Call ``reset`` before flying again."""
         return self._cruise_trim(float(airspeed_mps), float(height_m))
 
     def reset(self, ic: InitialCondition, wind: Wind = Wind(), seed: int = 0) -> None:
@@ -327,23 +356,19 @@ class FlightModel:
             raise ConfigError(f"seed must be an int in 0..2**31-1, got {seed!r}")
         heading = math.radians(ic.heading_deg)
         if ic.kind == "ground":
-            controls = channels.SAFE
-
-            def wdot(h: float) -> float:
-                self._place(h, heading, 0.0, None, Wind())
-                self._initialize(controls)
-                return float(self._accelerations()[2])
-
-            height, pitch, air = trim.rest_height(wdot, 0.01, 1.0), 0.0, None
+            controls, pitch, air = channels.SAFE, 0.0, None
+            key = ("ground", heading)
+            if key not in self._trims:
+                self._trims[key] = trim.rest_height(
+                    lambda h: float(self._evaluate(controls, h, heading_rad=heading)[2]), 0.01, 1.0)
+            height = self._trims[key]
         elif ic.kind == "hover":
             height, pitch, air = ic.height_m, 0.0, None
-
-            def hover_acc(u: Sequence[float]) -> np.ndarray:
-                self._place(height, heading, 0.0, air, Wind())
-                self._initialize(u)
-                return self._accelerations()
-
-            controls = trim.trim_hover(hover_acc)
+            key = ("hover", height, heading)
+            if key not in self._trims:
+                self._trims[key] = trim.trim_hover(
+                    lambda u: self._evaluate(u, height, heading_rad=heading))
+            controls = self._trims[key]
         else:
             t = self._cruise_trim(float(ic.airspeed_mps), float(ic.height_m))
             height, pitch, controls = ic.height_m, t.alpha_rad, t.controls
@@ -356,6 +381,7 @@ class FlightModel:
         self.trim_controls = tuple(float(c) for c in controls)
         self.ic, self.wind, self.seed = ic, wind, seed
         self._steps = 0
+        self._ready = True
 
     def _set_weather(self, wind: Wind, seed: int) -> None:
         f = self._fdm
@@ -389,6 +415,8 @@ class FlightModel:
     def run(self, n_steps: int) -> None:
         """Advance ``n_steps`` physics steps; raises PhysicsDiverged on a
         non-finite or impossible state."""
+        if not self._ready:
+            raise ConfigError("FlightModel.run() before reset() (or after a trim/evaluation call)")
         run = self._fdm.run
         for _ in range(n_steps):
             run()

@@ -103,7 +103,8 @@ def trim_cruise(
         ]
         why = ("limits reached: " + ", ".join(at_limit)) if at_limit else "no converged solution"
         raise ConfigError(
-            f"no level cruise trim at {airspeed_mps:g} m/s ({why}; left {_fmt(acc)})"
+            f"no level cruise trim at {airspeed_mps:g} m/s ({why}; best alpha {sol.x[0]:+.3f} rad "
+            f"of stall {alpha_max_rad:.3f}, pusher {sol.x[2]:.2f}, elevator {sol.x[4]:+.2f}; left {_fmt(acc)})"
         )
     return CruiseTrim(
         airspeed_mps=airspeed_mps,

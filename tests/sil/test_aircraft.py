@@ -301,3 +301,66 @@ def test_sideways_wind_in_hover_gives_bounded_forces(model):
     assert s.is_finite()
     assert s.ve > 0.3  # pushed downwind
     assert abs(s.roll) < 0.5
+
+
+# -- control effectiveness and modes (the figures the autopilot is tuned on)
+
+
+def test_hover_control_effectiveness_matches_the_rotor_geometry(model):
+    model.reset(HOVER)
+    f_hover = model.trim_controls[0] ** 2  # thrust fraction
+    t_max = model.property("propulsion/rotors/thrust-max-N")
+    q_per_t = model.property("propulsion/rotors/torque-per-thrust-m")
+    ixx, iyy, izz, ixz = 0.40, 0.35, 0.75, 0.02
+    det = ixx * izz - ixz**2
+    expected = {  # rad/s^2 per unit thrust-fraction differential (rotors at x +-0.40, y +-0.45 m)
+        3: 4 * 0.45 * t_max * izz / det,
+        4: 4 * 0.40 * t_max / iyy,
+        5: 4 * q_per_t * t_max * ixx / det,
+    }
+    d = 0.02
+    for axis, signs in zip((3, 4, 5), (ch.ROLL_SIGN, ch.PITCH_SIGN, ch.YAW_SIGN)):
+        u = [math.sqrt(f_hover + s * d) for s in signs] + [0.0] * 4
+        acc = model.body_accelerations(u, height_m=HOVER.height_m)
+        assert acc[axis] / d == pytest.approx(expected[axis], rel=0.01)
+        assert abs(acc[2]) < 1e-6  # a pure moment: the collective is unchanged
+
+
+def test_rotor_inflow_damps_hover_rates_and_heave(model):
+    u = [0.7] * 4 + [0.0] * 4
+    roll = model.body_accelerations(u, height_m=20.0, rates_radps=(0.2, 0.0, 0.0))
+    pitch = model.body_accelerations(u, height_m=20.0, rates_radps=(0.0, 0.2, 0.0))
+    still = model.body_accelerations(u, height_m=20.0)
+    climb = model.body_accelerations(u, height_m=20.0, air_body_mps=(0.0, 0.0, -1.0))
+    assert roll[3] < -0.2 and pitch[4] < -0.2
+    assert climb[2] > still[2] + 0.5  # climbing through the air: less thrust
+
+
+def test_cruise_modes_are_those_of_a_small_stable_uav(model):
+    t = model.cruise_trim(18.0)
+    x0 = np.array([18.0 * math.cos(t.alpha_rad) * math.cos(t.beta_rad), 18.0 * math.sin(t.beta_rad),
+                   18.0 * math.sin(t.alpha_rad) * math.cos(t.beta_rad), 0, 0, 0, 0, t.alpha_rad])
+
+    def xdot(x):
+        u, v, w, p, q, r, phi, theta = x
+        acc = model.body_accelerations(t.controls, air_body_mps=(u, v, w), rates_radps=(p, q, r),
+                                       roll_rad=phi, pitch_rad=theta)
+        kin = [p + math.tan(theta) * (q * math.sin(phi) + r * math.cos(phi)),
+               q * math.cos(phi) - r * math.sin(phi)]
+        return np.concatenate([acc, kin])
+
+    steps = [0.01] * 3 + [1e-3] * 5
+    a = np.column_stack([(xdot(x0 + h * e) - xdot(x0 - h * e)) / (2 * h)
+                         for h, e in zip(steps, np.eye(8))])
+    lon = np.linalg.eigvals(a[np.ix_([0, 2, 4, 7], [0, 2, 4, 7])])
+    lat = np.linalg.eigvals(a[np.ix_([1, 3, 5, 6], [1, 3, 5, 6])])
+    short_period = max(lon, key=abs)
+    assert 5.0 < abs(short_period) < 10.0 and 0.5 < -short_period.real / abs(short_period) < 0.9
+    phugoid = min(lon, key=abs)
+    assert phugoid.real < 0 and abs(phugoid) < 1.0
+    roll_mode = min(e.real for e in lat if abs(e.imag) < 1e-9)
+    assert 0.05 < -1.0 / roll_mode < 0.15  # roll time constant, s
+    dutch = [e for e in lat if e.imag > 1e-6][0]
+    assert 3.0 < abs(dutch) < 6.0 and -dutch.real / abs(dutch) > 0.1
+    spiral = max(e.real for e in lat if abs(e.imag) < 1e-9)
+    assert spiral < 0.1  # at most a slow spiral divergence (time to double > 7 s)

@@ -287,3 +287,14 @@ def test_nothing_is_written_to_the_working_directory(tmp_path, monkeypatch):
     m = FlightModel()
     trajectory(m, CRUISE, Wind(turbulence="light"), seconds=0.5)
     assert os.listdir(tmp_path) == []
+
+
+def test_after_an_evaluation_the_model_must_be_reset_before_it_flies(model):
+    model.reset(HOVER)
+    model.body_accelerations(model.trim_controls, height_m=10.0)
+    with pytest.raises(ConfigError, match="before reset"):
+        model.run(1)
+    model.reset(HOVER)
+    model.run(1)
+    with pytest.raises(ConfigError, match="8 channels"):
+        model.body_accelerations([0.0] * 3)

@@ -84,7 +84,8 @@
        Est.: each pad carries 12.3 N; k 1200 N/m gives 10 mm static
        deflection and a 5 Hz heave mode, c 60 N/(m/s) damps it at about
        0.8 of critical (stable at 400 Hz: omega*dt = 0.08). Friction: PPZ
-       rotwing contacts (static 0.8, dynamic 0.5). -->
+       rotwing contacts (static 0.8, dynamic 0.5); skids do not roll, so
+       the rolling friction is the sliding one, 0.5 (Est.). -->
   <ground_reactions>
     <contact type="BOGEY" name="skid_front_left">
       <location unit="M"> <x> -0.30 </x> <y> -0.45 </y> <z> -0.15 </z> </location>
@@ -648,7 +649,7 @@
     </function>
 
     <function name="aero/lowspeed-fade">
-      <description>0 below 3 m/s, 1 above 6 m/s (alpha-dot gate)</description>
+      <description>0 below 3 m/s, 1 above 6 m/s (alpha-dot gate; Est.: well below the 11.5 m/s stall)</description>
       <table>
         <independentVar lookup="row">velocities/vt-fps</independentVar>
         <tableData>
