@@ -220,6 +220,19 @@ class TapRig:
 
 
 
+def play(rig: TapRig, session: FakeSession, between=None) -> list[Datagram]:
+    """Send every datagram of ``session`` through ``rig``; ``between(k)``
+    after each step. Returns the datagrams sent."""
+    sent = []
+    for k in range(session.steps):
+        for d in session.step(k):
+            rig.send(d)
+            sent.append(d)
+        if between is not None:
+            between(k)
+    return sent
+
+
 def canonical(d: dict) -> str:
     """A record (logged, or ``to_dict()`` plus the header fields) as
     comparable text: float fields at float32 precision, where pymavlink's
@@ -263,15 +276,14 @@ def record_session(path, session: FakeSession | None = None, *, metadata: dict |
     logger = Logger(LoggerConfig(out=path, metadata=meta_file, **cfg))
     ports = logger.ports()
     rig = TapRig(parse_endpoint(ports["tap_sil"]), parse_endpoint(ports["tap_gcs"]))
-    sent = []
+
+    def keep_up(k: int) -> None:  # drain now and then, as the process would
+        if k % 50 == 0:
+            logger._drain(0)
+            logger._drain(1)
+
     try:
-        for k in range(session.steps):
-            for d in session.step(k):
-                rig.send(d)
-                sent.append(d)
-            if k % 50 == 0:  # keep up, as the process would
-                logger._drain(0)
-                logger._drain(1)
+        sent = play(rig, session, keep_up)
         logger.stop("test done")
         logger._final_drain()
         logger.finish()

@@ -18,6 +18,7 @@ import pytest
 from sil.link import parse_endpoint
 from sil.logfile import LogReader, meta_path, recover
 from tests.sil.fake_session import FakeSession, TapRig, canonical, expected_records
+from tests.sil.fake_session import play as play_through
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -51,17 +52,10 @@ def stop(proc: subprocess.Popen, sig=signal.SIGTERM) -> tuple[int, str]:
 
 def play(ports: dict[str, str], session: FakeSession, between=None) -> list:
     rig = TapRig(parse_endpoint(ports["tap_sil"]), parse_endpoint(ports["tap_gcs"]))
-    sent = []
     try:
-        for k in range(session.steps):
-            for d in session.step(k):
-                rig.send(d)
-                sent.append(d)
-            if between is not None:
-                between(k)
+        return play_through(rig, session, between)
     finally:
         rig.close()
-    return sent
 
 
 @pytest.mark.sil
