@@ -58,7 +58,8 @@ _TURB_TUSTIN = 4  # FGWinds::ttTustin: Dryden spectra, bilinear discretisation
 MAX_BODY_RATE_RADPS = 50.0
 MAX_SPEED_MPS = 100.0
 
-_CANONICAL_IC = "canonical_ic.xml"  # in the aircraft folder
+# A fixed reset file loaded before every IC (see _place); any aircraft.
+_CANONICAL_IC = DEFAULT_AIRCRAFT_DIR / "canonical_ic.xml"
 _CHANNEL_PROPS = tuple(f"fcs/channel/{name}" for name in channels.NAMES)
 
 
@@ -160,7 +161,6 @@ class FlightModel:
                 raise ModelError(f"{self.aircraft_dir}: the model defines no property {name}")
             return n
 
-        self._node = node
         self._controls = [node(p) for p in _CHANNEL_PROPS]
         self._alpha_max = node("aero/stall/alpha0-rad").get_double_value()
         names = [
@@ -223,7 +223,7 @@ class FlightModel:
         except Exception as exc:  # JSBSim raises BaseError subclasses on XML errors
             raise ModelError(f"{xml}: JSBSim failed to load the model: {exc}") from exc
         if not ok:
-            raise ModelError(f"{xml}: JSBSim load_model returned False (see its messages above)")
+            raise ModelError(f"{xml}: JSBSim load_model returned False (see JSBSim's messages on stderr)")
         fdm.disable_output()
         return fdm
 
@@ -248,8 +248,8 @@ class FlightModel:
         f = self._fdm
         # Start from the same IC state every time: JSBSim's IC setters blend
         # each new value with the previous state (see canonical_ic.xml).
-        if not f.load_ic(_CANONICAL_IC, True):
-            raise ModelError(f"{self.aircraft_dir / _CANONICAL_IC}: JSBSim could not load it")
+        if not f.load_ic(str(_CANONICAL_IC), False):
+            raise ModelError(f"{_CANONICAL_IC}: JSBSim could not load this initial-condition file")
         f["ic/lat-geod-deg"] = HOME_LAT_DEG
         f["ic/long-gc-deg"] = HOME_LON_DEG
         f["ic/terrain-elevation-ft"] = HOME_ELEVATION_M / FT
