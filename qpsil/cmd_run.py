@@ -68,9 +68,12 @@ def run(args: argparse.Namespace) -> int:
     clock = "lockstep" if args.lockstep else f"real time x{args.speed:g}"
     console.print(f"qpsil run [bold]{scenario.name}[/] ({clock}, seed {seed}) -> {out}")
 
+    import contextlib
+
     line = Text("starting...")
-    live = Live(line, console=console, refresh_per_second=4, transient=True,
-                disable=args.quiet or not console.is_terminal)
+    show_live = not args.quiet and console.is_terminal
+    live = (Live(line, console=console, refresh_per_second=4, transient=True)
+            if show_live else contextlib.nullcontext())
 
     def status(s: dict[str, Any]) -> None:
         line.plain = (f"t = {s['sim_time']:7.1f} s  mode {s['mode']:<15} step {s['step']}/{s['steps']} "

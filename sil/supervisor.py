@@ -19,6 +19,7 @@ autopilot's telemetry; a wall-clock watchdog catches a stalled session.
 from __future__ import annotations
 
 import asyncio
+import collections
 import contextlib
 import ctypes
 import json
@@ -59,6 +60,9 @@ _MONITOR_IDS = {
     mavlink.MAVLINK_MSG_ID_MISSION_ITEM_REACHED,
     mavlink.MAVLINK_MSG_ID_PARAM_VALUE,
 }
+
+_REPLY_TYPES = {"HEARTBEAT", "COMMAND_ACK", "PARAM_VALUE", "MISSION_REQUEST_INT", "MISSION_REQUEST",
+                "MISSION_ACK"}
 
 _PR_SET_PDEATHSIG = 1
 
@@ -237,7 +241,10 @@ class Session:
         self.link: Link | None = None
         self.ap_addr: tuple[str, int] | None = None
         self.flight_addr: tuple[str, int] | None = None
-        self._waiters: list[tuple[Callable[[Message], bool], asyncio.Future]] = []
+        # Replies the set-up waits for are queued, so a burst (a parameter
+        # list) loses nothing between two waits.
+        self._inbox: collections.deque[Message] = collections.deque(maxlen=4000)
+        self._inbox_event = asyncio.Event()
         # live state from telemetry
         self.sim_time = 0.0
         self.mode: int | None = None
@@ -252,6 +259,7 @@ class Session:
         self.failed = asyncio.Event()
         self.last_telemetry = time.monotonic()
         self.t_release = 0.0
+        self.t_end = 0.0
 
     # -- message plumbing ----------------------------------------------------
     def _on_readable(self) -> None:
@@ -286,18 +294,27 @@ class Session:
                 self._event(text)
                 if msg.severity <= mavlink.MAV_SEVERITY_ERROR and self.t_release > 0:
                     self._fail(f"autopilot: {text}")
-        for i, (pred, fut) in enumerate(list(self._waiters)):
-            if not fut.done() and pred(msg):
-                fut.set_result(msg)
-        self._waiters = [(p, f) for p, f in self._waiters if not f.done()]
+        if kind in _REPLY_TYPES:
+            self._inbox.append(msg)
+            self._inbox_event.set()
 
     async def _expect(self, pred: Callable[[Message], bool], timeout: float) -> Message | None:
-        fut: asyncio.Future = asyncio.get_running_loop().create_future()
-        self._waiters.append((pred, fut))
-        try:
-            return await asyncio.wait_for(fut, timeout)
-        except asyncio.TimeoutError:
-            return None
+        """The first queued or arriving reply matching ``pred``, or None after ``timeout`` s."""
+        loop = asyncio.get_running_loop()
+        deadline = loop.time() + timeout
+        while True:
+            for i, m in enumerate(self._inbox):
+                if pred(m):
+                    del self._inbox[i]
+                    return m
+            remaining = deadline - loop.time()
+            if remaining <= 0:
+                return None
+            self._inbox_event.clear()
+            try:
+                await asyncio.wait_for(self._inbox_event.wait(), remaining)
+            except asyncio.TimeoutError:
+                return None
 
     def _send_ap(self, msg: Message) -> None:
         assert self.link is not None and self.ap_addr is not None
@@ -472,6 +489,8 @@ class Session:
             await autopilot.start(self.cfg.python, "autopilot",
                                   self._autopilot_args(flight_ports["sil"], logger_ports))
             self.autopilot_ports = await autopilot.ports(self.cfg.startup_timeout_s)
+            (self.out / "pids.json").write_text(json.dumps(
+                {n: c.proc.pid for n, c in self.children.items() if c.proc is not None}))
             for child in self.children.values():
                 watchers.append(asyncio.create_task(self._watch(child)))
             hb = await self._expect(lambda m: m.get_type() == "HEARTBEAT"
@@ -503,6 +522,7 @@ class Session:
             self.t_release = time.monotonic()
             self.last_telemetry = self.t_release
             await self._monitor()
+            self.t_end = time.monotonic()
             if self.failure:
                 raise SessionFailed(self.failure)
             ok, reason = True, "scenario complete"
@@ -521,7 +541,7 @@ class Session:
             await asyncio.sleep(0.2)  # let the logger drain the last datagrams
             await self.children["logger"].stop(15.0)
             self.link.close()
-        wall = time.monotonic() - (self.t_release or t0)
+        wall = (self.t_end or time.monotonic()) - (self.t_release or t0)
         res = SessionResult(ok=ok, reason=reason, out_dir=self.out, log_path=self.out / "session.mcap",
                             sim_time_s=self.sim_time, wall_time_s=wall,
                             children=[c.result() for c in self.children.values()],
