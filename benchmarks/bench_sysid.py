@@ -25,7 +25,7 @@ from sysid.metrics import score
 from sysid.narx import RegressorLayout
 from sysid.rbf import RbfStructure
 from sysid.signals import Doublet, Sweep
-from sysid.synthetic import FW_PITCH, FW_ROLL
+from sysid.synthetic import FW_PITCH, FW_ROLL, HOVER_ROLL, TRANSITION_ROLL
 from sysid.training import CtSettings, train_rbf
 
 DT = 0.01
@@ -92,6 +92,20 @@ def main() -> None:
     joint_val = [(np.hstack([a[0], b[0]]), np.hstack([a[1], b[1]])) for a, b in zip(val, pitch_val)]
     train_row("RBF joint roll+pitch (6 regressors), CT default", RbfStructure(joint), CtSettings(),
               data=joint_data, validation=joint_val)
+    # unified model: 20 s sweeps in quad, transition and fw (6000 samples),
+    # airspeed as the scheduling input, validated on a doublet in each mode
+    t20 = np.arange(2000) * DT
+    uni_train, uni_val = [], []
+    for plant, amp, v in ((HOVER_ROLL, 0.05, 0.0), (TRANSITION_ROLL, 0.10, 10.0), (FW_ROLL, 0.20, 18.0)):
+        y_, u_ = fly(plant, Sweep(amp, duration_s=20.0).values(t20))
+        uni_train.append((y_, np.hstack([u_, np.full_like(u_, v)])))
+        yv_, uv_ = fly(plant, Doublet(0.7 * amp).values(tv))
+        uni_val.append((yv_, np.hstack([uv_, np.full_like(uv_, v)])))
+    uni = RegressorLayout(("roll",), ("roll_cmd", "airspeed"), ny=2, nu=1, dt=DT)
+    train_row("RBF unified, global linear term (3 modes)", RbfStructure(uni), CtSettings(),
+              data=uni_train, validation=uni_val)
+    train_row("RBF unified, local models gated on airspeed", RbfStructure.scheduled(uni), CtSettings(),
+              data=uni_train, validation=uni_val)
     a_best, a_med, arx = timed(lambda: fit_arx(train, lay), r)
 
     print(f"{'model / training':52s} {'train s':>8s} {'median':>8s} {'params':>6s} "
@@ -104,8 +118,8 @@ def main() -> None:
     print(f"{'ARX least squares (baseline)':52s} {a_best:8.4f} {a_med:8.4f} {3:6d} "
           f"{min(s.one_step.r2[0] for s in sa):8.5f} {min(s.free_run.r2[0] for s in sa):11.4f}")
     pers = min(score(arx, v).persistence.r2[0] for v in val)
-    print(f"(R2: worst over two validation doublets and the outputs; persistence y(t) = y(t-1) "
-          f"scores {pers:.5f} one step ahead)")
+    print(f"(R2: worst over the validation doublets and the outputs, for the unified rows one doublet "
+          f"per mode; persistence y(t) = y(t-1) scores {pers:.5f} one step ahead)")
 
     model = default.model
     phi1 = np.array([0.05, 0.049, 0.1])

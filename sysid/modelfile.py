@@ -12,7 +12,7 @@ Layout (version 1)::
           "kind": "rbf" | "arx",
           "structure": {...},              # signals, lags, dt, network form
           "normalisation": {...},          # rbf only: regressor and target scaling
-          "parameters": {...},             # rbf: centres, widths, weights, bias[, linear]
+          "parameters": {...},             # rbf: centres, widths, weights[, bias][, linear]
                                            # arx: a, b, c (Eq. 21 signs)
           "training": {...},               # settings, training time, sample counts, ...
           "logs": {"NAME": "SHA256", ...}, # the logs it was trained on
@@ -56,9 +56,9 @@ _ENTRY_KEYS = {"rbf": {"kind", "structure", "normalisation", "parameters", "trai
                "arx": {"kind", "structure", "parameters", "training", "logs", "scores"}}
 _REQUIRED = {
     "rbf": {"structure": ("output_names", "input_names", "ny", "nu", "dt", "n_hidden", "target",
-                          "regressors", "linear"),
+                          "regressors", "linear", "local", "gate"),
             "normalisation": ("x_mean", "x_std", "y_mean", "y_std"),
-            "parameters": ("centres", "widths", "weights", "bias")},
+            "parameters": ("centres", "widths", "weights")},
     "arx": {"structure": ("output_names", "input_names", "ny", "nu", "dt"),
             "parameters": ("a", "b", "c")},
 }
@@ -220,8 +220,17 @@ def _entry(path: Path, key: str, d: Any) -> ModelEntry:
         for k in keys:
             if k not in sub:
                 raise ModelFileError(f"{path}: {where}.{section} is missing {k!r}")
-    if kind == "rbf" and d["structure"]["linear"] is True and "linear" not in d["parameters"]:
-        raise ModelFileError(f"{path}: {where}.parameters is missing 'linear'")
+    allowed = list(_REQUIRED[kind]["parameters"])
+    if kind == "rbf":
+        needed = (["bias"] if d["structure"]["local"] is not True else []) + \
+                 (["linear"] if d["structure"]["linear"] is True else [])
+        for k in needed:
+            if k not in d["parameters"]:
+                raise ModelFileError(f"{path}: {where}.parameters is missing {k!r}")
+        allowed += needed
+    extra = sorted(set(d["parameters"]) - set(allowed))
+    if extra:
+        raise ModelFileError(f"{path}: {where}.parameters has unknown key {extra[0]!r}")
     bad = _first_non_finite(d, where)
     if bad:
         raise ModelFileError(f"{path}: non-finite number at {bad}")

@@ -25,17 +25,38 @@ give it inputs and a target it can resolve:
   not pile up as a level error in simulation.
 * ``linear=True``: the output layer also sees z directly ("RBF network with
   linear terms"): the linear ARX part is in the model, the Gaussians model
-  what is not linear (saturation, airspeed scheduling).
+  what is not linear (saturation, a changing effectiveness).
+
+Two options make a model that spans flight modes (the paper's "unified"
+model, with airspeed as a scheduling input) as good as one per mode:
+
+* ``gate=("airspeed",)``: the Gaussians see only the latest value of the
+  named signals (their distance is measured in those coordinates alone),
+  so each neuron owns a region of the flight envelope rather than a patch
+  of attitude and command;
+* ``local=True``: each neuron carries its own linear model and the
+  Gaussians, normalised to sum to one, blend them (a local linear model
+  network, Nelles, "Nonlinear System Identification", ch. 13)::
+
+      o = sum_j hn_j (W_j + L_j z),   hn_j = h_j / sum_k h_k
+
+  so the gain and time constant of the attitude response follow airspeed,
+  which a global linear term plus bumps cannot do. No bias (the W_j are
+  the local offsets).
 
 All trained parameters live in one flat vector :attr:`RbfNarx.theta`,
-ordered ``[centres (H x nz), log widths (H), weights (m x H), bias (m),
-linear (m x nz)]``; centres and widths are in normalised units (z).
+ordered ``[centres (H x ng), log widths (H), weights (m x H), bias (m; not
+in local models), linear (m x nz, or m x H x nz in local models; only with
+linear=True)]``; centres and widths are in normalised units (z), ng is the
+number of regressors the Gaussians see (all nz without a gate).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
 from typing import Any, Mapping
+
+import math
 
 import numpy as np
 
@@ -51,7 +72,8 @@ class RbfStructure:
     """Structure of an RBF-NNARX model (everything but the numbers).
 
     ``layout``: signals, lags and sample period; ``n_hidden``: Gaussian
-    neurons; ``target``, ``regressors``, ``linear``: see the module doc.
+    neurons; ``target``, ``regressors``, ``linear``, ``local``, ``gate``:
+    see the module doc (``gate`` names outputs or inputs of the layout).
     """
 
     layout: RegressorLayout
@@ -59,6 +81,8 @@ class RbfStructure:
     target: str = "increment"
     regressors: str = "differences"
     linear: bool = True
+    local: bool = False
+    gate: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         if not isinstance(self.layout, RegressorLayout):
@@ -71,22 +95,67 @@ class RbfStructure:
             raise DataError(f"RbfStructure.target must be one of {TARGETS}, got {self.target!r}")
         if self.regressors not in REGRESSOR_FORMS:
             raise DataError(f"RbfStructure.regressors must be one of {REGRESSOR_FORMS}, got {self.regressors!r}")
-        if not isinstance(self.linear, bool):
-            raise DataError(f"RbfStructure.linear must be true or false, got {self.linear!r}")
+        for name in ("linear", "local"):
+            if not isinstance(getattr(self, name), bool):
+                raise DataError(f"RbfStructure.{name} must be true or false, got {getattr(self, name)!r}")
+        if isinstance(self.gate, str):
+            raise DataError(f"RbfStructure.gate must be a sequence of signal names, got the string {self.gate!r}")
+        gate = tuple(str(g) for g in self.gate)
+        known = self.layout.output_names + self.layout.input_names
+        for g in gate:
+            if g not in known:
+                raise DataError(f"RbfStructure.gate names {g!r}, which is not a signal of the model {known}")
+        if len(set(gate)) != len(gate):
+            raise DataError(f"RbfStructure.gate repeats a signal: {gate}")
+        object.__setattr__(self, "gate", gate)
 
     @classmethod
     def paper(cls, layout: RegressorLayout, n_hidden: int = 5) -> "RbfStructure":
         """The paper's literal network: raw lags in, absolute output, no linear term."""
         return cls(layout, n_hidden, target="absolute", regressors="lags", linear=False)
 
+    @classmethod
+    def scheduled(cls, layout: RegressorLayout, gate: tuple[str, ...] = ("airspeed",),
+                  n_hidden: int = 5) -> "RbfStructure":
+        """A unified model: local linear models blended over the ``gate`` signals."""
+        return cls(layout, n_hidden, local=True, gate=tuple(gate))
+
     @property
     def n_z(self) -> int:
         return self.layout.n_reg
 
     @property
-    def n_params(self) -> int:
+    def gate_index(self) -> np.ndarray:
+        """Positions in z of the regressors the Gaussians see."""
+        lay = self.layout
+        if not self.gate:
+            return np.arange(lay.n_reg)
+        pos = {n: j * lay.ny for j, n in enumerate(lay.output_names)}
+        pos |= {n: lay.n_out * lay.ny + i * lay.nu for i, n in enumerate(lay.input_names)}
+        return np.array([pos[g] for g in self.gate], dtype=np.intp)
+
+    @property
+    def n_g(self) -> int:
+        return len(self.gate_index)
+
+    def param_shapes(self) -> list[tuple[str, tuple[int, ...]]]:
+        """The blocks of theta, in order, with their shapes."""
         h, nz, m = self.n_hidden, self.n_z, self.layout.n_out
-        return h * nz + h + m * h + m + (m * nz if self.linear else 0)
+        out = [("centres", (h, self.n_g)), ("log_widths", (h,)), ("weights", (m, h))]
+        if not self.local:
+            out.append(("bias", (m,)))
+        if self.linear:
+            out.append(("linear", (m, h, nz) if self.local else (m, nz)))
+        return out
+
+    @property
+    def linear_shape(self) -> tuple[int, ...]:
+        h, nz, m = self.n_hidden, self.n_z, self.layout.n_out
+        return (m, h, nz) if self.local else (m, nz)
+
+    @property
+    def n_params(self) -> int:
+        return sum(math.prod(shape) for _, shape in self.param_shapes())
 
     def transform(self) -> np.ndarray:
         """T (n_reg x n_reg): phi -> x (identity for ``regressors="lags"``)."""
@@ -115,13 +184,15 @@ class RbfStructure:
         lay = self.layout
         return {"output_names": list(lay.output_names), "input_names": list(lay.input_names),
                 "ny": lay.ny, "nu": lay.nu, "dt": lay.dt, "n_hidden": self.n_hidden,
-                "target": self.target, "regressors": self.regressors, "linear": self.linear}
+                "target": self.target, "regressors": self.regressors, "linear": self.linear,
+                "local": self.local, "gate": list(self.gate)}
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any]) -> "RbfStructure":
         lay = RegressorLayout(tuple(d["output_names"]), tuple(d["input_names"]),
                               d["ny"], d["nu"], d["dt"])
-        return cls(lay, d["n_hidden"], d["target"], d["regressors"], d["linear"])
+        return cls(lay, d["n_hidden"], d["target"], d["regressors"], d["linear"], d["local"],
+                   tuple(d["gate"]))
 
 
 @dataclass(frozen=True)
@@ -182,9 +253,10 @@ def _frozen(a: Any, shape: tuple[int, ...], what: str) -> np.ndarray:
 class RbfNarx:
     """An RBF-NNARX model (implements :class:`sysid.narx.NarxModel`).
 
-    ``centres`` (H, n_reg) and ``widths`` (H,) in normalised regressor
-    units; ``weights`` (m, H), ``bias`` (m,) and ``linear`` (m, n_reg; zeros
-    when the structure has no linear term) in normalised target units.
+    ``centres`` (H, ng) and ``widths`` (H,) in normalised regressor units;
+    ``weights`` (m, H), ``bias`` (m,; zeros in a local model) and ``linear``
+    (``structure.linear_shape``; None or zeros without a linear term) in
+    normalised target units.
     """
 
     structure: RbfStructure
@@ -192,7 +264,7 @@ class RbfNarx:
     centres: np.ndarray
     widths: np.ndarray
     weights: np.ndarray
-    bias: np.ndarray
+    bias: np.ndarray | None = None
     linear: np.ndarray | None = None
     _fast: tuple = field(init=False, repr=False)
 
@@ -200,14 +272,16 @@ class RbfNarx:
         st = self.structure
         h, nz, m = st.n_hidden, st.n_z, st.layout.n_out
         s = object.__setattr__
-        s(self, "centres", _frozen(self.centres, (h, nz), "centres"))
+        s(self, "centres", _frozen(self.centres, (h, st.n_g), "centres"))
         s(self, "widths", _frozen(self.widths, (h,), "widths"))
         if np.any(self.widths <= 0):
             raise SysidError(f"RbfNarx widths must be > 0, got {self.widths}")
         s(self, "weights", _frozen(self.weights, (m, h), "weights"))
-        s(self, "bias", _frozen(self.bias, (m,), "bias"))
-        lin = np.zeros((m, nz)) if self.linear is None else self.linear
-        s(self, "linear", _frozen(lin, (m, nz), "linear"))
+        s(self, "bias", _frozen(np.zeros(m) if self.bias is None else self.bias, (m,), "bias"))
+        if st.local and np.any(self.bias != 0):
+            raise SysidError("RbfNarx has a bias but its structure is local (the weights are the offsets)")
+        lin = np.zeros(st.linear_shape) if self.linear is None else self.linear
+        s(self, "linear", _frozen(lin, st.linear_shape, "linear"))
         if not st.linear and np.any(self.linear != 0):
             raise SysidError("RbfNarx has linear weights but its structure has linear=False")
         n = self.norm
@@ -215,16 +289,27 @@ class RbfNarx:
             raise SysidError(f"RbfNarx normalisation is for {n.x_mean.shape[0]} regressors and "
                              f"{n.y_mean.shape[0]} outputs, the structure has {nz} and {m}")
         # Fold T, the normalisation, the base term and the linear layer into
-        # two matrices so predict() is a handful of array operations:
-        #   z = phi A^T + c,  y = h Wy^T + phi G^T + g
+        # a few matrices so predict() is a handful of array operations:
+        #   zg = phi Ag^T + cg  (the Gaussians' coordinates)
+        #   global: y = h Wy^T + phi G^T + g
+        #   local:  y = hn Wy^T + sum_j hn_j (phi G_j^T) + phi B^T + y_mean
         A = st.transform() / n.x_std[:, None]
         c = -n.x_mean / n.x_std
-        G = st.base() + n.y_std[:, None] * (self.linear @ A)
-        g = n.y_mean + n.y_std * (self.bias + self.linear @ c)
-        Wy = n.y_std[:, None] * self.weights
-        s(self, "_fast", (np.ascontiguousarray(A.T), c, self.centres,
-                          -0.5 / self.widths ** 2, np.ascontiguousarray(Wy.T),
-                          np.ascontiguousarray(G.T), g))
+        gi = st.gate_index
+        ys = n.y_std[:, None]
+        if st.local:
+            Wy = ys * (self.weights + self.linear @ c)                 # (m, H)
+            Gj = n.y_std[None, :, None] * np.einsum("mhk,kr->hmr", self.linear, A)  # (H, m, n_reg)
+            G = np.ascontiguousarray(Gj.reshape(h * m, -1).T)          # (n_reg, H m)
+            g = n.y_mean.copy()
+            lin_part = (G, st.base().T.copy()) if st.linear else (None, st.base().T.copy())
+        else:
+            Wy = ys * self.weights
+            G = np.ascontiguousarray((st.base() + ys * (self.linear @ A)).T)
+            g = n.y_mean + n.y_std * (self.bias + self.linear @ c)
+            lin_part = (G, None)
+        s(self, "_fast", (np.ascontiguousarray(A[gi].T), c[gi].copy(), self.centres,
+                          -0.5 / self.widths ** 2, np.ascontiguousarray(Wy.T), lin_part, g))
 
     # -- NarxModel --------------------------------------------------------------
     @property
@@ -253,18 +338,25 @@ class RbfNarx:
 
     def predict(self, phi: np.ndarray) -> np.ndarray:
         """y(t) (..., m), rad, from regression vectors phi (..., n_reg)."""
-        AT, c, C, k, WyT, GT, g = self._fast
+        AgT, cg, C, k, WyT, (G, BT), g = self._fast
         phi = np.asarray(phi, dtype=float)
-        z = phi @ AT + c
-        d = z[..., None, :] - C
-        h = np.exp(np.einsum("...ij,...ij->...i", d, d) * k)
-        return h @ WyT + phi @ GT + g
+        d = (phi @ AgT + cg)[..., None, :] - C
+        logits = np.einsum("...ij,...ij->...i", d, d) * k
+        if BT is None:  # global linear term
+            return np.exp(logits) @ WyT + phi @ G + g
+        hn = _softmax(logits)
+        y = hn @ WyT + phi @ BT + g
+        if G is not None:
+            y = y + np.einsum("...h,...hm->...m", hn, (phi @ G).reshape(phi.shape[:-1] + (len(C), -1)))
+        return y
 
     def hidden(self, phi: np.ndarray) -> np.ndarray:
-        """Gaussian layer outputs h (..., H) for phi (..., n_reg)."""
-        AT, c, C, k = self._fast[:4]
-        d = (np.asarray(phi, dtype=float) @ AT + c)[..., None, :] - C
-        return np.exp(np.einsum("...ij,...ij->...i", d, d) * k)
+        """Gaussian layer outputs h (..., H) for phi (..., n_reg); normalised
+        to sum to one in a local model."""
+        AgT, cg, C, k = self._fast[:4]
+        d = (np.asarray(phi, dtype=float) @ AgT + cg)[..., None, :] - C
+        logits = np.einsum("...ij,...ij->...i", d, d) * k
+        return _softmax(logits) if self.structure.local else np.exp(logits)
 
     def simulate(self, y0: np.ndarray, u: np.ndarray) -> np.ndarray:
         """Free run from the input: ``y0`` (..., lag, m) initial outputs,
@@ -275,8 +367,11 @@ class RbfNarx:
     @property
     def theta(self) -> np.ndarray:
         """All trained parameters as one flat vector (see module doc for the order)."""
-        parts = [self.centres.ravel(), np.log(self.widths), self.weights.ravel(), self.bias]
-        if self.structure.linear:
+        st = self.structure
+        parts = [self.centres.ravel(), np.log(self.widths), self.weights.ravel()]
+        if not st.local:
+            parts.append(self.bias)
+        if st.linear:
             parts.append(self.linear.ravel())
         return np.concatenate(parts)
 
@@ -285,20 +380,27 @@ class RbfNarx:
         C, logw, W, b, L = unpack_theta(self.structure, np.asarray(theta, dtype=float))
         return RbfNarx(self.structure, self.norm, C, np.exp(logw), W, b, L)
 
+    def normalised_regressors(self, phi: np.ndarray) -> np.ndarray:
+        """z (..., n_reg): phi transformed and normalised."""
+        A = self.structure.transform() / self.norm.x_std[:, None]
+        return np.asarray(phi, dtype=float) @ A.T - self.norm.x_mean / self.norm.x_std
+
     def jacobian(self, phi: np.ndarray) -> np.ndarray:
         """d y / d theta, (..., n_params, m), in output units per parameter unit."""
-        A = self.structure.transform() / self.norm.x_std[:, None]
-        z = np.asarray(phi, dtype=float) @ A.T - self.norm.x_mean / self.norm.x_std
-        pi = output_gradient(self.structure, self.centres, np.log(self.widths), self.weights, z)
+        z = self.normalised_regressors(phi)
+        _, pi = forward(self.structure, self.theta, z, gradient=True)
         return pi * self.norm.y_std
 
     # -- serialisation ----------------------------------------------------------
     def to_dict(self) -> dict[str, Any]:
+        st = self.structure
         params = {"centres": self.centres.tolist(), "widths": self.widths.tolist(),
-                  "weights": self.weights.tolist(), "bias": self.bias.tolist()}
-        if self.structure.linear:
+                  "weights": self.weights.tolist()}
+        if not st.local:
+            params["bias"] = self.bias.tolist()
+        if st.linear:
             params["linear"] = self.linear.tolist()
-        return {"kind": "rbf", "structure": self.structure.to_dict(),
+        return {"kind": "rbf", "structure": st.to_dict(),
                 "normalisation": self.norm.to_dict(), "parameters": params}
 
     @classmethod
@@ -306,77 +408,131 @@ class RbfNarx:
         st = RbfStructure.from_dict(d["structure"])
         p = d["parameters"]
         return cls(st, Normalisation.from_dict(d["normalisation"]), p["centres"], p["widths"],
-                   p["weights"], p["bias"], p["linear"] if st.linear else None)
+                   p["weights"], None if st.local else p["bias"], p["linear"] if st.linear else None)
 
     def __repr__(self) -> str:
         lay = self.layout
         st = self.structure
+        extra = (f", local={st.local}" if st.local else "") + (f", gate={st.gate}" if st.gate else "")
         return (f"RbfNarx({'+'.join(lay.output_names)} <- {'+'.join(lay.input_names)}, ny={lay.ny}, "
                 f"nu={lay.nu}, dt={lay.dt}, hidden={st.n_hidden}, target={st.target}, "
-                f"regressors={st.regressors}, linear={st.linear})")
+                f"regressors={st.regressors}, linear={st.linear}{extra})")
+
+
+def _softmax(logits: np.ndarray) -> np.ndarray:
+    e = np.exp(logits - logits.max(axis=-1, keepdims=True))
+    return e / e.sum(axis=-1, keepdims=True)
 
 
 def unpack_theta(st: RbfStructure, theta: np.ndarray) -> tuple[np.ndarray, ...]:
-    """Views (C, log widths, W, b, L) into a flat parameter vector."""
-    h, nz, m = st.n_hidden, st.n_z, st.layout.n_out
+    """(C, log widths, W, b, L) from a flat parameter vector: views into it,
+    except b (zeros) in a local model and L (zeros) without a linear term."""
     if theta.shape != (st.n_params,):
         raise SysidError(f"parameter vector has shape {theta.shape}, the structure needs ({st.n_params},)")
+    blocks: dict[str, np.ndarray] = {}
     i = 0
-    C = theta[i:i + h * nz].reshape(h, nz); i += h * nz
-    logw = theta[i:i + h]; i += h
-    W = theta[i:i + m * h].reshape(m, h); i += m * h
-    b = theta[i:i + m]; i += m
-    L = theta[i:i + m * nz].reshape(m, nz) if st.linear else np.zeros((m, nz))
-    return C, logw, W, b, L
+    for name, shape in st.param_shapes():
+        size = math.prod(shape)
+        blocks[name] = theta[i:i + size].reshape(shape)
+        i += size
+    m = st.layout.n_out
+    b = blocks.get("bias", np.zeros(m))
+    L = blocks.get("linear", np.zeros(st.linear_shape))
+    return blocks["centres"], blocks["log_widths"], blocks["weights"], b, L
 
 
-def output_gradient(st: RbfStructure, C: np.ndarray, logw: np.ndarray, W: np.ndarray,
-                    z: np.ndarray) -> np.ndarray:
-    """Pi = d o / d theta, (..., n_params, m), of the normalised output o at
-    normalised regressors z (..., nz). Analytic::
+def forward(st: RbfStructure, theta: np.ndarray, z: np.ndarray, gradient: bool = False
+            ) -> tuple[np.ndarray, np.ndarray | None]:
+    """Normalised output o (..., m) at normalised regressors z (..., nz)
+    and, with ``gradient``, Pi = d o / d theta (..., n_params, m). Analytic,
+    with g_ij = W_ij h_j (global) or hn_j (a_ij - o_i) (local, a_ij the
+    j-th local model's output i)::
 
-        d o_i / d c_j      = W_ij h_j (z - c_j) / s_j^2
-        d o_i / d log s_j  = W_ij h_j |z - c_j|^2 / s_j^2
-        d o_i / d W_ij = h_j,  d o_i / d b_i = 1,  d o_i / d L_i = z
+        d o_i / d c_j      = g_ij (zg - c_j) / s_j^2
+        d o_i / d log s_j  = g_ij |zg - c_j|^2 / s_j^2
+        d o_i / d W_ij = h_j (hn_j),  d o_i / d b_i = 1,
+        d o_i / d L_i = z (global),  d o_i / d L_ij = hn_j z (local)
     """
-    h_n, nz, m = st.n_hidden, st.n_z, st.layout.n_out
+    C, logw, W, b, L = unpack_theta(st, theta)
+    H, nz, m = st.n_hidden, st.n_z, st.layout.n_out
+    ng = st.n_g
+    z = np.asarray(z, dtype=float)
+    zg = z[..., st.gate_index] if st.gate else z
     inv2 = np.exp(-2.0 * logw)
-    d = z[..., None, :] - C                      # (..., H, nz)
-    r2 = np.einsum("...ij,...ij->...i", d, d)    # (..., H)
-    h = np.exp(-0.5 * r2 * inv2)
-    g = W * (h * inv2)[..., None, :]             # (..., m, H)
+    d = zg[..., None, :] - C                                  # (..., H, ng)
+    r2 = np.einsum("...ij,...ij->...i", d, d)                 # (..., H)
+    logits = -0.5 * r2 * inv2
+    if st.local:
+        h = _softmax(logits)
+        a = W + np.einsum("mhk,...k->...mh", L, z) if st.linear else np.broadcast_to(W, z.shape[:-1] + W.shape)
+        o = np.einsum("...h,...mh->...m", h, a)
+    else:
+        h = np.exp(logits)
+        o = h @ W.T + b + (z @ L.T if st.linear else 0.0)
+    if not gradient:
+        return o, None
+    g = (h[..., None, :] * (a - o[..., :, None])) if st.local else W * h[..., None, :]   # (..., m, H)
+    gi = g * inv2[..., None, :]
     lead = z.shape[:-1]
     pi = np.zeros(lead + (st.n_params, m))
     i = 0
-    pi[..., i:i + h_n * nz, :] = np.moveaxis((g[..., :, :, None] * d[..., None, :, :]), -3, -1
-                                             ).reshape(lead + (h_n * nz, m))
-    i += h_n * nz
-    pi[..., i:i + h_n, :] = np.swapaxes(g * r2[..., None, :], -1, -2)
-    i += h_n
-    for o in range(m):
-        pi[..., i + o * h_n:i + (o + 1) * h_n, o] = h
-    i += m * h_n
-    for o in range(m):
-        pi[..., i + o, o] = 1.0
-    i += m
+    pi[..., i:i + H * ng, :] = np.moveaxis(gi[..., :, :, None] * d[..., None, :, :], -3, -1
+                                           ).reshape(lead + (H * ng, m))
+    i += H * ng
+    pi[..., i:i + H, :] = np.swapaxes(gi * r2[..., None, :], -1, -2)
+    i += H
+    for k in range(m):
+        pi[..., i + k * H:i + (k + 1) * H, k] = h
+    i += m * H
+    if not st.local:
+        for k in range(m):
+            pi[..., i + k, k] = 1.0
+        i += m
     if st.linear:
-        for o in range(m):
-            pi[..., i + o * nz:i + (o + 1) * nz, o] = z
-    return pi
+        if st.local:
+            hz = (h[..., :, None] * z[..., None, :]).reshape(lead + (H * nz,))
+            for k in range(m):
+                pi[..., i + k * H * nz:i + (k + 1) * H * nz, k] = hz
+        else:
+            for k in range(m):
+                pi[..., i + k * nz:i + (k + 1) * nz, k] = z
+    return o, pi
+
+
+def output_gradient(st: RbfStructure, theta: np.ndarray, z: np.ndarray) -> np.ndarray:
+    """Pi = d o / d theta (..., n_params, m) of the normalised output (see :func:`forward`)."""
+    return forward(st, theta, z, gradient=True)[1]
 
 
 def regressor_gradient(model: RbfNarx, phi: np.ndarray) -> np.ndarray:
     """d y / d phi, (..., m, n_reg), of the model's output at regression
     vectors phi (..., n_reg): the Jacobian the free-run sensitivities chain
-    through (d h_j / d z = -h_j (z - c_j) / s_j^2)."""
-    AT, c, C, k, WyT, GT, g = model._fast
-    z = np.asarray(phi, dtype=float) @ AT + c
-    d = z[..., None, :] - C
-    h = np.exp(np.einsum("...ij,...ij->...i", d, d) * k)
-    dh_dz = (2.0 * k * h)[..., None] * d                 # (..., H, nz)
-    dy_dz = np.einsum("hm,...hz->...mz", WyT, dh_dz)       # (..., m, nz)
-    return dy_dz @ AT.T + GT.T
+    through. With g_ij as in :func:`forward`, d o_i / d zg = -sum_j g_ij
+    (zg - c_j) / s_j^2, plus the linear term L_i (global) or sum_j hn_j L_ij
+    (local)."""
+    st = model.structure
+    z = model.normalised_regressors(phi)
+    C, logw, W, b, L = model.centres, np.log(model.widths), model.weights, model.bias, model.linear
+    zg = z[..., st.gate_index] if st.gate else z
+    inv2 = np.exp(-2.0 * logw)
+    d = zg[..., None, :] - C
+    logits = -0.5 * np.einsum("...ij,...ij->...i", d, d) * inv2
+    m = st.layout.n_out
+    do_dz = np.zeros(z.shape[:-1] + (m, st.n_z))
+    if st.local:
+        h = _softmax(logits)
+        a = W + np.einsum("mhk,...k->...mh", L, z)
+        o = np.einsum("...h,...mh->...m", h, a)
+        g = h[..., None, :] * (a - o[..., :, None])
+        do_dz += np.einsum("...h,mhk->...mk", h, L)
+    else:
+        h = np.exp(logits)
+        g = W * h[..., None, :]
+        do_dz += L
+    do_dz[..., st.gate_index] -= np.einsum("...mh,...hg->...mg", g * inv2[..., None, :], d)
+    A = st.transform() / model.norm.x_std[:, None]
+    return model.norm.y_std[:, None] * (do_dz @ A) + st.base()
 
 
-__all__ = ["RbfStructure", "Normalisation", "RbfNarx", "unpack_theta", "output_gradient",
+__all__ = ["RbfStructure", "Normalisation", "RbfNarx", "unpack_theta", "forward", "output_gradient",
            "regressor_gradient", "TARGETS", "REGRESSOR_FORMS"]

@@ -83,5 +83,7 @@ class AttitudePlant:
 FW_ROLL = AttitudePlant(tau=0.3, b=12.0, ws=0.3, k_damp=0.1, sat=0.4, kp=1.0)
 #: Fixed-wing pitch: stiff (short-period-like restoring moment).
 FW_PITCH = AttitudePlant(tau=0.2, b=8.0, ws=2.0, k_damp=0.1, sat=0.4, kp=1.0)
+#: Transition roll (a held transition): between the two, both effectors blended.
+TRANSITION_ROLL = AttitudePlant(tau=0.8, b=11.0, ws=0.1, k_damp=0.12, sat=0.4, kp=1.5)
 #: Hover roll: little rate damping, no restoring moment (a damped double integrator).
 HOVER_ROLL = AttitudePlant(tau=3.0, b=10.0, ws=0.0, k_damp=0.15, sat=0.4, kp=2.0)

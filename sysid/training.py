@@ -26,7 +26,8 @@ What :func:`train_rbf` does, in order:
 1. regressors and targets from every data segment (never across two);
    normalisation fitted on them;
 2. centres by k-means (k-means++ seeding from ``rng``) in normalised
-   regressor space; widths from each cluster's spread;
+   regressor space (the gate's coordinates when the structure has one);
+   widths from each cluster's spread;
 3. output-layer weights by least squares with the initial Gaussians
    (``init_output="lstsq"``; ``"zeros"`` starts from nothing, as a plain
    RPE would);
@@ -52,7 +53,7 @@ from scipy.linalg import blas
 
 from .errors import DataError, SysidError
 from .narx import DataLike, check_excitation
-from .rbf import Normalisation, RbfNarx, RbfStructure, unpack_theta
+from .rbf import Normalisation, RbfNarx, RbfStructure, forward, unpack_theta
 
 ORDERS = ("time", "shuffled")
 INIT_OUTPUTS = ("lstsq", "zeros")
@@ -207,40 +208,43 @@ def initial_widths(x: np.ndarray, centres: np.ndarray, labels: np.ndarray) -> np
 # -- the pieces of training ----------------------------------------------------
 
 
-def _hidden(z: np.ndarray, C: np.ndarray, logw: np.ndarray) -> np.ndarray:
-    d = z[:, None, :] - C
-    return np.exp(-0.5 * (d * d).sum(-1) * np.exp(-2.0 * logw))
-
-
-def _output_design(st: RbfStructure, z: np.ndarray, C: np.ndarray, logw: np.ndarray) -> np.ndarray:
-    """Columns of the linear output layer: [h, 1, z (if linear)]."""
-    cols = [_hidden(z, C, logw), np.ones((len(z), 1))]
-    if st.linear:
-        cols.append(z)
+def _output_design(st: RbfStructure, theta: np.ndarray, z: np.ndarray) -> np.ndarray:
+    """Columns of the output layer, which is linear in (W, b, L): global
+    [h, 1, z (if linear)]; local [hn, hn (x) z (if linear)]."""
+    C, logw, W, b, L = unpack_theta(st, theta)
+    zg = z[:, st.gate_index] if st.gate else z
+    d = zg[:, None, :] - C
+    logits = -0.5 * (d * d).sum(-1) * np.exp(-2.0 * logw)
+    if st.local:
+        e = np.exp(logits - logits.max(1, keepdims=True))
+        h = e / e.sum(1, keepdims=True)
+        cols = [h] + ([(h[:, :, None] * z[:, None, :]).reshape(len(z), -1)] if st.linear else [])
+    else:
+        cols = [np.exp(logits), np.ones((len(z), 1))] + ([z] if st.linear else [])
     return np.concatenate(cols, axis=1)
 
 
 def _fit_output(st: RbfStructure, theta: np.ndarray, z: np.ndarray, target: np.ndarray, ridge: float) -> None:
     """Least-squares output layer (W, b, L) for the current Gaussians, in place."""
     C, logw, W, b, L = unpack_theta(st, theta)
-    X = _output_design(st, z, C, logw)
+    X = _output_design(st, theta, z)
     # Ridge on everything but the bias, scaled to the data (normalised units).
     reg = np.full(X.shape[1], ridge * len(z))
-    reg[st.n_hidden] = 0.0
-    coef = np.linalg.solve(X.T @ X + np.diag(reg), X.T @ target)  # (ncol, m)
     h = st.n_hidden
+    if not st.local:
+        reg[h] = 0.0
+    coef = np.linalg.solve(X.T @ X + np.diag(reg), X.T @ target)  # (ncol, m)
     W[...] = coef[:h].T
-    b[...] = coef[h]
+    rest = coef[h:]
+    if not st.local:
+        b[...] = rest[0]
+        rest = rest[1:]
     if st.linear:
-        L[...] = coef[h + 1:].T
+        L[...] = rest.T.reshape(L.shape)
 
 
 def _normalised_output(st: RbfStructure, theta: np.ndarray, z: np.ndarray) -> np.ndarray:
-    C, logw, W, b, L = unpack_theta(st, theta)
-    o = _hidden(z, C, logw) @ W.T + b
-    if st.linear:
-        o = o + z @ L.T
-    return o
+    return forward(st, theta, z)[0]
 
 
 def ct_pass(st: RbfStructure, theta: np.ndarray, P: np.ndarray, z: np.ndarray, target: np.ndarray,
@@ -253,6 +257,8 @@ def ct_pass(st: RbfStructure, theta: np.ndarray, P: np.ndarray, z: np.ndarray, t
         raise SysidError(f"CT training: P must be a C-contiguous ({st.n_params}, {st.n_params}) array")
     if st.layout.n_out == 1:
         return _ct_pass_siso(st, theta, P, z, target[:, 0], order, alpha_min, alpha_max, callback, step0)
+    if st.local or st.gate:
+        return _ct_pass_generic(st, theta, P, z, target, order, alpha_min, alpha_max, callback, step0)
     return _ct_pass_mimo(st, theta, P, z, target, order, alpha_min, alpha_max, callback, step0)
 
 
@@ -278,30 +284,46 @@ def _ct_pass_siso(st, theta, P, z, target, order, amin, amax, callback, step0) -
     # theta or a write into Pi needs no copying or reassembly, and the
     # covariance update is one in-place BLAS rank-1 update (dger on P's
     # Fortran view; P - v v^T / den is symmetric, so either view will do).
+    # Gaussians on a gate and local linear models (see sysid.rbf.forward for
+    # g = d o / d logit) are branches of the same loop.
     n = st.n_params
     C, logw, W, b, L = unpack_theta(st, theta)
     w0 = W[0]
     l0 = L[0]
     pi = np.zeros(n)
     piC, piw, piW, pib, piL = unpack_theta(st, pi)
-    pib[0] = 1.0
+    piW, piL = piW[0], piL[0]
+    if not st.local:
+        pib[0] = 1.0
+    gate = st.gate_index if st.gate else None
     diag = P.reshape(-1)[::n + 1]  # a view: P is C-contiguous (checked by ct_pass)
     PF = P.T
     span = amax - amin
     trace = float(diag.sum())
-    linear = st.linear
+    linear, local = st.linear, st.local
     k = step0
     for t in order:
         zt = z[t]
-        d, r2, inv2, h = _gaussians(zt, C, logw)
-        o = w0 @ h + b[0]
-        if linear:
-            o += l0 @ zt
-            piL[0] = zt
-        g = w0 * h * inv2
+        d, r2, inv2, h = _gaussians(zt if gate is None else zt[gate], C, logw)
+        if local:
+            total = h.sum()
+            h = h / total if total > 1e-200 else _safe_normalised(r2, inv2)
+            if linear:
+                a = w0 + l0 @ zt
+                np.multiply(h[:, None], zt, out=piL)
+            else:
+                a = w0
+            o = h @ a
+            g = h * (a - o) * inv2
+        else:
+            o = w0 @ h + b[0]
+            if linear:
+                o += l0 @ zt
+                piL[...] = zt
+            g = w0 * h * inv2
         np.multiply(g[:, None], d, out=piC)
         np.multiply(g, r2, out=piw)
-        piW[0] = h
+        piW[...] = h
         # Eq. 25 with a scalar (1 + Pi^T P Pi): v = P Pi, K = v / den,
         # P' = P - v v^T / den, trace(P') = trace(P) - v.v / den, then the
         # constant-trace rescale P = span P' / trace(P') + alpha_min I.
@@ -317,6 +339,13 @@ def _ct_pass_siso(st, theta, P, z, target, order, amin, amax, callback, step0) -
         if callback is not None:
             callback(k, P)
     return k - step0
+
+
+def _safe_normalised(r2: np.ndarray, inv2: np.ndarray) -> np.ndarray:
+    """Normalised Gaussians by log-sum-exp, for a sample far from every centre."""
+    logits = -0.5 * r2 * inv2
+    e = np.exp(logits - logits.max())
+    return e / e.sum()
 
 
 def _ct_pass_mimo(st, theta, P, z, target, order, amin, amax, callback, step0) -> int:
@@ -365,8 +394,33 @@ def _ct_pass_mimo(st, theta, P, z, target, order, amin, amax, callback, step0) -
     return k - step0
 
 
+def _ct_pass_generic(st, theta, P, z, target, order, amin, amax, callback, step0) -> int:
+    # Any structure (local models, gates): Pi from the vectorised analytic
+    # gradient of sysid.rbf.forward, one sample at a time. About twice the
+    # cost per sample of the specialised passes above, which it must match
+    # on their structures (tested).
+    n, m = st.n_params, st.layout.n_out
+    eye = np.eye(m)
+    diag = P.reshape(-1)[::n + 1]
+    span = amax - amin
+    k = step0
+    for t in order:
+        o, pi = forward(st, theta, z[t], gradient=True)
+        V = P @ pi
+        K = V @ _inv_small(eye + pi.T @ V)
+        theta += K @ (target[t] - o)
+        P -= K @ V.T
+        _constant_trace(P, diag, span, amin)
+        k += 1
+        if callback is not None:
+            callback(k, P)
+    return k - step0
+
+
 def _inv_small(S: np.ndarray) -> np.ndarray:
     """Inverse of the m x m innovation matrix (closed form for m = 2, the joint model)."""
+    if S.shape == (1, 1):
+        return 1.0 / S
     if S.shape == (2, 2):
         a, b_, c, d = S.ravel().tolist()
         det = a * d - b_ * c
@@ -410,9 +464,10 @@ def train_rbf(data: DataLike, structure: RbfStructure, rng: np.random.Generator 
     s = settings
     theta = np.zeros(st.n_params)
     C, logw, W, b, L = unpack_theta(st, theta)
-    centres, labels = kmeans(z, st.n_hidden, rng, s.kmeans_iters)
+    zg = z[:, st.gate_index] if st.gate else z
+    centres, labels = kmeans(zg, st.n_hidden, rng, s.kmeans_iters)
     C[...] = centres
-    logw[...] = np.log(s.width_scale * initial_widths(z, centres, labels))
+    logw[...] = np.log(s.width_scale * initial_widths(zg, centres, labels))
     if s.init_output == "lstsq":
         _fit_output(st, theta, z, tgt, s.ridge)
 
@@ -441,7 +496,7 @@ def train_rbf(data: DataLike, structure: RbfStructure, rng: np.random.Generator 
         _fit_output(st, theta, z, tgt, s.ridge)
         record("refit")
     C, logw, W, b, L = unpack_theta(st, theta)
-    model = RbfNarx(st, norm, C, np.exp(logw), W, b, L if st.linear else None)
+    model = RbfNarx(st, norm, C, np.exp(logw), W, None if st.local else b, L if st.linear else None)
     if s.sim_horizon > 0:
         model, _, _ = refine_simulation(model, data, s.sim_horizon, s.sim_stride, s.sim_iters)
         theta[...] = model.theta
@@ -488,9 +543,7 @@ def simulate_sensitivity(model: RbfNarx, phi0: np.ndarray, u: np.ndarray
     lay = model.layout
     B, H, _ = u.shape
     m, n_reg, n_p = lay.n_out, lay.n_reg, st.n_params
-    A = st.transform() / model.norm.x_std[:, None]
-    c = -model.norm.x_mean / model.norm.x_std
-    logw = np.log(model.widths)
+    theta = model.theta
     y_std = model.norm.y_std
     idx = lay.shift_index()
     ys = np.empty((B, H, m))
@@ -500,8 +553,7 @@ def simulate_sensitivity(model: RbfNarx, phi0: np.ndarray, u: np.ndarray
     phi = phi0
     for t in range(H):
         yt = model.predict(phi)
-        z = phi @ A.T + c
-        direct = np.swapaxes(output_gradient(st, model.centres, logw, model.weights, z), -1, -2)
+        direct = np.swapaxes(output_gradient(st, theta, model.normalised_regressors(phi)), -1, -2)
         st_t = direct * y_std[:, None] + regressor_gradient(model, phi) @ s_phi
         ys[:, t] = yt
         sens[:, t] = st_t

@@ -11,8 +11,9 @@ from sysid.synthetic import FW_ROLL, HOVER_ROLL, AttitudePlant
 DT = 0.01
 
 
-def closed_loop_r2(model, y: np.ndarray, u_ext: np.ndarray, kp: float) -> float:
-    """R2 of the model flown in the same P loop as the data (what tuning relies on)."""
+def closed_loop_r2(model, y: np.ndarray, u_ext: np.ndarray, kp: float, schedule: tuple[float, ...] = ()) -> float:
+    """R2 of the model flown in the same P loop as the data (what tuning
+    relies on); ``schedule``: constant values of further inputs (airspeed)."""
     from sysid.metrics import r2
     from sysid.narx import layout_of
 
@@ -21,8 +22,9 @@ def closed_loop_r2(model, y: np.ndarray, u_ext: np.ndarray, kp: float) -> float:
     ys = np.zeros(len(u_ext))
     ys[:p] = y[:p]
     us = -kp * ys + u_ext
+    extra = np.broadcast_to(np.asarray(schedule, dtype=float), (p, len(schedule)))
     for t in range(p, len(u_ext)):
-        phi = lay.initial_phi(ys[t - p:t, None], us[t - p:t, None])
+        phi = lay.initial_phi(ys[t - p:t, None], np.hstack([us[t - p:t, None], extra]))
         ys[t] = model.predict(phi)[0]
         us[t] = -kp * ys[t] + u_ext[t]
     return r2(y[p:], ys[p:])

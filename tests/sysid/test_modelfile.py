@@ -24,12 +24,14 @@ def saved(tmp_path):
     rbf = random_model(RbfStructure(ROLL))
     paper = random_model(RbfStructure.paper(ROLL), seed=2)
     joint = random_model(RbfStructure(JOINT), seed=3)
+    unified = random_model(RbfStructure.scheduled(JOINT), seed=4)
     arx = ArxModel(ROLL, a=[[[-1.9, 0.91]]], b=[[[0.002]]], c=[0.0])
     entries = {
         "fw/roll": ModelEntry(rbf, training={"epochs": 3, "seconds": 0.41}, logs={"session.mcap": sha256_file(log)},
                               scores={"one_step": {"r2": [0.99]}, "free_run": {"r2": [float("-inf")]}}),
         "quad/roll": paper,
-        "unified/roll+pitch": joint,
+        "fw/roll+pitch": joint,
+        "unified/roll+pitch": unified,
         "fw/pitch": ModelEntry(arx, scores={"r2": np.float64(0.5)}),
     }
     path = save(tmp_path / "model.json", entries, meta={"qpsil": "0.1.0"})
@@ -55,7 +57,7 @@ def test_round_trip(saved):
     assert fw.logs["session.mcap"] == hashlib.sha256(b"not really mcap, but bytes to hash").hexdigest()
     assert fw.scores["free_run"]["r2"] == [None]   # non-finite scores are written as null
     assert f["fw/pitch"].scores == {"r2": 0.5}
-    assert len(f) == 4 and set(f) == set(entries)
+    assert len(f) == 5 and set(f) == set(entries)
     with pytest.raises(ModelFileError, match="no model 'transition/roll'"):
         f["transition/roll"]
 
@@ -101,6 +103,11 @@ BAD = {
     "missing structure key": (lambda d: _del(d, ["models", "fw/roll", "structure", "ny"]), "structure is missing 'ny'"),
     "missing widths": (lambda d: _del(d, ["models", "fw/roll", "parameters", "widths"]), "parameters is missing 'widths'"),
     "missing linear": (lambda d: _del(d, ["models", "fw/roll", "parameters", "linear"]), "parameters is missing 'linear'"),
+    "missing bias": (lambda d: _del(d, ["models", "fw/roll", "parameters", "bias"]), "parameters is missing 'bias'"),
+    "missing gate": (lambda d: _del(d, ["models", "unified/roll+pitch", "structure", "gate"]),
+                     "structure is missing 'gate'"),
+    "local with a bias": (lambda d: _set(d, ["models", "unified/roll+pitch", "parameters", "bias"], [0.0, 1.0]),
+                          "parameters has unknown key 'bias'"),
     "missing arx b": (lambda d: _del(d, ["models", "fw/pitch", "parameters", "b"]), "parameters is missing 'b'"),
     "NaN parameter": (lambda d: _set(d, ["models", "fw/roll", "parameters", "centres", 0, 1], float("nan")),
                       r"non-finite number at models\['fw/roll'\].parameters.centres\[0\]\[1\]"),

@@ -3,7 +3,7 @@ import pytest
 
 from sysid.errors import DataError, SysidError
 from sysid.narx import NarxModel, RegressorLayout
-from sysid.rbf import Normalisation, RbfNarx, RbfStructure, output_gradient, regressor_gradient
+from sysid.rbf import Normalisation, RbfNarx, RbfStructure, forward, regressor_gradient
 from sysid.training import CtSettings, ct_pass
 
 SISO = RegressorLayout(("roll",), ("roll_cmd",), ny=2, nu=1, dt=0.01)
@@ -16,6 +16,11 @@ STRUCTURES = {
     "joint": RbfStructure(JOINT),
     "joint-paper": RbfStructure.paper(JOINT),
     "scheduled-abs": RbfStructure(SCHED, n_hidden=4, target="absolute"),
+    "gated": RbfStructure(SCHED, gate=("airspeed",)),
+    "local": RbfStructure(SCHED, n_hidden=3, local=True),
+    "local-gated": RbfStructure.scheduled(SCHED),
+    "local-gated-joint": RbfStructure(JOINT, local=True, gate=("roll_cmd", "pitch")),
+    "normalised-rbf": RbfStructure(SISO, local=True, linear=False),
 }
 
 
@@ -24,9 +29,10 @@ def random_model(st: RbfStructure, seed: int = 0) -> RbfNarx:
     nz, m, h = st.n_z, st.layout.n_out, st.n_hidden
     norm = Normalisation(rng.normal(0, 0.1, nz), rng.uniform(0.05, 2.0, nz),
                          rng.normal(0, 0.1, m), rng.uniform(0.01, 1.0, m))
-    lin = rng.normal(0, 0.5, (m, nz)) if st.linear else None
-    return RbfNarx(st, norm, rng.normal(0, 1, (h, nz)), rng.uniform(0.5, 1.5, h),
-                   rng.normal(0, 1, (m, h)), rng.normal(0, 0.1, m), lin)
+    lin = rng.normal(0, 0.5, st.linear_shape) if st.linear else None
+    bias = None if st.local else rng.normal(0, 0.1, m)
+    return RbfNarx(st, norm, rng.normal(0, 1, (h, st.n_g)), rng.uniform(0.5, 1.5, h),
+                   rng.normal(0, 1, (m, h)), bias, lin)
 
 
 def random_phi(st: RbfStructure, n: int, seed: int = 1) -> np.ndarray:
@@ -42,6 +48,9 @@ def test_parameter_count_matches_the_brief():
     assert st.n_params == 5 * 3 + 5 + 5 + 1  # centres, widths, weights, bias
     assert RbfStructure(SISO).n_params == 26 + 3  # plus the linear term
     assert RbfStructure(JOINT).n_z == 6
+    sched = RbfStructure.scheduled(SCHED)      # 5 centres on airspeed, 5 local ARX models
+    assert sched.n_g == 1 and sched.n_params == 5 + 5 + 5 + 5 * 6
+    np.testing.assert_array_equal(sched.gate_index, [4])   # roll(t-1), roll(t-2), cmd(t-1), cmd(t-2), airspeed(t-1)
 
 
 @pytest.mark.parametrize("name", STRUCTURES)
@@ -62,8 +71,14 @@ def test_predict_matches_the_layered_definition(name):
     m = random_model(st)
     phi = random_phi(st, 7)
     z = (phi @ st.transform().T - m.norm.x_mean) / m.norm.x_std
-    h = np.exp(-((z[:, None, :] - m.centres) ** 2).sum(-1) / (2 * m.widths ** 2))
-    o = h @ m.weights.T + m.bias + z @ m.linear.T
+    zg = z[:, st.gate_index]
+    h = np.exp(-((zg[:, None, :] - m.centres) ** 2).sum(-1) / (2 * m.widths ** 2))
+    if st.local:
+        h = h / h.sum(1, keepdims=True)
+        o = np.stack([sum(h[:, j] * (m.weights[i, j] + z @ m.linear[i, j]) for j in range(st.n_hidden))
+                      for i in range(st.layout.n_out)], axis=1)
+    else:
+        o = h @ m.weights.T + m.bias + z @ m.linear.T
     y = phi @ st.base().T + m.norm.y_mean + m.norm.y_std * o
     np.testing.assert_allclose(m.predict(phi), y, rtol=1e-12, atol=1e-14)
     np.testing.assert_allclose(m.hidden(phi), h, rtol=1e-12)
@@ -115,11 +130,8 @@ def test_one_ct_update_is_eq25_with_the_analytic_jacobian(name):
     P = A @ A.T / st.n_params + 0.1 * np.eye(st.n_params)
     amin, amax = 0.1, 10.0
 
-    from sysid.rbf import unpack_theta
-    C, logw, W, b, L = unpack_theta(st, theta)
-    pi = output_gradient(st, C, logw, W, z[0])                     # (n_params, m)
-    h = np.exp(-0.5 * ((z[0] - C) ** 2).sum(1) / np.exp(2 * logw))
-    e = target[0] - (W @ h + b + L @ z[0])
+    o, pi = forward(st, theta, z[0], gradient=True)               # (m,), (n_params, m)
+    e = target[0] - o
     K = P @ pi @ np.linalg.inv(np.eye(m) + pi.T @ P @ pi)
     theta_expect = theta + K @ e
     P1 = P - K @ pi.T @ P
@@ -129,6 +141,27 @@ def test_one_ct_update_is_eq25_with_the_analytic_jacobian(name):
     ct_pass(st, theta, P_run, z, target, [0], amin, amax)
     np.testing.assert_allclose(theta, theta_expect, rtol=1e-10, atol=1e-12)
     np.testing.assert_allclose(P_run, P_expect, rtol=1e-10, atol=1e-12)
+
+
+@pytest.mark.parametrize("name", STRUCTURES)
+def test_generic_ct_pass_matches_the_specialised_ones(name):
+    from sysid.training import _ct_pass_generic
+
+    st = STRUCTURES[name]
+    model = random_model(st, seed=6)
+    rng = np.random.default_rng(7)
+    z = rng.normal(0, 1, (60, st.n_z))
+    target = rng.normal(0, 1, (60, st.layout.n_out))
+    order = rng.permutation(60)
+    runs = []
+    for fn in (ct_pass, _ct_pass_generic):
+        theta = model.theta.copy()
+        P = np.eye(st.n_params) * 0.5
+        fn(st, theta, P, z, target, order, 0.1, 10.0) if fn is ct_pass else fn(
+            st, theta, P, z, target, order, 0.1, 10.0, None, 0)
+        runs.append((theta, P))
+    np.testing.assert_allclose(runs[0][0], runs[1][0], rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(runs[0][1], runs[1][1], rtol=1e-9, atol=1e-12)
 
 
 def test_transform_and_base():
@@ -150,6 +183,16 @@ def test_dict_round_trip(name):
     phi = random_phi(st, 9)
     np.testing.assert_array_equal(back.predict(phi), m.predict(phi))
     assert back.structure == st
+
+
+def test_local_model_far_from_every_centre_stays_finite():
+    # normalised Gaussians: far away the nearest local model takes over (no 0/0)
+    st = STRUCTURES["local-gated"]
+    m = random_model(st)
+    phi = np.zeros(st.n_z)
+    phi[4] = 1e4                                 # airspeed far outside
+    assert np.all(np.isfinite(m.predict(phi)))
+    assert np.all(np.isfinite(m.jacobian(phi)))
 
 
 def test_simulation_matches_step_by_step_prediction():
@@ -183,6 +226,13 @@ def test_bad_structures_and_parameters():
         RbfNarx(m.structure, m.norm, m.centres, m.widths, m.weights * np.nan, m.bias, m.linear)
     with pytest.raises(SysidError, match="linear=False"):
         RbfNarx(RbfStructure.paper(SISO), m.norm, m.centres, m.widths, m.weights, m.bias, m.linear)
+    local = RbfStructure(SISO, local=True)
+    with pytest.raises(SysidError, match="bias but its structure is local"):
+        RbfNarx(local, m.norm, m.centres, m.widths, m.weights, m.bias, np.zeros(local.linear_shape))
+    with pytest.raises(DataError, match="gate names 'airspeed'"):
+        RbfStructure(SISO, gate=("airspeed",))
+    with pytest.raises(DataError, match="gate must be a sequence"):
+        RbfStructure(SCHED, gate="airspeed")
     with pytest.raises(DataError, match="x_std"):
         Normalisation(np.zeros(3), np.array([1.0, 0.0, 1.0]), np.zeros(1), np.ones(1))
     with pytest.raises(SysidError, match="parameter vector"):

@@ -10,7 +10,7 @@ from sysid.signals import Doublet, Sweep
 from sysid.training import (CtSettings, kmeans, refine_simulation, simulate_sensitivity,
                             simulation_windows, train_rbf)
 
-from sysid.synthetic import FW_PITCH, FW_ROLL
+from sysid.synthetic import FW_PITCH, FW_ROLL, HOVER_ROLL, TRANSITION_ROLL
 
 from .conftest import DT, closed_loop_r2
 
@@ -96,7 +96,30 @@ def test_joint_roll_pitch_model(joint_data):
     assert min(s.free_run.r2) > 0.95
 
 
-@pytest.mark.parametrize("structure", [RbfStructure(ROLL), RbfStructure.paper(ROLL)], ids=["default", "paper"])
+def test_unified_model_scheduled_on_airspeed():
+    # the paper's unified model: one model for quad, transition and fw, with
+    # airspeed as a scheduling input. Local linear models blended over
+    # airspeed fly each mode as well as a model of that mode alone.
+    t = np.arange(3000) * DT
+    tv = np.arange(600) * DT
+    modes = [(HOVER_ROLL, 0.05, 0.0), (TRANSITION_ROLL, 0.10, 10.0), (FW_ROLL, 0.20, 18.0)]
+    train, val = [], []
+    for plant, amp, v in modes:
+        y, u = plant.fly(Sweep(amp, duration_s=30.0).values(t))
+        train.append((y[:, None], np.column_stack([u, np.full_like(u, v)])))
+        sig = Doublet(0.7 * amp).values(tv)
+        val.append((plant.fly(sig)[0], sig, plant.kp, v))
+    layout = RegressorLayout(("roll",), ("roll_cmd", "airspeed"), ny=2, nu=1, dt=DT)
+    scheduled = train_rbf(train, RbfStructure.scheduled(layout, n_hidden=3), rng=0).model
+    plain = train_rbf(train, RbfStructure(layout), rng=0).model
+    for y, sig, kp, v in val:
+        assert closed_loop_r2(scheduled, y, sig, kp, (v,)) > 0.99
+    worst_plain = min(closed_loop_r2(plain, y, sig, kp, (v,)) for y, sig, kp, v in val)
+    assert worst_plain < 0.95  # one global linear part cannot follow the mode
+
+
+@pytest.mark.parametrize("structure", [RbfStructure(ROLL), RbfStructure.paper(ROLL),
+                                       RbfStructure(ROLL, local=True)], ids=["default", "paper", "local"])
 def test_covariance_eigenvalues_stay_within_bounds(fw_roll, structure):
     y, u = fw_roll["train"]
     seen = {"n": 0, "lo": np.inf, "hi": -np.inf, "trace": []}
