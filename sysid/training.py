@@ -382,12 +382,7 @@ def _ct_pass_mimo(st, theta, P, z, target, order, amin, amax, callback, step0) -
         g = W * (h * inv2)                                 # (m, H)
         piC[...] = (g[:, :, None] * d).reshape(m, i0).T
         piw[...] = (g * r2).T
-        # Eq. 25, matrix form: V = P Pi, K = V (I + Pi^T V)^-1
-        V = P @ pi
-        K = V @ _inv_small(eye + pi.T @ V)
-        theta += K @ (target[t] - o)
-        P -= K @ V.T
-        _constant_trace(P, diag, span, amin)
+        _matrix_update(theta, P, diag, pi, target[t] - o, eye, span, amin)
         k += 1
         if callback is not None:
             callback(k, P)
@@ -406,15 +401,22 @@ def _ct_pass_generic(st, theta, P, z, target, order, amin, amax, callback, step0
     k = step0
     for t in order:
         o, pi = forward(st, theta, z[t], gradient=True)
-        V = P @ pi
-        K = V @ _inv_small(eye + pi.T @ V)
-        theta += K @ (target[t] - o)
-        P -= K @ V.T
-        _constant_trace(P, diag, span, amin)
+        _matrix_update(theta, P, diag, pi, target[t] - o, eye, span, amin)
         k += 1
         if callback is not None:
             callback(k, P)
     return k - step0
+
+
+def _matrix_update(theta: np.ndarray, P: np.ndarray, diag: np.ndarray, pi: np.ndarray, err: np.ndarray,
+                   eye: np.ndarray, span: float, amin: float) -> None:
+    """Eq. 25 in matrix form, in place: V = P Pi, K = V (I + Pi^T V)^-1,
+    theta += K e, P' = P - K V^T, then the constant-trace rescale."""
+    V = P @ pi
+    K = V @ _inv_small(eye + pi.T @ V)
+    theta += K @ err
+    P -= K @ V.T
+    _constant_trace(P, diag, span, amin)
 
 
 def _inv_small(S: np.ndarray) -> np.ndarray:
