@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -64,7 +63,7 @@ def run(args: argparse.Namespace) -> int:
     cfg = SessionConfig(scenario=scenario, out_dir=out, lockstep=args.lockstep, speed=args.speed,
                         seed=seed, gcs_targets=gcs, params_file=args.params,
                         extra_params=_parse_sets(args.set), live=not args.quiet)
-    console = Console(stderr=True)
+    console = Console(stderr=True, soft_wrap=True)
     clock = "lockstep" if args.lockstep else f"real time x{args.speed:g}"
     console.print(f"qpsil run [bold]{scenario.name}[/] ({clock}, seed {seed}) -> {out}")
 
@@ -100,8 +99,7 @@ def run(args: argparse.Namespace) -> int:
                   f"real-time factor {result.real_time_factor:.1f}")
     console.print(f"log: {result.log_path}")
     if not result.ok:
-        console.print(f"[red]error:[/] {result.reason}")
-        print(f"qpsil run: error: {result.reason}", file=sys.stderr) if not console.is_terminal else None
+        console.print(f"[red]qpsil run: error:[/] {result.reason}", markup=True, highlight=False)
         return 130 if result.reason == "interrupted" else 1
     return 0
 
