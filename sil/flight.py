@@ -722,10 +722,12 @@ class FlightServer:
         s = self.stats()
         c = self.counters
         ls = self.link.stats
-        rtf = s["sim_time_s"] / s["wall_time_s"] if s["wall_time_s"] else 0.0
+        run = s["run_wall_s"]
+        rate = f" ({s['sim_time_s'] / run:.1f}x real time, {c.steps / run:.0f} steps/s)" if run else ""
         lines = [
             f"flight: {s['clock']}, {c.steps} steps, {s['sim_time_s']:.3f} s simulated in "
-            f"{s['wall_time_s']:.2f} s ({rtf:.1f}x real time); exit {self.exit_code}: {self.exit_reason}",
+            f"{run:.2f} s{rate}, {s['wall_time_s']:.2f} s in all; exit {self.exit_code}: "
+            f"{self.exit_reason}",
             f"flight: replies {c.accepted} on time, {c.late} late, {c.missing} missing, "
             f"{c.duplicate} duplicate, {c.stale} stale, {c.unexpected} unexpected, "
             f"{c.foreign} foreign; {c.resends} resends; {c.disarmed} disarmed",
@@ -781,31 +783,48 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ConfigError as exc:
         print(f"flight: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
+    # Signals are ours from here on, so a SIGTERM while the model loads (a
+    # cruise trim takes a moment) still ends with stats written.
+    server: FlightServer | None = None
+    pending: list[str] = []
+
+    def on_signal(num: int, frame: object) -> None:
+        reason = f"signal {signal.Signals(num).name}"
+        if server is not None:
+            server.stop(reason)
+        else:
+            pending.append(reason)
+
+    previous = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGTERM, signal.SIGINT)}
     try:
-        server = FlightServer(cfg)
-    except (QpsilError, OSError) as exc:
-        print(f"flight: error: {exc}", file=sys.stderr)
-        return EXIT_USAGE if isinstance(exc, ConfigError) else EXIT_ERROR
-    with server:
-        if cfg.port_file is not None:
-            write_json_atomic(cfg.port_file, {"sil": format_endpoint(server.address)})
-        previous = {}
-        for sig in (signal.SIGTERM, signal.SIGINT):
-            previous[sig] = signal.signal(
-                sig, lambda num, frame: server.stop(f"signal {signal.Signals(num).name}"))
         try:
-            code = server.run()
-        finally:
-            for sig, handler in previous.items():
-                signal.signal(sig, handler)
-            if server.exit_code is None:  # an unexpected exception is on its way
-                server._finish(EXIT_ERROR, "crashed")
+            server = FlightServer(cfg)
+        except (QpsilError, OSError) as exc:
+            code = EXIT_USAGE if isinstance(exc, ConfigError) else EXIT_ERROR
+            print(f"flight: error: {exc}", file=sys.stderr)
             if cfg.stats_path is not None:
-                server.write_stats(cfg.stats_path)
-        if server.error:
-            print(f"flight: error: {server.error}", file=sys.stderr)
-        print(server.summary(), file=sys.stderr, flush=True)
-    return code
+                write_json_atomic(cfg.stats_path, {"process": "flight", "exit_reason": "start-up failed",
+                                                   "exit_code": code, "error": str(exc), "steps": 0})
+            return code
+        with server:
+            if pending:
+                server.stop(pending[0])
+            if cfg.port_file is not None:
+                write_json_atomic(cfg.port_file, {"sil": format_endpoint(server.address)})
+            try:
+                code = server.run()
+            finally:
+                if server.exit_code is None:  # an unexpected exception is on its way
+                    server._finish(EXIT_ERROR, "crashed")
+                if cfg.stats_path is not None:
+                    server.write_stats(cfg.stats_path)
+            if server.error:
+                print(f"flight: error: {server.error}", file=sys.stderr)
+            print(server.summary(), file=sys.stderr, flush=True)
+        return code
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
 
 
 if __name__ == "__main__":

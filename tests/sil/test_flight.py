@@ -71,8 +71,10 @@ class Pilot:
     def serve(self, done, *, wall_timeout=120.0, answer=True):
         """Answer states until ``done()`` (or the wall timeout)."""
         end = time.monotonic() + wall_timeout
-        while not done() and time.monotonic() < end:
-            for msg in self.link.recv(timeout=0.05):
+        finished = False
+        while not finished and time.monotonic() < end:
+            finished = done()  # then one more read: the last datagram may be in flight
+            for msg in self.link.recv(timeout=0.1 if finished else 0.05):
                 kind = msg.get_type()
                 if kind == "HIL_STATE_QUATERNION":
                     self.states.append(msg)
@@ -192,10 +194,13 @@ def test_main_bad_option_prints_one_line(capsys):
     assert len(err) == 1 and "--ic" in err[0] and "airspeed" in err[0]
 
 
-def test_untrimmable_cruise_is_a_usage_error(capsys):
-    assert main(["--ic", "cruise:6:50"]) == EXIT_USAGE  # below the stall speed
+def test_untrimmable_cruise_is_a_usage_error(capsys, tmp_path):
+    stats = tmp_path / "stats.json"
+    assert main(["--ic", "cruise:6:50", "--stats", str(stats)]) == EXIT_USAGE  # below the stall speed
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("flight: error: --ic cruise:6:50: "), err
+    data = json.loads(stats.read_text())
+    assert data["exit_reason"] == "start-up failed" and data["exit_code"] == EXIT_USAGE
 
 
 # -- lockstep ------------------------------------------------------------------
