@@ -63,6 +63,19 @@ def parse_endpoint(text: str, *, what: str = "endpoint") -> Address:
     return host, port
 
 
+def resolve(addr: Address, *, what: str = "endpoint") -> Address:
+    """``addr`` with its host name resolved to an IPv4 address, once.
+
+    ``sendto`` with a host name would resolve it on every datagram; compose
+    networks name hosts (``flight``, ``logger``), so links resolve at start.
+    """
+    host, port = addr
+    try:
+        return socket.gethostbyname(host), port
+    except OSError as exc:
+        raise LinkError(f"{what}: cannot resolve host {host!r}: {exc}") from None
+
+
 def format_endpoint(addr: Address) -> str:
     """The inverse of :func:`parse_endpoint`."""
     return f"udp:{addr[0]}:{addr[1]}"
@@ -250,9 +263,9 @@ class Link:
     ) -> None:
         self.name = name
         self.stats = LinkStats()
-        self.peers: list[Address] = list(peers)
+        self.peers: list[Address] = [resolve(a, what=f"link {name!r} peer") for a in peers]
         self.learn_peers = learn_peers
-        self.tap = tap
+        self.tap = resolve(tap, what=f"link {name!r} tap") if tap is not None else None
         self.tap_rx = tap_rx and tap is not None
         self.accept_ids: frozenset[int] | None = (
             frozenset(accept_ids) if accept_ids is not None else None

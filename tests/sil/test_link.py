@@ -156,3 +156,10 @@ def test_unknown_ids_counted_as_unknown_even_when_filtered():
         a.send_raw(bytes(frame), b.address)
         assert b.recv(timeout=1.0) == []
         assert b.stats.rx_unknown == 1 and b.stats.rx_filtered == 0
+
+
+def test_host_names_resolve_once():
+    with Link("a", peers=[("localhost", 9)], tap=("localhost", 10)) as a:
+        assert a.peers == [("127.0.0.1", 9)] and a.tap == ("127.0.0.1", 10)
+    with pytest.raises(LinkError, match="cannot resolve host 'no-such-host.invalid'"):
+        Link("b", peers=[("no-such-host.invalid", 9)])
