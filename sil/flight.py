@@ -76,6 +76,7 @@ import json
 import math
 import os
 import signal
+import socket
 import sys
 import time
 from dataclasses import asdict, dataclass, field
@@ -89,7 +90,7 @@ from .errors import ConfigError, LinkError, LinkTimeout, ModelError, PhysicsDive
 from .fdm import InitialCondition, Wind
 from .link import Address, Link, format_endpoint, parse_endpoint
 from .mavlink import Message, mavlink
-from .messages import HIL_ACTUATORS, HIL_SENSOR, HIL_STATE, ActuatorCommand, state_fields
+from .messages import HIL_ACTUATORS, HIL_SENSOR, HIL_STATE, ActuatorCommand, ChannelFault, state_fields
 from .sensors import SensorModel, SensorNoise
 from .state import VehicleState
 
@@ -375,7 +376,15 @@ class FlightServer:
                          accept_ids=_ACCEPT_IDS)
         self.link.fast_decode(HIL_ACTUATORS)
         self.address: Address = self.link.address
-        self.peer: Address | None = config.autopilot
+        # Replies are matched by source address, which arrives numeric.
+        self.peer: Address | None = None
+        if config.autopilot is not None:
+            host, port = config.autopilot
+            try:
+                self.peer = (socket.gethostbyname(host), port)
+            except OSError as exc:
+                self.link.close()
+                raise ConfigError(f"--autopilot: cannot resolve {host!r}: {exc}") from None
         self.gcs: list[Address] = []  # command senders, who also get our HEARTBEAT
         self.counters = FlightCounters()
         self.paused = config.paused
@@ -636,11 +645,11 @@ class FlightServer:
         c = self.counters
         if not cmd.valid:
             for ch, fault in enumerate(cmd.faults):
-                if fault == 1:
+                if fault is ChannelFault.NAN:
                     c.controls_nan[ch] += 1
-                elif fault == 2:
+                elif fault is ChannelFault.INF:
                     c.controls_inf[ch] += 1
-                elif fault == 3:
+                elif fault is ChannelFault.RANGE:
                     c.controls_out_of_range[ch] += 1
         u = cmd.merged(self._held)
         self._held = u

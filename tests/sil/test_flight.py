@@ -160,6 +160,18 @@ def test_defaults_and_cli():
     assert cfg.autopilot == ("127.0.0.1", 9) and cfg.duration_s == 3.0
 
 
+@pytest.mark.sil
+def test_autopilot_given_by_name_matches_numeric_replies():
+    pilot_link = Link("named")
+    with Flight(autopilot=("localhost", pilot_link.address[1]), duration_s=0.05) as f:
+        pilot = Pilot(f.server.address, held_law(channels.SAFE))
+        pilot.link.close()
+        pilot.link = pilot_link  # no HEARTBEAT: the flight was told where the autopilot is
+        pilot.serve(f.done)
+        pilot.close()
+    assert f.code == EXIT_OK and f.server.counters.accepted == 5 and f.server.counters.foreign == 0
+
+
 @pytest.mark.parametrize("argv, option", [
     (["--control-rate", "300"], "--control-rate"),  # does not divide 400
     (["--control-rate", "800"], "--control-rate"),  # above the physics rate
@@ -541,8 +553,12 @@ def test_sigterm_writes_stats_and_exits_cleanly(tmp_path):
 @pytest.mark.sil
 def test_realtime_paces_holds_and_counts_missing():
     speed, wall = 5.0, 2.0
+    applied = []
     with Flight(lockstep=False, speed=speed, duration_s=speed * wall) as f:
         trim = f.server.model.trim_controls
+        model = f.server.model
+        real_set = model.set_controls
+        model.set_controls = lambda u: (applied.append(f.server.sim_time_s), real_set(u))
         pilot = Pilot(f.server.address, held_law(trim), lockstep=False)
         pilot.hello()
         t0 = time.monotonic()
@@ -556,6 +572,8 @@ def test_realtime_paces_holds_and_counts_missing():
     assert c.missing >= 500  # the silent 6 s of simulation
     assert c.accepted >= 300
     assert c.resends == 0
+    assert len(applied) == c.accepted + c.late  # nothing else touched the controls ...
+    assert max(applied) < 4.5  # ... so the last values were held through the silence
 
 
 def test_port_file_written_after_bind_and_sigint(tmp_path):
