@@ -92,7 +92,10 @@ def trim_cruise(
         return np.asarray(accelerations(float(x[0]), float(x[1]), controls_of(x))) * _SCALE
 
     x0 = np.array([0.05, 0.0, 0.6, 0.0, 0.0, 0.0])
-    sol = least_squares(residual, x0, bounds=(lower, upper), xtol=1e-12, ftol=1e-12, gtol=1e-12)
+    # A reachable trim converges in under 15 evaluations (plus the Jacobian's);
+    # the cap bounds the time spent proving that a stalled one does not exist.
+    sol = least_squares(residual, x0, bounds=(lower, upper), xtol=1e-12, ftol=1e-12, gtol=1e-12,
+                        max_nfev=60)
     acc = np.asarray(accelerations(float(sol.x[0]), float(sol.x[1]), controls_of(sol.x)))
     if not _within_tolerance(acc):
         names = ("alpha", "beta", "pusher", "aileron", "elevator", "rudder")

@@ -186,17 +186,23 @@ def test_pusher_throttle_rises_with_airspeed_over_the_cruise_band(model):
 
 
 def test_stall_speed_is_between_9_and_13_mps(model):
-    speeds = np.arange(16.0, 7.99, -0.25)
-    lowest = None
-    for v in speeds:
+    def trims(v: float) -> bool:
         try:
-            model.cruise_trim(float(v))
+            model.cruise_trim(v)
         except ConfigError:
-            break
-        lowest = float(v)
-    assert lowest is not None and 9.0 <= lowest <= 13.0, f"lowest trimmable speed {lowest} m/s"
+            return False
+        return True
+
+    # the lowest trimmable speed, by bisection between a flyable 13 m/s and 9 m/s
+    assert trims(13.0), "no level trim even at 13 m/s"
+    assert not trims(9.0), "level trim below 9 m/s: stall speed too low"
+    low, high = 9.0, 13.0
+    while high - low > 0.1:
+        mid = 0.5 * (low + high)
+        low, high = (low, mid) if trims(mid) else (mid, high)
     with pytest.raises(ConfigError, match="no level cruise trim"):
-        model.cruise_trim(lowest - 1.0)
+        model.cruise_trim(low)
+    assert model.cruise_trim(high).alpha_rad > 0.15  # near CLmax, as a stall should be
 
 
 def test_lift_falls_past_the_stall_angle(model):
