@@ -20,7 +20,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from .errors import DataError, SysidError
-from .narx import DataLike, RegressorLayout, check_excitation
+from .narx import DataLike, Ranges, RegressorLayout, check_excitation, checked_ranges, signal_ranges
 
 
 @dataclass(frozen=True, eq=False)
@@ -29,18 +29,22 @@ class ArxModel:
 
     ``a`` (m, m, ny), ``b`` (m, k, nu), ``c`` (m,): see the module doc.
     Units follow the data: a dimensionless, b in output units per input unit.
+    ``ranges``: (min, max) of each signal in the fitting data (set by
+    :func:`fit_arx`).
     """
 
     layout: RegressorLayout
     a: np.ndarray
     b: np.ndarray
     c: np.ndarray
+    ranges: Ranges | None = None
     _theta: np.ndarray = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         lay = self.layout
         m, k = lay.n_out, lay.n_in
         s = object.__setattr__
+        s(self, "ranges", checked_ranges(lay, self.ranges, "ArxModel"))
         for name, shape in (("a", (m, m, lay.ny)), ("b", (m, k, lay.nu)), ("c", (m,))):
             arr = np.array(getattr(self, name), dtype=float)
             if arr.shape != shape:
@@ -103,17 +107,20 @@ class ArxModel:
     # -- serialisation ----------------------------------------------------------
     def to_dict(self) -> dict[str, Any]:
         lay = self.layout
-        return {"kind": "arx",
-                "structure": {"output_names": list(lay.output_names), "input_names": list(lay.input_names),
-                              "ny": lay.ny, "nu": lay.nu, "dt": lay.dt},
-                "parameters": {"a": self.a.tolist(), "b": self.b.tolist(), "c": self.c.tolist()}}
+        d = {"kind": "arx",
+             "structure": {"output_names": list(lay.output_names), "input_names": list(lay.input_names),
+                           "ny": lay.ny, "nu": lay.nu, "dt": lay.dt},
+             "parameters": {"a": self.a.tolist(), "b": self.b.tolist(), "c": self.c.tolist()}}
+        if self.ranges is not None:
+            d["ranges"] = {k: list(v) for k, v in self.ranges.items()}
+        return d
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any]) -> "ArxModel":
         s = d["structure"]
         lay = RegressorLayout(tuple(s["output_names"]), tuple(s["input_names"]), s["ny"], s["nu"], s["dt"])
         p = d["parameters"]
-        return cls(lay, p["a"], p["b"], p["c"])
+        return cls(lay, p["a"], p["b"], p["c"], d.get("ranges"))
 
     def __repr__(self) -> str:
         lay = self.layout
@@ -149,4 +156,4 @@ def fit_arx(data: DataLike, layout: RegressorLayout, *, intercept: bool = False,
     a = -theta[:m * layout.ny].reshape(m, layout.ny, m).transpose(2, 0, 1)
     b = theta[m * layout.ny:].reshape(k, layout.nu, m).transpose(2, 0, 1)
     c = coef[layout.n_reg] if intercept else np.zeros(m)
-    return ArxModel(layout, a, b, c)
+    return ArxModel(layout, a, b, c, signal_ranges(layout, segments))

@@ -14,6 +14,7 @@ Layout (version 1)::
           "normalisation": {...},          # rbf only: regressor and target scaling
           "parameters": {...},             # rbf: centres, widths, weights[, bias][, linear]
                                            # arx: a, b, c (Eq. 21 signs)
+          "ranges": {"roll": [lo, hi], ...},  # optional: each signal's range in the training data
           "training": {...},               # settings, training time, sample counts, ...
           "logs": {"NAME": "SHA256", ...}, # the logs it was trained on
           "scores": {...}                  # e.g. sysid.metrics.Scores.to_dict()
@@ -52,8 +53,8 @@ AXES = ("roll", "pitch", "yaw", "roll+pitch")
 
 Model = Union[RbfNarx, ArxModel]
 _KINDS: dict[str, type] = {"rbf": RbfNarx, "arx": ArxModel}
-_ENTRY_KEYS = {"rbf": {"kind", "structure", "normalisation", "parameters", "training", "logs", "scores"},
-               "arx": {"kind", "structure", "parameters", "training", "logs", "scores"}}
+_ENTRY_KEYS = {"rbf": {"kind", "structure", "normalisation", "parameters", "ranges", "training", "logs", "scores"},
+               "arx": {"kind", "structure", "parameters", "ranges", "training", "logs", "scores"}}
 _REQUIRED = {
     "rbf": {"structure": ("output_names", "input_names", "ny", "nu", "dt", "n_hidden", "target",
                           "regressors", "linear", "local", "gate"),

@@ -18,7 +18,8 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Protocol, Sequence, Union, runtime_checkable
+from types import MappingProxyType
+from typing import Any, Mapping, Protocol, Sequence, Union, runtime_checkable
 
 import numpy as np
 
@@ -203,6 +204,60 @@ def check_excitation(layout: RegressorLayout, segments: Segments) -> None:
             if np.ptp(col) <= 1e-12 * max(1.0, float(np.abs(col).max())):
                 raise DataError(f"{kind} {name!r} has no excitation: constant {col[0]:g} over all "
                                 f"{len(col)} samples")
+
+
+Ranges = Mapping[str, tuple[float, float]]
+
+
+def signal_ranges(layout: RegressorLayout, data: DataLike) -> Ranges:
+    """(min, max) of every output and input over ``data``: the envelope a
+    model was identified in (outside it the Gaussians say nothing and the
+    linear part extrapolates)."""
+    segments = layout.segments(data, "range data")
+    out: dict[str, tuple[float, float]] = {}
+    for k, names in enumerate((layout.output_names, layout.input_names)):
+        values = np.concatenate([s[k] for s in segments])
+        for j, name in enumerate(names):
+            out[name] = (float(values[:, j].min()), float(values[:, j].max()))
+    return MappingProxyType(out)
+
+
+def checked_ranges(layout: RegressorLayout, ranges: Mapping[str, Any] | None, owner: str) -> Ranges | None:
+    """Validate a ranges mapping (names of the layout, finite lo <= hi); read-only copy."""
+    if ranges is None:
+        return None
+    known = layout.output_names + layout.input_names
+    out: dict[str, tuple[float, float]] = {}
+    for name, pair in ranges.items():
+        if name not in known:
+            raise DataError(f"{owner} ranges name {name!r}, which is not a signal of the model {known}")
+        try:
+            lo, hi = (float(v) for v in pair)
+        except (TypeError, ValueError):
+            raise DataError(f"{owner} range of {name!r} must be a pair (min, max), got {pair!r}") from None
+        if not (math.isfinite(lo) and math.isfinite(hi) and lo <= hi):
+            raise DataError(f"{owner} range of {name!r} must be finite with min <= max, got {pair!r}")
+        out[name] = (lo, hi)
+    return MappingProxyType(out)
+
+
+def outside_ranges(ranges: Ranges, layout: RegressorLayout, y: np.ndarray, u: np.ndarray,
+                   margin: float = 0.0) -> dict[str, float]:
+    """Fraction of samples of each signal outside its identified range,
+    widened by ``margin`` times the range's width on each side; only the
+    signals that leave it. ``y`` (..., m), ``u`` (..., k)."""
+    out = {}
+    for arr, names in ((np.asarray(y), layout.output_names), (np.asarray(u), layout.input_names)):
+        for j, name in enumerate(names):
+            if name not in ranges:
+                continue
+            lo, hi = ranges[name]
+            pad = margin * (hi - lo)
+            col = arr[..., j]
+            frac = float(np.mean((col < lo - pad) | (col > hi + pad))) if col.size else 0.0
+            if frac > 0:
+                out[name] = frac
+    return out
 
 
 def layout_of(model: NarxModel) -> RegressorLayout:

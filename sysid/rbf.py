@@ -61,7 +61,7 @@ import math
 import numpy as np
 
 from .errors import DataError, SysidError
-from .narx import RegressorLayout, simulate_generic
+from .narx import Ranges, RegressorLayout, checked_ranges, simulate_generic
 
 TARGETS = ("absolute", "increment")
 REGRESSOR_FORMS = ("lags", "differences")
@@ -256,7 +256,9 @@ class RbfNarx:
     ``centres`` (H, ng) and ``widths`` (H,) in normalised regressor units;
     ``weights`` (m, H), ``bias`` (m,; zeros in a local model) and ``linear``
     (``structure.linear_shape``; None or zeros without a linear term) in
-    normalised target units.
+    normalised target units. ``ranges``: (min, max) of each signal in the
+    training data (:func:`sysid.narx.signal_ranges`; set by training), the
+    envelope the model knows.
     """
 
     structure: RbfStructure
@@ -266,12 +268,14 @@ class RbfNarx:
     weights: np.ndarray
     bias: np.ndarray | None = None
     linear: np.ndarray | None = None
+    ranges: Ranges | None = None
     _fast: tuple = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         st = self.structure
         h, nz, m = st.n_hidden, st.n_z, st.layout.n_out
         s = object.__setattr__
+        s(self, "ranges", checked_ranges(st.layout, self.ranges, "RbfNarx"))
         s(self, "centres", _frozen(self.centres, (h, st.n_g), "centres"))
         s(self, "widths", _frozen(self.widths, (h,), "widths"))
         if np.any(self.widths <= 0):
@@ -378,7 +382,9 @@ class RbfNarx:
     def with_theta(self, theta: np.ndarray) -> "RbfNarx":
         """The same structure and normalisation with parameters ``theta``."""
         C, logw, W, b, L = unpack_theta(self.structure, np.asarray(theta, dtype=float))
-        return RbfNarx(self.structure, self.norm, C, np.exp(logw), W, b, L)
+        st = self.structure
+        return RbfNarx(st, self.norm, C, np.exp(logw), W, None if st.local else b,
+                       L if st.linear else None, self.ranges)
 
     def normalised_regressors(self, phi: np.ndarray) -> np.ndarray:
         """z (..., n_reg): phi transformed and normalised."""
@@ -400,15 +406,19 @@ class RbfNarx:
             params["bias"] = self.bias.tolist()
         if st.linear:
             params["linear"] = self.linear.tolist()
-        return {"kind": "rbf", "structure": st.to_dict(),
-                "normalisation": self.norm.to_dict(), "parameters": params}
+        d = {"kind": "rbf", "structure": st.to_dict(),
+             "normalisation": self.norm.to_dict(), "parameters": params}
+        if self.ranges is not None:
+            d["ranges"] = {k: list(v) for k, v in self.ranges.items()}
+        return d
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any]) -> "RbfNarx":
         st = RbfStructure.from_dict(d["structure"])
         p = d["parameters"]
         return cls(st, Normalisation.from_dict(d["normalisation"]), p["centres"], p["widths"],
-                   p["weights"], None if st.local else p["bias"], p["linear"] if st.linear else None)
+                   p["weights"], None if st.local else p["bias"], p["linear"] if st.linear else None,
+                   d.get("ranges"))
 
     def __repr__(self) -> str:
         lay = self.layout

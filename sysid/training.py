@@ -52,7 +52,7 @@ import numpy as np
 from scipy.linalg import blas
 
 from .errors import DataError, SysidError
-from .narx import DataLike, check_excitation
+from .narx import DataLike, check_excitation, signal_ranges
 from .rbf import Normalisation, RbfNarx, RbfStructure, forward, unpack_theta
 
 ORDERS = ("time", "shuffled")
@@ -498,7 +498,8 @@ def train_rbf(data: DataLike, structure: RbfStructure, rng: np.random.Generator 
         _fit_output(st, theta, z, tgt, s.ridge)
         record("refit")
     C, logw, W, b, L = unpack_theta(st, theta)
-    model = RbfNarx(st, norm, C, np.exp(logw), W, None if st.local else b, L if st.linear else None)
+    model = RbfNarx(st, norm, C, np.exp(logw), W, None if st.local else b, L if st.linear else None,
+                    signal_ranges(st.layout, data))
     if s.sim_horizon > 0:
         model, _, _ = refine_simulation(model, data, s.sim_horizon, s.sim_stride, s.sim_iters)
         theta[...] = model.theta

@@ -34,6 +34,7 @@ def test_recovers_the_coefficients_of_a_known_system():
     np.testing.assert_allclose(a_hat, [a], atol=1e-10)
     np.testing.assert_allclose(b_hat, [b], atol=1e-10)
     np.testing.assert_allclose(np.abs(model.poles()), np.sqrt(0.7), rtol=1e-8)
+    assert model.ranges["u"] == (u.min(), u.max())
     s = score(model, (y[:, None], u[:, None]))
     assert s.one_step.r2[0] == pytest.approx(1.0, abs=1e-12)
     assert s.free_run.r2[0] == pytest.approx(1.0, abs=1e-9)
@@ -74,6 +75,9 @@ def test_round_trip_and_validation():
     back = ArxModel.from_dict(m.to_dict())
     phi = np.random.default_rng(3).standard_normal((10, 3))
     np.testing.assert_array_equal(back.predict(phi), m.predict(phi))
+    assert back.ranges is None
+    ranged = ArxModel(lay, a=[[[-1.9, 0.91]]], b=[[[0.002]]], c=[0.0], ranges={"y": (-0.1, 0.1)})
+    assert ArxModel.from_dict(ranged.to_dict()).ranges == {"y": (-0.1, 0.1)}
     with pytest.raises(SysidError, match="ArxModel.b has shape"):
         ArxModel(lay, a=[[[-1.9, 0.91]]], b=[[[0.002, 0.0]]], c=[0.0])
     with pytest.raises(SysidError, match="not finite"):

@@ -9,7 +9,7 @@ from sysid.arx import ArxModel
 from sysid.errors import ModelFileError, SysidError
 from sysid.modelfile import ModelEntry, load, save, sha256_file
 from sysid.narx import RegressorLayout
-from sysid.rbf import RbfStructure
+from sysid.rbf import RbfNarx, RbfStructure
 
 from .test_rbf import random_model, random_phi
 
@@ -21,7 +21,7 @@ JOINT = RegressorLayout(("roll", "pitch"), ("roll_cmd", "pitch_cmd", "airspeed")
 def saved(tmp_path):
     log = tmp_path / "session.mcap"
     log.write_bytes(b"not really mcap, but bytes to hash")
-    rbf = random_model(RbfStructure(ROLL))
+    rbf = RbfNarx.from_dict(random_model(RbfStructure(ROLL)).to_dict() | {"ranges": {"roll": [-0.2, 0.3]}})
     paper = random_model(RbfStructure.paper(ROLL), seed=2)
     joint = random_model(RbfStructure(JOINT), seed=3)
     unified = random_model(RbfStructure.scheduled(JOINT), seed=4)
@@ -53,6 +53,7 @@ def test_round_trip(saved):
                                                        + back.nu * len(back.input_names)))
         np.testing.assert_array_equal(back.predict(phi), model.predict(phi))
     fw = f["fw/roll"]
+    assert fw.model.ranges == {"roll": (-0.2, 0.3)} and f.model("quad/roll").ranges is None
     assert fw.training == {"epochs": 3, "seconds": 0.41}
     assert fw.logs["session.mcap"] == hashlib.sha256(b"not really mcap, but bytes to hash").hexdigest()
     assert fw.scores["free_run"]["r2"] == [None]   # non-finite scores are written as null
@@ -68,7 +69,8 @@ def test_document_is_self_describing(saved):
     assert doc["format"] == "qpsil-sysid-model" and doc["version"] == 1
     entry = doc["models"]["fw/roll"]
     assert entry["kind"] == "rbf"
-    assert set(entry) == {"kind", "structure", "normalisation", "parameters", "training", "logs", "scores"}
+    assert set(entry) == {"kind", "structure", "normalisation", "parameters", "ranges", "training", "logs",
+                          "scores"}
     assert entry["structure"]["n_hidden"] == 5 and entry["structure"]["output_names"] == ["roll"]
     assert set(entry["parameters"]) == {"centres", "widths", "weights", "bias", "linear"}
     assert doc["models"]["fw/pitch"]["parameters"]["a"] == [[[-1.9, 0.91]]]
@@ -108,6 +110,7 @@ BAD = {
                      "structure is missing 'gate'"),
     "local with a bias": (lambda d: _set(d, ["models", "unified/roll+pitch", "parameters", "bias"], [0.0, 1.0]),
                           "parameters has unknown key 'bias'"),
+    "bad range": (lambda d: _set(d, ["models", "fw/roll", "ranges"], {"roll": [1.0, -1.0]}), "min <= max"),
     "missing arx b": (lambda d: _del(d, ["models", "fw/pitch", "parameters", "b"]), "parameters is missing 'b'"),
     "NaN parameter": (lambda d: _set(d, ["models", "fw/roll", "parameters", "centres", 0, 1], float("nan")),
                       r"non-finite number at models\['fw/roll'\].parameters.centres\[0\]\[1\]"),

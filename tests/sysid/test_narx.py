@@ -101,3 +101,25 @@ def test_generic_simulation_batches_and_matches_recursion():
     # one-step on the simulated record is exact for the true model
     np.testing.assert_allclose(one_step(model, sim[0], u[0]), sim[0, 2:], atol=1e-12)
     np.testing.assert_allclose(free_run(model, sim[0], u[0]), sim[0], atol=1e-12)
+
+
+def test_signal_ranges_and_what_leaves_them():
+    from sysid.narx import checked_ranges, outside_ranges, signal_ranges
+
+    lay = RegressorLayout(("roll",), ("roll_cmd", "airspeed"))
+    y = np.linspace(-0.1, 0.2, 50)[:, None]
+    u = np.column_stack([np.linspace(-0.3, 0.3, 50), np.full(50, 18.0)])
+    r = signal_ranges(lay, [(y, u), (y[:10] * 2, u[:10])])
+    assert r["roll"] == pytest.approx((-0.2, 0.2)) and r["airspeed"] == (18.0, 18.0)
+    with pytest.raises(TypeError):
+        r["roll"] = (0, 1)  # read-only
+    assert outside_ranges(r, lay, y, u) == {}
+    out = outside_ranges(r, lay, np.array([[0.0], [0.3], [0.5], [0.1]]), np.zeros((4, 2)) + [0.0, 18.0])
+    assert out == {"roll": 0.5}
+    assert outside_ranges(r, lay, np.array([[0.22]]), np.array([[0.0, 18.0]]), margin=0.1) == {}
+    with pytest.raises(DataError, match="'pitch', which is not a signal"):
+        checked_ranges(lay, {"pitch": (0, 1)}, "RbfNarx")
+    with pytest.raises(DataError, match="min <= max"):
+        checked_ranges(lay, {"roll": (1, 0)}, "RbfNarx")
+    with pytest.raises(DataError, match="pair"):
+        checked_ranges(lay, {"roll": 1.0}, "RbfNarx")

@@ -171,6 +171,8 @@ def test_history_records_every_stage(fw_roll):
     y, u = fw_roll["train"]
     res = train_rbf((y[:2000], u[:2000]), RbfStructure(ROLL), rng=0, settings=CtSettings(epochs=2))
     assert res.history.stages == ("init", "epoch 1", "epoch 2", "refit")
+    assert res.model.ranges["roll"] == (float(y[:2000].min()), float(y[:2000].max()))
+    assert set(res.model.ranges) == {"roll", "roll_cmd"}
     assert len(res.history.mse) == len(res.history.rmse) == 4
     assert res.history.mse[-1] <= min(res.history.mse[1:-1]) + 1e-15  # refit is optimal for its Gaussians
     assert res.n_samples == 1998 and res.n_updates == 2 * 1998
