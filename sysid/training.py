@@ -31,13 +31,22 @@ What :func:`train_rbf` does, in order:
 3. output-layer weights by least squares with the initial Gaussians
    (``init_output="lstsq"``; ``"zeros"`` starts from nothing, as a plain
    RPE would);
-4. ``epochs`` passes of CT updates over all samples (in time order, or in a
-   fresh random order each epoch: ``order``);
+4. ``epochs`` passes of CT updates over all samples (in a fresh random
+   order each epoch by default, or in time order as the paper ran it:
+   ``order``). The constant trace keeps forgetting, so in time order the
+   model ends up fitted to the last seconds of the record, the fastest part
+   of a sweep; shuffled, every part of the record weighs the same. The
+   regressors are measured data (series-parallel training), so the order
+   changes nothing else;
 5. optionally (``refit_output``, default on) a final least-squares refit of
    the output layer with the trained Gaussians: the CT gain never goes
    below alpha_min, so the last updates leave the weights jittering around
    their optimum; the refit puts the linear-in-parameters part exactly at
-   the one-step least-squares optimum for the learnt hidden layer.
+   the one-step least-squares optimum for the learnt hidden layer;
+6. optionally (``sim_horizon`` > 0) a fine-tuning of every parameter on
+   the simulation error (:func:`refine_simulation`). Off by default: on
+   noise-free data the one-step fit already simulates well, and it costs
+   about as much again as the CT passes.
 
 The core reads no clock: time the call from outside.
 """
