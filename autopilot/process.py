@@ -85,6 +85,8 @@ _SIL_IDS = (_M.MAVLINK_MSG_ID_HIL_STATE_QUATERNION, _M.MAVLINK_MSG_ID_HEARTBEAT,
 _MISSION_KINDS = frozenset({"MISSION_COUNT", "MISSION_ITEM_INT", "MISSION_ITEM", "MISSION_REQUEST_LIST",
                             "MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_CLEAR_ALL"})
 _COMMAND_CACHE_S = 2.0
+_REQUESTABLE = frozenset({_M.MAVLINK_MSG_ID_AUTOPILOT_VERSION, _M.MAVLINK_MSG_ID_HEARTBEAT,
+                          _M.MAVLINK_MSG_ID_SYS_STATUS, _M.MAVLINK_MSG_ID_MISSION_CURRENT})
 
 
 def _version_word() -> int:
@@ -181,7 +183,8 @@ class CheckedParamStore(ParamStore):
         try:
             build_config(trial)
         except AutopilotError as exc:
-            raise ParamError(f"{name} = {format_value(v)}: {exc}") from None
+            why = str(exc).removeprefix("parameters inconsistent: ")
+            raise ParamError(f"{name} = {format_value(v)}: {why}") from None
         return super().set(name, value)
 
 
@@ -232,6 +235,7 @@ class AutopilotProcess:
         self.exit_reason = ""
         self._stop: str | None = None
         self._t_start = time.monotonic()
+        self._cpu_start = time.process_time()
         # SIL-link state
         self._last_usec = -1
         self._reply = b""
@@ -316,8 +320,7 @@ class AutopilotProcess:
             self._gcs_lost = True
             self.counters.gcs_failsafes += 1
             action = self.ap.modes.gcs_lost(self.ap.nav)
-            self.ap.modes.event(WARNING, f"ground link lost ({now - self._gcs_seen:.1f} s without a GCS "
-                                         f"heartbeat): {action}")
+            self.ap.modes.event(WARNING, f"ground link lost after {now - self._gcs_seen:.1f} s: {action}")
             if action != "continue":
                 self.runner.stop(f"ground link lost: {action}", WARNING)
             self._flush_events()
@@ -527,8 +530,13 @@ class AutopilotProcess:
             return
         c.commands += 1
         if cmd == _M.MAV_CMD_REQUEST_MESSAGE:
-            result = self._request_message(int(p[0]) if math.isfinite(p[0]) else -1, addr)
-            self._ack(cmd, result, "" if result == 0 else f"message {p[0]!r} not available", msg, addr)
+            # the ACK first, then the message (the command protocol's order)
+            wanted = int(p[0]) if math.isfinite(p[0]) else -1
+            ok = wanted in _REQUESTABLE
+            self._ack(cmd, _M.MAV_RESULT_ACCEPTED if ok else _M.MAV_RESULT_UNSUPPORTED,
+                      "" if ok else f"message {p[0]!r} not available", msg, addr)
+            if ok:
+                self._request_message(wanted, addr)
             return
         if cmd == _M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
             self._ack(cmd, _M.MAV_RESULT_ACCEPTED, "", msg, addr)
@@ -551,7 +559,7 @@ class AutopilotProcess:
         ack = _M.MAVLink_command_ack_message(command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent())
         self.gcs.send(ack, to=addr)
 
-    def _request_message(self, msg_id: int, addr: Address) -> int:
+    def _request_message(self, msg_id: int, addr: Address) -> None:
         if msg_id == _M.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
             self.gcs.send(self._autopilot_version(), to=addr)
         elif msg_id == _M.MAVLINK_MSG_ID_HEARTBEAT:
@@ -562,9 +570,6 @@ class AutopilotProcess:
             self.runner._send_current()
             self.gcs.send(*self.runner.outbox, to=addr)
             self.runner.outbox.clear()
-        else:
-            return _M.MAV_RESULT_UNSUPPORTED
-        return _M.MAV_RESULT_ACCEPTED
 
     def _autopilot_version(self) -> Message:
         caps = _CAPABILITIES | self.params.capabilities
@@ -582,6 +587,7 @@ class AutopilotProcess:
             "steps": self.counters.steps,
             "sim_time_s": sim,
             "wall_time_s": wall,
+            "cpu_time_s": time.process_time() - self._cpu_start,
             "mode": self.ap.modes.mode.name,
             "counters": self.counters.__dict__.copy(),
             "links": {"sil": self.sil.stats.as_dict(), "gcs": self.gcs.stats.as_dict()},

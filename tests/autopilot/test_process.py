@@ -1,0 +1,351 @@
+"""The autopilot process over real loopback UDP, with a scripted flight
+(a Link that sends real HIL_STATE_QUATERNION messages): the SIL-link
+contract, commands and their COMMAND_ACKs, the parameter service's
+rejected writes, the ground-link failsafe, exit codes."""
+
+from __future__ import annotations
+
+import json
+import math
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from autopilot.config import PARAMS
+from autopilot.process import EXIT_SIL_LOST, CheckedParamStore, parse_args
+from sil.errors import ConfigError
+from sil.link import Link, parse_endpoint
+from sil.mavlink import mavlink as M
+from sil.messages import HIL_STATE, ActuatorCommand, StateSample
+from sil.telemetry import FlightMode
+
+from .silrig import TextJoiner
+
+REPO = Path(__file__).resolve().parents[2]
+P_INDEX = {s.name: i for i, s in enumerate(PARAMS)}
+
+
+def sample(t_us: int, alt: float = 0.15, **kw) -> StateSample:
+    v = dict(qw=1.0, qx=0.0, qy=0.0, qz=0.0, p=0.0, q=0.0, r=0.0, lat_deg=1.8587, lon_deg=103.0856,
+             alt_msl_m=alt, vn=0.0, ve=0.0, vd=0.0, ias_mps=0.0, airspeed_mps=0.0, ax=0.0, ay=0.0, az=-9.80665)
+    v.update(kw)
+    return StateSample(t_us, **v)
+
+
+class Rig:
+    """The autopilot process plus a scripted flight and a ground station."""
+
+    def __init__(self, tmp: Path, params: dict | None = None, extra: tuple[str, ...] = ()) -> None:
+        self.dir = tmp
+        self.flight = Link("flight", system_id=1, component_id=25)
+        self.gcs = Link("gcs", system_id=255, component_id=190)
+        self.params_path = tmp / "params.json"
+        if params:
+            self.params_path.write_text(json.dumps({"format": "qpsil-params", "version": 1, "params": params}))
+        self.log = open(tmp / "ap.log", "w")
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "autopilot", "--sim", f"udp:127.0.0.1:{self.flight.address[1]}",
+             "--gcs-bind", "udp:127.0.0.1:0", "--gcs-target", f"udp:127.0.0.1:{self.gcs.address[1]}",
+             "--params", str(self.params_path), "--port-file", str(tmp / "ports.json"),
+             "--stats", str(tmp / "stats.json"), *extra],
+            stderr=self.log, stdout=subprocess.DEVNULL, cwd=REPO)
+        end = time.monotonic() + 20
+        while not (tmp / "ports.json").exists():
+            assert time.monotonic() < end and self.proc.poll() is None, "autopilot did not start"
+            time.sleep(0.02)
+        ports = json.loads((tmp / "ports.json").read_text())
+        self.ap_gcs = parse_endpoint(ports["gcs"])
+        self.ap_sil = parse_endpoint(ports["sil"])
+        self.seen: list = []
+        self.pending: list = []
+        self.joiner = TextJoiner()
+
+    def state(self, s: StateSample) -> list:
+        """Send one state; the autopilot's SIL replies (HIL_ACTUATOR_CONTROLS)."""
+        self.flight.send(s.encode(), to=self.ap_sil)
+        return self.sil_replies()
+
+    def sil_replies(self, timeout: float = 2.0) -> list:
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            got = [m for m in self.flight.recv(0.05) if m.get_type() == "HIL_ACTUATOR_CONTROLS"]
+            if got:
+                return got
+        return []
+
+    def gcs_msgs(self, timeout: float = 0.2) -> list:
+        out = []
+        for m in self.gcs.recv(timeout):
+            if m.get_type() == "STATUSTEXT":
+                text = self.joiner.feed(m)
+                if text is None:
+                    continue
+                m.text = text
+            out.append(m)
+        self.seen += out
+        return out
+
+    def expect(self, pred, timeout: float = 3.0):
+        """The first message not yet expected that matches ``pred``."""
+        end = time.monotonic() + timeout
+        while True:
+            for i, m in enumerate(self.pending):
+                if pred(m):
+                    del self.pending[: i + 1]
+                    return m
+            self.pending.clear()
+            if time.monotonic() >= end:
+                return None
+            self.pending += self.gcs_msgs(0.05)
+
+    def command(self, cmd: int, *p: float, confirmation: int = 0):
+        params = [float(x) for x in p] + [0.0] * (7 - len(p))
+        self.gcs.send(M.MAVLink_command_long_message(1, 1, cmd, confirmation, *params), to=self.ap_gcs)
+        ack = self.expect(lambda m: m.get_type() == "COMMAND_ACK" and m.command == cmd)
+        assert ack is not None, f"no COMMAND_ACK for {cmd}"
+        return ack.result
+
+    def texts(self) -> list[str]:
+        return [m.text for m in self.seen if m.get_type() == "STATUSTEXT"]
+
+    def stop(self) -> tuple[int, dict]:
+        if self.proc.poll() is None:
+            self.proc.terminate()
+        code = self.proc.wait(10)
+        return code, json.loads((self.dir / "stats.json").read_text())
+
+    def close(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.kill()
+            self.proc.wait()
+        self.flight.close()
+        self.gcs.close()
+        self.log.close()
+
+
+@pytest.fixture
+def rig(tmp_path):
+    r = Rig(tmp_path)
+    yield r
+    r.close()
+
+
+@pytest.fixture(scope="module")
+def shared_rig(tmp_path_factory):
+    """One process for the read-only checks (every case leaves it unchanged)."""
+    r = Rig(tmp_path_factory.mktemp("shared"))
+    yield r
+    r.close()
+
+
+def test_each_state_is_answered_and_a_repeat_gets_the_cached_reply(rig):
+    (r0,) = rig.state(sample(0))
+    assert r0.time_usec == 0 and r0.flags & M.HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP
+    assert not r0.mode & M.MAV_MODE_FLAG_SAFETY_ARMED and list(r0.controls[:8]) == [0.0] * 8
+    (r1,) = rig.state(sample(10_000))
+    assert r1.time_usec == 10_000
+    (again,) = rig.state(sample(10_000))
+    assert again.get_msgbuf() == r1.get_msgbuf()  # the same bytes: the controller did not run again
+    assert rig.state(sample(5_000)) == []  # an older state is not answered
+    code, stats = rig.stop()
+    assert code == 0 and stats["exit_reason"] == "signal SIGTERM"
+    c = stats["counters"]
+    assert c["steps"] == 2 and c["repeated_states"] == 1 and c["stale_states"] == 1
+
+
+def test_command_acks(rig):
+    assert rig.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == M.MAV_RESULT_FAILED  # no state yet
+    rig.state(sample(0))
+    assert rig.command(M.MAV_CMD_NAV_VTOL_TAKEOFF, 0, 0, 0, 0, 0, 0, 10) == M.MAV_RESULT_DENIED  # disarmed
+    assert rig.command(M.MAV_CMD_DO_REPOSITION) == M.MAV_RESULT_UNSUPPORTED
+    assert rig.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == M.MAV_RESULT_ACCEPTED
+    (r,) = rig.state(sample(10_000))
+    assert r.mode & M.MAV_MODE_FLAG_SAFETY_ARMED
+    assert r.controls[0] == pytest.approx(0.1)  # Q_SPIN_ARM idle
+    assert rig.command(M.MAV_CMD_USER_1, 0, 1, 0, 0.2, 6) == M.MAV_RESULT_DENIED  # a test on the ground
+    assert any("on the ground" in t for t in rig.texts())
+    assert rig.command(M.MAV_CMD_DO_VTOL_TRANSITION, 4) == M.MAV_RESULT_DENIED
+    assert rig.command(M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+                       FlightMode.FAILSAFE) == M.MAV_RESULT_DENIED
+    assert rig.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 0) == M.MAV_RESULT_ACCEPTED
+    hb = rig.expect(lambda m: m.get_type() == "HEARTBEAT" and m.custom_mode == FlightMode.DISARMED)
+    assert hb is not None and hb.type == 22 and hb.autopilot == M.MAV_AUTOPILOT_GENERIC
+
+
+def test_a_retransmitted_command_is_acknowledged_not_repeated(rig):
+    rig.state(sample(0))
+    assert rig.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == M.MAV_RESULT_ACCEPTED
+    assert rig.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1, confirmation=1) == M.MAV_RESULT_ACCEPTED
+    _, stats = rig.stop()
+    assert stats["counters"]["command_retries"] == 1 and stats["counters"]["commands"] == 1
+
+
+def test_autopilot_version_announces_c_cast_and_mission_int(rig):
+    assert rig.command(M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_AUTOPILOT_VERSION) == M.MAV_RESULT_ACCEPTED
+    v = rig.expect(lambda m: m.get_type() == "AUTOPILOT_VERSION")
+    assert v.capabilities & M.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST
+    assert v.capabilities & M.MAV_PROTOCOL_CAPABILITY_MISSION_INT
+    assert not v.capabilities & M.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
+    assert rig.command(M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, 1) == M.MAV_RESULT_ACCEPTED
+    assert rig.expect(lambda m: m.get_type() == "AUTOPILOT_VERSION") is not None
+
+
+def test_a_non_finite_state_is_a_failsafe_with_motors_off(rig):
+    rig.state(sample(0, alt=20.0))
+    assert rig.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == M.MAV_RESULT_ACCEPTED
+    (r,) = rig.state(sample(10_000, alt=20.0))
+    assert r.mode & M.MAV_MODE_FLAG_SAFETY_ARMED and r.controls[0] > 0.5  # hovering
+    bad = HIL_STATE(20_000, (1.0, 0.0, 0.0, 0.0), math.nan, 0.0, 0.0, 18587000, 1030856000, 20000,
+                    0, 0, 0, 0, 0, 0, 0, -1000)
+    rig.flight.send(bad, to=rig.ap_sil)
+    (r,) = rig.sil_replies()
+    assert r.time_usec == 20_000 and not r.mode & M.MAV_MODE_FLAG_SAFETY_ARMED
+    assert list(r.controls[:8]) == [0.0] * 8
+    crit = rig.expect(lambda m: m.get_type() == "STATUSTEXT" and m.severity == M.MAV_SEVERITY_CRITICAL)
+    assert crit is not None and "FAILSAFE" in crit.text
+    assert rig.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == M.MAV_RESULT_DENIED
+    _, stats = rig.stop()
+    assert stats["mode"] == "FAILSAFE" and stats["counters"]["bad_states"] == 1
+
+
+def test_ground_link_loss_lands_once_a_gcs_was_seen(tmp_path):
+    r = Rig(tmp_path, params={"FS_GCS_ACT": 2, "FS_GCS_TMO": 1.0})
+    try:
+        r.state(sample(0, alt=20.0))
+        assert r.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == M.MAV_RESULT_ACCEPTED
+        hb = M.MAVLink_heartbeat_message(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 0, 3)
+        for k in range(1, 6):
+            r.gcs.send(hb, to=r.ap_gcs)
+            r.state(sample(k * 10_000, alt=20.0))
+            time.sleep(0.2)
+        assert r.expect(lambda m: m.get_type() == "STATUSTEXT" and "lost" in m.text, 0.3) is None
+        lost = r.expect(lambda m: m.get_type() == "STATUSTEXT" and "ground link lost after" in m.text, 4.0)
+        assert lost is not None and lost.text.endswith("land")
+        (reply,) = r.state(sample(100_000, alt=20.0))
+        assert r.expect(lambda m: m.get_type() == "HEARTBEAT" and m.custom_mode == FlightMode.LAND) is not None
+        r.gcs.send(hb, to=r.ap_gcs)
+        assert r.expect(lambda m: m.get_type() == "STATUSTEXT" and "regained" in m.text) is not None
+        _, stats = r.stop()
+        assert stats["counters"]["gcs_failsafes"] == 1
+    finally:
+        r.close()
+
+
+def test_no_ground_link_failsafe_before_a_gcs_was_seen(tmp_path):
+    r = Rig(tmp_path, params={"FS_GCS_ACT": 2, "FS_GCS_TMO": 1.0})
+    try:
+        r.state(sample(0, alt=20.0))
+        r.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+        time.sleep(1.5)
+        r.state(sample(10_000, alt=20.0))
+        assert r.expect(lambda m: m.get_type() == "STATUSTEXT" and "lost" in m.text, 0.5) is None
+        assert r.stop()[1]["counters"]["gcs_failsafes"] == 0
+    finally:
+        r.close()
+
+
+def test_sil_silence_before_states_flow_is_not_a_failsafe_but_after_it_is(tmp_path):
+    r = Rig(tmp_path, params={"FS_SIL_TMO": 0.5})
+    try:
+        time.sleep(1.0)
+        assert r.proc.poll() is None  # waiting for a flight that has not started: fine
+        r.state(sample(0))
+        assert r.proc.wait(5) == EXIT_SIL_LOST
+        stats = json.loads((tmp_path / "stats.json").read_text())
+        assert "sil link lost" in stats["exit_reason"]
+    finally:
+        r.close()
+
+
+# -- the parameter service's rejected writes ----------------------------------------
+
+
+def read_param(rig: Rig, name: str):
+    rig.gcs.send(M.MAVLink_param_request_read_message(1, 1, name.encode(), -1), to=rig.ap_gcs)
+    return rig.expect(lambda m: m.get_type() == "PARAM_VALUE" and m.param_id == name)
+
+
+def set_param(rig: Rig, name: str, value: float, ptype: int = M.MAV_PARAM_TYPE_REAL32):
+    rig.gcs.send(M.MAVLink_param_set_message(1, 1, name.encode(), value, ptype), to=rig.ap_gcs)
+
+
+@pytest.mark.parametrize("name,value,ptype,reason", [
+    ("Q_RLL_P", math.nan, M.MAV_PARAM_TYPE_REAL32, "NaN"),
+    ("Q_RLL_P", math.inf, M.MAV_PARAM_TYPE_REAL32, "not finite"),
+    ("Q_RLL_P", -0.5, M.MAV_PARAM_TYPE_REAL32, "below min"),
+    ("Q_RLL_P", 11.0, M.MAV_PARAM_TYPE_REAL32, "above max"),
+    ("Q_RLL_P", 2.0, M.MAV_PARAM_TYPE_INT32, "is REAL32"),
+    ("FS_GCS_ACT", 1.5, M.MAV_PARAM_TYPE_UINT8, "not an integer"),
+    ("FS_GCS_ACT", 7.0, M.MAV_PARAM_TYPE_UINT8, "above max"),
+    ("T_BLEND_LO", 20.0, M.MAV_PARAM_TYPE_REAL32, "T_BLEND_LO < T_BLEND_HI"),
+])
+def test_rejected_write_keeps_the_value_and_says_why(shared_rig, name, value, ptype, reason):
+    rig = shared_rig
+    before = read_param(rig, name)
+    assert before is not None
+    set_param(rig, name, value, ptype)
+    echo = rig.expect(lambda m: m.get_type() == "PARAM_VALUE" and m.param_id == name)
+    assert echo is not None and echo.param_value == before.param_value
+    text = rig.expect(lambda m: m.get_type() == "STATUSTEXT" and name in m.text)
+    assert text is not None and reason in text.text and text.severity == M.MAV_SEVERITY_WARNING
+    assert read_param(rig, name).param_value == before.param_value
+    assert not rig.params_path.exists()  # nothing was written
+
+
+def test_unknown_parameter_write_gets_a_statustext_and_no_value(shared_rig):
+    rig = shared_rig
+    n_values = len([m for m in rig.seen if m.get_type() == "PARAM_VALUE"])
+    set_param(rig, "NO_SUCH_PARAM", 1.0)
+    text = rig.expect(lambda m: m.get_type() == "STATUSTEXT" and "NO_SUCH_PARAM" in m.text)
+    assert text is not None and "unknown" in text.text
+    rig.gcs_msgs(0.3)
+    assert len([m for m in rig.seen if m.get_type() == "PARAM_VALUE"]) == n_values
+    assert not rig.params_path.exists()
+
+
+def test_accepted_write_persists_and_survives_a_restart(tmp_path):
+    r = Rig(tmp_path)
+    try:
+        set_param(r, "Q_PIT_P", 1.25)
+        echo = r.expect(lambda m: m.get_type() == "PARAM_VALUE" and m.param_id == "Q_PIT_P")
+        assert echo.param_value == pytest.approx(1.25) and echo.param_index == P_INDEX["Q_PIT_P"]
+        r.stop()
+    finally:
+        r.close()
+    saved = json.loads((tmp_path / "params.json").read_text())["params"]
+    assert saved == {"Q_PIT_P": 1.25}
+    (tmp_path / "ports.json").unlink()
+    r = Rig(tmp_path)
+    try:
+        assert read_param(r, "Q_PIT_P").param_value == pytest.approx(1.25)
+    finally:
+        r.close()
+
+
+def test_bad_command_lines_and_ports():
+    with pytest.raises(ConfigError, match="--sim"):
+        parse_args(["--sim", "nowhere"])
+    with pytest.raises(ConfigError, match="control-rate"):
+        parse_args(["--sim", "udp:127.0.0.1:5000", "--control-rate", "0"])
+    cfg = parse_args(["--sim", "udp:127.0.0.1:5000"])
+    assert cfg.gcs_bind == ("127.0.0.1", 14580) and cfg.gcs_targets == (("127.0.0.1", 14550),)
+    busy = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    busy.bind(("127.0.0.1", 0))
+    try:
+        p = subprocess.run([sys.executable, "-m", "autopilot", "--sim", "udp:127.0.0.1:5000",
+                            "--gcs-bind", f"udp:127.0.0.1:{busy.getsockname()[1]}"],
+                           capture_output=True, text=True, cwd=REPO, timeout=30)
+    finally:
+        busy.close()
+    assert p.returncode == 1 and "cannot bind" in p.stderr and p.stderr.count("\n") == 1
+    p = subprocess.run([sys.executable, "-m", "autopilot"], capture_output=True, text=True, cwd=REPO, timeout=30)
+    assert p.returncode == 2 and "--sim" in p.stderr
+
+
+def test_checked_store_is_what_the_process_uses(tmp_path):
+    store = CheckedParamStore(PARAMS)
+    assert store["Q_RLL_P"] == pytest.approx(2.5)
