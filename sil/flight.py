@@ -421,18 +421,19 @@ class FlightServer:
                 self._run_lockstep()
             else:
                 self._run_realtime()
-            self._finish(EXIT_OK, "duration reached")
+            self.record_exit(EXIT_OK, "duration reached")
         except _Stopped:
-            self._finish(EXIT_OK, self._stop_reason or "stopped")
+            self.record_exit(EXIT_OK, self._stop_reason or "stopped")
         except LinkTimeout as exc:
-            self._finish(EXIT_TIMEOUT, "lockstep timeout", str(exc))
+            self.record_exit(EXIT_TIMEOUT, "lockstep timeout", str(exc))
         except PhysicsDiverged as exc:
-            self._finish(EXIT_DIVERGED, "physics diverged", str(exc))
+            self.record_exit(EXIT_DIVERGED, "physics diverged", str(exc))
         except (LinkError, ModelError) as exc:
-            self._finish(EXIT_ERROR, type(exc).__name__, str(exc))
+            self.record_exit(EXIT_ERROR, type(exc).__name__, str(exc))
         return self.exit_code  # type: ignore[return-value]
 
-    def _finish(self, code: int, reason: str, error: str = "") -> None:
+    def record_exit(self, code: int, reason: str, error: str = "") -> None:
+        """Set the exit code, reason and error line (run() does; main() on a crash)."""
         self.exit_code, self.exit_reason, self.error = code, reason, error
         self._wall_end = time.monotonic()
 
@@ -721,6 +722,8 @@ class FlightServer:
             "physics_rate_hz": self.config.physics_rate_hz,
             "physics_steps_per_s": c.physics_steps / c.physics_wall_s if c.physics_wall_s else None,
             "autopilot": format_endpoint(self.peer) if self.peer else None,
+            "armed": self._armed,  # per the last reply applied
+            "paused": self.paused,
             "bind": format_endpoint(self.address),
             "counters": asdict(c),
             "link": self.link.stats.as_dict(),
@@ -824,7 +827,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 code = server.run()
             finally:
                 if server.exit_code is None:  # an unexpected exception is on its way
-                    server._finish(EXIT_ERROR, "crashed")
+                    server.record_exit(EXIT_ERROR, "crashed")
                 if cfg.stats_path is not None:
                     server.write_stats(cfg.stats_path)
             if server.error:

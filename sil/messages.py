@@ -32,6 +32,16 @@ quantisation (float32, 1e-7 deg, 1 mm, 1 cm/s, 1 mG), and exactly for a value
 that was itself decoded. The hot path of the flight process packs the same
 field tuples (:func:`state_fields`, :meth:`SensorSample.fields`) straight
 into frames with :meth:`sil.link.Link.pack_fields`.
+
+An autopilot's side of one step::
+
+    link.fast_decode(HIL_STATE)              # optional: about 4x faster decode
+    for msg in link.recv(timeout=1.0):
+        if msg.get_msgId() == HIL_STATE.id:
+            s = StateSample.decode(msg)       # s.roll, s.q, -s.down_m, s.airspeed_mps ...
+            u = control_law(s)                # 8 channels, sil.channels order and ranges
+            cmd = ActuatorCommand(s.time_usec, u, armed=True, lockstep=True)
+            link.send(cmd.encode(), to=flight)
 """
 
 from __future__ import annotations
