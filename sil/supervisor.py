@@ -245,6 +245,7 @@ class Session:
         # list) loses nothing between two waits.
         self._inbox: collections.deque[Message] = collections.deque(maxlen=4000)
         self._inbox_event = asyncio.Event()
+        self._chunks: dict[int, list[str]] = {}
         # live state from telemetry
         self.sim_time = 0.0
         self.mode: int | None = None
@@ -290,13 +291,26 @@ class Session:
                     self._close_step()
                     self.mission_done.set()
             elif kind == "STATUSTEXT":
-                text = msg.text.decode(errors="replace") if isinstance(msg.text, bytes) else msg.text
-                self._event(text)
-                if msg.severity <= mavlink.MAV_SEVERITY_ERROR and self.t_release > 0:
-                    self._fail(f"autopilot: {text}")
+                text = self._statustext(msg)
+                if text is not None:
+                    self._event(text)
+                    if msg.severity <= mavlink.MAV_SEVERITY_ERROR and self.t_release > 0:
+                        self._fail(f"autopilot: {text}")
         if kind in _REPLY_TYPES:
             self._inbox.append(msg)
             self._inbox_event.set()
+
+    def _statustext(self, msg: Message) -> str | None:
+        """Reassemble MAVLink 2 STATUSTEXT chunks (same ``id``); None until complete."""
+        raw = msg.text.decode(errors="replace") if isinstance(msg.text, bytes) else msg.text
+        text = raw.rstrip("\x00")
+        ident = getattr(msg, "id", 0)
+        if ident == 0:
+            return text
+        self._chunks.setdefault(ident, []).append(text)
+        if len(raw) < 50 or len(self._chunks[ident]) > 20:  # the last chunk is short
+            return "".join(self._chunks.pop(ident))
+        return None
 
     async def _expect(self, pred: Callable[[Message], bool], timeout: float) -> Message | None:
         """The first queued or arriving reply matching ``pred``, or None after ``timeout`` s."""
