@@ -234,6 +234,10 @@ def test_lockstep_hover_30s_over_loopback():
     assert max(max(abs(s.roll), abs(s.pitch)) for s in pilot.samples) < 0.05
     last = pilot.samples[-1]
     assert last.time_s == pytest.approx(30.0)
+    truth = f.server._last_state  # what the FDM said for that state: the wire agrees
+    assert (last.north_m, last.east_m, last.down_m) == pytest.approx(
+        (truth.north_m, truth.east_m, truth.down_m), abs=0.02)
+    assert (last.roll, last.pitch, last.yaw) == pytest.approx((truth.roll, truth.pitch, truth.yaw), abs=1e-5)
     assert math.hypot(last.north_m, last.east_m) < 1.0
     assert f.server.stats()["exit_reason"] == "duration reached"
 
