@@ -81,7 +81,12 @@ class ArxModel:
 
     def predict(self, phi: np.ndarray) -> np.ndarray:
         """y(t) (..., m) from regression vectors phi (..., n_reg)."""
-        return np.asarray(phi, dtype=float) @ self._theta + self.c
+        phi = np.asarray(phi, dtype=float)
+        try:
+            return phi @ self._theta + self.c
+        except ValueError:
+            raise SysidError(f"ArxModel.predict: phi has shape {phi.shape}, the model takes "
+                             f"(..., {self.layout.n_reg}) regressors {self.layout.regressor_names()}") from None
 
     @property
     def theta(self) -> np.ndarray:

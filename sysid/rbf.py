@@ -344,7 +344,11 @@ class RbfNarx:
         """y(t) (..., m), rad, from regression vectors phi (..., n_reg)."""
         AgT, cg, C, k, WyT, (G, BT), g = self._fast
         phi = np.asarray(phi, dtype=float)
-        d = (phi @ AgT + cg)[..., None, :] - C
+        try:
+            d = (phi @ AgT + cg)[..., None, :] - C
+        except ValueError:
+            raise SysidError(f"RbfNarx.predict: phi has shape {phi.shape}, the model takes "
+                             f"(..., {self.layout.n_reg}) regressors {self.layout.regressor_names()}") from None
         logits = np.einsum("...ij,...ij->...i", d, d) * k
         if BT is None:  # global linear term
             return np.exp(logits) @ WyT + phi @ G + g

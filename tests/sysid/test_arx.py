@@ -78,6 +78,8 @@ def test_round_trip_and_validation():
     assert back.ranges is None
     ranged = ArxModel(lay, a=[[[-1.9, 0.91]]], b=[[[0.002]]], c=[0.0], ranges={"y": (-0.1, 0.1)})
     assert ArxModel.from_dict(ranged.to_dict()).ranges == {"y": (-0.1, 0.1)}
+    with pytest.raises(SysidError, match="ArxModel.predict: phi has shape"):
+        m.predict(np.zeros((2, 5)))
     with pytest.raises(SysidError, match="ArxModel.b has shape"):
         ArxModel(lay, a=[[[-1.9, 0.91]]], b=[[[0.002, 0.0]]], c=[0.0])
     with pytest.raises(SysidError, match="not finite"):

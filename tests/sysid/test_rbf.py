@@ -239,6 +239,12 @@ def test_bad_structures_and_parameters():
         m.with_theta(np.zeros(3))
 
 
+def test_wrong_regressor_count_is_named():
+    m = random_model(STRUCTURES["default"])
+    with pytest.raises(SysidError, match=r"phi has shape \(4,\), the model takes \(\.\.\., 3\)"):
+        m.predict(np.zeros(4))
+
+
 def test_model_is_immutable():
     m = random_model(STRUCTURES["default"])
     with pytest.raises(ValueError):
