@@ -548,7 +548,7 @@ class TuningResult:
 
     def write_gains(self, path: str | os.PathLike[str]) -> Path:
         """Write the gains file atomically (temporary file + rename)."""
-        return _write_atomic(Path(path), self.gains_toml())
+        return write_atomic(Path(path), self.gains_toml())
 
     def to_json(self) -> dict[str, Any]:
         return {"format": "qpsil-tune", "version": 1, "model_file": str(self.model_path),
@@ -556,7 +556,7 @@ class TuningResult:
                 "provenance": self.provenance(), "results": [a.to_json() for a in self.axes]}
 
 
-def _write_atomic(path: Path, text: str) -> Path:
+def write_atomic(path: Path, text: str) -> Path:
     tmp = path.with_name(path.name + ".tmp")
     try:
         tmp.write_text(text, encoding="utf-8")

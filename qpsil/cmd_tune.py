@@ -1,0 +1,213 @@
+"""``qpsil tune MODEL -o GAINS.toml``: DE-tune attitude PID gains on an identified model.
+
+For each mode/axis the model file covers (or those asked for with
+``--mode``/``--axis``): differential evolution as the paper's Tables 5-6
+(every setting can be overridden), with a progress bar per run; then a
+comparison on the same model and cost of the paper's manual gains (Table
+7), the autopilot's current defaults, Ziegler-Nichols from the model's
+ultimate gain, the PX4-style ARX design and DE, with the model's predicted
+overshoot, rise, peak and settling times. Writes the gains file (with its
+provenance), a JSON of the whole comparison (``--json``, default
+``GAINS.tune.json`` beside it) and, with ``--plots DIR``, the convergence
+history and the predicted steps as PNG.
+
+Exit status 0, or 2 with one line for bad input (model file, bounds,
+settings, a mode or axis the model does not cover).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from pathlib import Path
+from typing import Any, Sequence
+
+
+def _split(values: Sequence[str] | None) -> list[str] | None:
+    if not values:
+        return None
+    out: list[str] = []
+    for v in values:
+        out += [x.strip() for x in v.split(",") if x.strip()]
+    return out
+
+
+def _bounds(text: str) -> tuple[float, float]:
+    parts = text.split(",")
+    try:
+        if len(parts) != 2:
+            raise ValueError
+        return float(parts[0]), float(parts[1])
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected LOW,HIGH (two numbers), got {text!r}") from None
+
+
+def _airspeed(text: str) -> tuple[str, float]:
+    mode, sep, value = text.partition("=")
+    try:
+        if not sep:
+            raise ValueError
+        return mode.strip(), float(value)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected MODE=M/S (e.g. fw=20), got {text!r}") from None
+
+
+def register(p: argparse.ArgumentParser) -> None:
+    p.add_argument("model", type=Path, metavar="MODEL", help="model file written by qpsil sysid")
+    p.add_argument("-o", "--out", type=Path, required=True, metavar="GAINS.toml", help="gains file to write")
+    p.add_argument("--axis", action="append", metavar="roll|pitch",
+                   help="axis to tune (repeatable or comma-separated; default: every axis the model covers)")
+    p.add_argument("--mode", action="append", metavar="quad|transition|fw",
+                   help="flight mode to tune (repeatable or comma-separated; default: every mode covered)")
+    p.add_argument("--seed", type=int, default=0, metavar="N", help="DE seed (default 0): same seed, same gains")
+    de = p.add_argument_group("differential evolution (defaults: the paper's Tables 5-6)")
+    de.add_argument("--population", "--popsize", type=int, metavar="N", help="individuals (default 20)")
+    de.add_argument("--generations", type=int, metavar="N", help="generations after the first (default 50)")
+    de.add_argument("--mutation", type=float, metavar="F", help="scale factor F (default 0.9)")
+    de.add_argument("--recombination", type=float, metavar="CR", help="crossover probability (default 0.95)")
+    de.add_argument("--strategy", metavar="NAME", help="scipy strategy (default rand1bin)")
+    de.add_argument("--init", metavar="latinhypercube|uniform", help="initial population (default latinhypercube)")
+    for g, default in (("kp", "0,5"), ("ki", "0,1"), ("kd", "0,1")):
+        de.add_argument(f"--{g}-bounds", type=_bounds, metavar="LOW,HIGH", help=f"{g} bounds (default {default})")
+    p.add_argument("--prefer", choices=("auto", "per-mode", "unified"), default="auto",
+                   help="per-mode or unified model where the file has both (default: the file's marker, "
+                        "else per-mode)")
+    p.add_argument("--hold", choices=("manual", "current"), default="manual",
+                   help="gains of the other axis of a joint roll+pitch model (default manual, Table 7)")
+    p.add_argument("--airspeed", type=_airspeed, action="append", default=[], metavar="MODE=M/S",
+                   help="operating airspeed of a mode for a unified model (defaults quad=0, "
+                        "transition=11, fw=18)")
+    p.add_argument("--compare", metavar="LIST", default="manual,current,ziegler-nichols,arx",
+                   help="comparison methods besides DE (default manual,current,ziegler-nichols,arx; "
+                        "'none' for DE only)")
+    p.add_argument("--plots", type=Path, metavar="DIR", help="write convergence and predicted-step PNGs here")
+    p.add_argument("--json", type=Path, metavar="PATH",
+                   help="comparison as JSON (default: GAINS.tune.json beside the gains file)")
+    p.add_argument("--quiet", action="store_true", help="no progress bars")
+
+
+def options_from(args: argparse.Namespace) -> Any:
+    """TuneOptions from the command line (TunerError, one line, if invalid)."""
+    from tuner.de import DESettings
+    from tuner.tuning import TuneOptions
+
+    de_kw: dict[str, Any] = {"seed": args.seed}
+    for name in ("population", "generations", "mutation", "recombination", "strategy", "init"):
+        if getattr(args, name) is not None:
+            de_kw[name] = getattr(args, name)
+    for g in ("kp", "ki", "kd"):
+        b = getattr(args, f"{g}_bounds")
+        if b is not None:
+            de_kw[f"{g}_bounds"] = b
+    compare = () if args.compare.strip() == "none" else tuple(_split([args.compare]) or ())
+    return TuneOptions(de=DESettings(**de_kw), hold=args.hold, prefer=args.prefer,
+                       airspeed=dict(args.airspeed), compare=compare)
+
+
+def _num(x: float, fmt: str) -> str:
+    if x is None or (isinstance(x, float) and math.isnan(x)):
+        return "-"
+    if isinstance(x, float) and math.isinf(x):
+        return "never"
+    return format(x, fmt)
+
+
+def comparison_table(a: Any) -> Any:
+    """The methods of one mode/axis on its model (rich Table)."""
+    from rich.markup import escape
+    from rich.table import Table
+
+    table = Table(title=f"{a.label}: {a.model_key} ({a.model_kind}, {a.model_scope}), "
+                        f"damp {a.damp:g}" + (f", {a.airspeed_mps:g} m/s" if a.mode != "quad" else ""),
+                  title_justify="left")
+    for col in ("method", "kp", "ki", "kd", "cost", "overshoot %", "rise s", "peak s", "settling s"):
+        table.add_column(col, justify="left" if col == "method" else "right")
+    notes = []
+    for m in a.methods:
+        g = m.gains
+        if g is None:
+            table.add_row(m.method, "-", "-", "-", "-", "-", "-", "-", "-", style="dim")
+            notes.append(f"{m.method}: {m.note}")
+            continue
+        flag = ""
+        if m.prediction is not None and (m.prediction.metrics["diverged"] or m.prediction.metrics["unstable"]):
+            flag = "!"
+            notes.append(f"{m.method}: {'diverges' if m.prediction.metrics['diverged'] else 'unstable'} "
+                         f"on the model (cost ranked below every stable candidate)")
+        table.add_row(m.method + flag, f"{g.kp:.4g}", f"{g.ki:.4g}", f"{g.kd:.4g}", _num(m.cost, ".4g"),
+                      _num(m.metric("overshoot_pct"), ".2f"), _num(m.metric("rise_time"), ".3f"),
+                      _num(m.metric("peak_time"), ".3f"), _num(m.metric("settling_time"), ".3f"),
+                      style="bold" if m.method == "de" else None)
+        if m.method in ("ziegler-nichols", "arx"):
+            notes.append(f"{m.method}: {m.note}")
+    if notes:
+        table.caption = escape("\n".join(notes))
+        table.caption_justify = "left"
+    return table
+
+
+def default_json_path(gains_path: Path) -> Path:
+    name = gains_path.name
+    stem = name[:-5] if name.endswith(".toml") else name
+    return gains_path.with_name(stem + ".tune.json")
+
+
+def write_plots(result: Any, folder: Path) -> list[Path]:
+    """Convergence of every run and the predicted steps of each mode/axis."""
+    from tuner import plots
+
+    out = [plots.convergence(result.axes, folder / "de-convergence.png")]
+    for a in result.axes:
+        out.append(plots.predicted_steps(a, folder / f"predicted-{a.mode}-{a.axis}.png",
+                                         result.options.test.amplitude))
+    return out
+
+
+def run(args: argparse.Namespace) -> int:
+    from rich.console import Console
+    from rich.markup import escape
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from tuner import tuning
+    from tuner.errors import TunerError
+
+    out = Console(highlight=False)
+    if not out.is_terminal:
+        out = Console(highlight=False, width=120)  # tables readable in logs and pipes
+    err = Console(stderr=True, highlight=False)
+    options = options_from(args)
+    mf, digest = tuning.load_model_file(args.model)
+    choices = tuning.select_models(mf, modes=_split(args.mode), axes=_split(args.axis), prefer=options.prefer)
+    if not args.out.parent.exists():
+        raise TunerError(f"{args.out}: the folder {args.out.parent} does not exist")
+    err.print(f"tuning {len(choices)} mode/axis on {escape(str(args.model))} "
+              f"(DE {options.de.strategy}, {options.de.population} x {options.de.generations}, seed {options.de.seed})")
+    for c in choices:
+        err.print(f"  {c.label}: {escape(c.key)} ({c.kind}); {escape(c.reason)}", style="dim")
+
+    progress = Progress(TextColumn("{task.description:<16}"), BarColumn(), MofNCompleteColumn(),
+                        TextColumn("best {task.fields[best]}"), TimeElapsedColumn(),
+                        console=err, disable=args.quiet)
+    tasks = {c.label: progress.add_task(c.label, total=options.de.generations + 1, best="-")
+             for c in choices}
+
+    def on_generation(label: str, gen: int, gens: int, best: float) -> None:
+        progress.update(tasks[label], completed=gen + 1, best=f"{best:.4g}")
+
+    with progress:
+        result = tuning.tune_choices(choices, args.model, digest, options, progress=on_generation)
+
+    for a in result.axes:
+        out.print(comparison_table(a))
+    result.write_gains(args.out)
+    json_path = args.json or default_json_path(args.out)
+    tuning.write_atomic(json_path, json.dumps(result.to_json(), indent=1, allow_nan=False) + "\n")
+    if args.plots:
+        for path in write_plots(result, args.plots):
+            err.print(f"figure: {escape(str(path))}", style="dim")
+    out.print(f"gains: {escape(str(args.out))} ({len(result.axes)} entries); comparison: {escape(str(json_path))}")
+    for a in result.axes:
+        g = a.tuned.gains
+        out.print(f"  {a.label:<16} kp {g.kp:.4g}  ki {g.ki:.4g}  kd {g.kd:.4g}  cost {a.tuned.cost:.4g}")
+    return 0
