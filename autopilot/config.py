@@ -62,13 +62,13 @@ DEFAULT_ATTITUDE: dict[Regime, dict[Axis, tuple[float, float, float, float]]] = 
         Axis.YAW: (1.5, 0.1, 0.0, 1.5),
     },
     Regime.TRANSITION: {
-        Axis.ROLL: (1.2, 0.3, 0.03, 0.10),
-        Axis.PITCH: (1.2, 0.3, 0.03, 0.10),
-        Axis.YAW: (1.0, 0.1, 0.0, 0.3),
+        Axis.ROLL: (2.5, 0.5, 0.2, 0.10),
+        Axis.PITCH: (3.0, 1.0, 0.2, 0.10),
+        Axis.YAW: (1.5, 0.1, 0.0, 1.5),
     },
     Regime.FW: {
-        Axis.ROLL: (1.0, 0.2, 0.0, 0.05),
-        Axis.PITCH: (1.5, 0.5, 0.0, 0.05),
+        Axis.ROLL: (2.5, 0.5, 0.05, 0.05),
+        Axis.PITCH: (3.0, 1.5, 0.1, 0.05),
         Axis.YAW: (1.0, 0.2, 0.0, 0.3),
     },
 }
@@ -388,3 +388,51 @@ def params_markdown() -> str:
         lines.append(f"| `{s.name}` | {s.type.name} | {fmt(s.default)} | {fmt(s.min)} | "
                      f"{fmt(s.max)} | {s.units} | {s.description} |")
     return "\n".join(lines) + "\n"
+
+
+README_UNITS = """\
+### What an attitude gain means
+
+Every attitude PID takes the angle error in rad and outputs a normalised
+command (-1..1); a fixed rate damper (`*_DAMP`, command per rad/s of body
+rate) is subtracted after it, and the result drives the effectors:
+
+    cmd    = clip(PID(setpoint - angle) + test signal, -1, 1)   (roll_cmd: the identified plant input)
+    moment = clip(cmd - DAMP * body rate, -1, 1)
+
+* **quad** (`Q_*`): a unit roll command moves each lift rotor's thrust by
+  `Q_MIX_RLL` = 0.2 of its maximum (25 N): 4 x 0.2 x 25 N x 0.45 m = 9 N m,
+  an angular acceleration of 22.5 rad/s^2 (Ixx 0.40 kg m^2); pitch
+  4 x 0.2 x 25 N x 0.40 m / 0.35 kg m^2 = 22.9 rad/s^2. The mixer works in
+  thrust fractions and sends `sqrt(fraction)` to the ESCs (rotor thrust grows
+  with the square of the command), so the moment is linear in the command;
+  at saturation roll and pitch keep priority (the collective is shifted,
+  yaw is clipped).
+* **fixed wing** (`F_*`): a unit command is full deflection (+-20 deg).
+* **transition** (`T_*`): one command drives both: the surfaces in full, the
+  rotors weighted by airspeed, 1 up to `T_BLEND_LO` and 0 from `T_BLEND_HI`,
+  linear in between (the ctrl record's `blend` = 1 - rotor weight).
+
+Why the paper's manual gains (Table 7: roll kp 1.50, ki 0.08; pitch kp 0.50,
+ki 0.08; kd 0) mean something here: in hover the attitude dynamics are
+about phi'' = a (cmd - D phi') - c phi' with a = 22.5 rad/s^2 per unit
+command, the damper D = 0.1 and the rotors' own inflow damping c = 1.9 1/s.
+With a P gain the loop has omega_n = sqrt(a kp) and zeta = (a D + c) / (2
+omega_n). `Q_MIX_RLL` = 0.2 was chosen so that kp = 1.5 gives omega_n = 5.8
+rad/s, well inside what the 0.05 s rotor lag and the 10 ms control period
+allow, and a full command never saturates a rotor at the hover thrust (0.49
++- 0.2); the damper was then chosen so that zeta(kp = 1.5) is about 0.35.
+So Table 7's roll gains are stable but ring (the rotor lag and the sample
+delay take more damping away: the flown 0.2 rad step overshoots by about
+half), Table 7's pitch gain (omega_n 3.4 rad/s, zeta 0.6) is stable but
+sluggish, and ki = 0.08 is too small to remove an offset within a test. In
+fixed wing the wing damps roll by itself and pitch kp 0.5 is weak against
+the static stability, so the manual gains are stable and slow. The default
+gains (quad kp 2.5, ki 0.5, kd 0.35) fly a well-damped step; the tuner's job
+is to do better than the manual gains on the identified plant.
+"""
+
+
+def readme_section() -> str:
+    """The README's autopilot-parameter section: units, then the table."""
+    return README_UNITS + "\n### Parameters\n\n" + params_markdown()

@@ -394,7 +394,9 @@ class AutopilotProcess:
         sp = ap.att_sp
         q = _quaternion(sp[0], sp[1], sp[2])
         parts = [
-            self._pack(_M.MAVLink_attitude_target_message, ms, 0b00000111, q, 0.0, 0.0, 0.0, ap.thrust),
+            # thrust: the lift collective, or the pusher in fixed-wing flight
+            self._pack(_M.MAVLink_attitude_target_message, ms, 0b00000111, q, 0.0, 0.0, 0.0,
+                       ap.pusher if ap.modes.regime is Regime.FW else ap.thrust),
             self._pack(_M.MAVLink_debug_float_array_message, t_us, CTRL_NAME, CTRL_ARRAY_ID, ap.ctrl),
         ]
         n = 2

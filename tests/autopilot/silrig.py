@@ -49,6 +49,29 @@ class TextJoiner:
         return None
 
 
+class Expecting:
+    """``expect(pred)``: the first message not yet expected that matches,
+    from a backlog filled by ``_fetch(timeout)`` (so a reply that arrived in
+    the same datagram as the one waited for is not lost)."""
+
+    pending: list
+
+    def _fetch(self, timeout: float) -> list:  # pragma: no cover - overridden
+        raise NotImplementedError
+
+    def expect(self, pred, timeout: float = 5.0):
+        end = time.monotonic() + timeout
+        while True:
+            for i, m in enumerate(self.pending):
+                if pred(m):
+                    del self.pending[: i + 1]
+                    return m
+            self.pending.clear()
+            if time.monotonic() >= end:
+                return None
+            self.pending += self._fetch(0.05)
+
+
 def _wait_file(path: Path, proc: subprocess.Popen, timeout: float = 30.0) -> dict:
     end = time.monotonic() + timeout
     while time.monotonic() < end:
@@ -81,11 +104,11 @@ class Record:
         return np.array(self.ctrl_t), {n: a[:, i] for i, n in enumerate(CTRL_FIELDS)}
 
 
-class SilRig:
+class SilRig(Expecting):
     """``python -m sil.flight`` + ``python -m autopilot`` in lockstep, paused at t = 0."""
 
     def __init__(self, tmp: Path, *, ic: str = "ground", params: dict | None = None,
-                 flight_args: tuple[str, ...] = ()) -> None:
+                 flight_args: tuple[str, ...] = (), realtime_speed: float | None = None) -> None:
         self.dir = Path(tmp)
         self.dir.mkdir(parents=True, exist_ok=True)
         self.params_path = self.dir / "params.json"
@@ -94,8 +117,9 @@ class SilRig:
                 {"format": "qpsil-params", "version": 1, "params": params}))
         self.flight_log = open(self.dir / "flight.log", "w")
         self.ap_log = open(self.dir / "autopilot.log", "w")
+        clock = ["--lockstep"] if realtime_speed is None else ["--realtime", "--speed", f"{realtime_speed:g}"]
         self.flight = subprocess.Popen(
-            [sys.executable, "-m", "sil.flight", "--bind", "udp:127.0.0.1:0", "--ic", ic, "--lockstep",
+            [sys.executable, "-m", "sil.flight", "--bind", "udp:127.0.0.1:0", "--ic", ic, *clock,
              "--paused", *flight_args, "--port-file", str(self.dir / "flight.ports"),
              "--stats", str(self.dir / "flight.stats.json")],
             stderr=self.flight_log, stdout=subprocess.DEVNULL, cwd=REPO)
@@ -106,7 +130,7 @@ class SilRig:
         self.ap = subprocess.Popen(
             [sys.executable, "-m", "autopilot", "--sim", self.sim, "--gcs-bind", "udp:127.0.0.1:0",
              "--gcs-target", f"udp:127.0.0.1:{self.gcs.address[1]}", "--params", str(self.params_path),
-             "--lockstep", "--port-file", str(self.dir / "ap.ports"), "--stats", str(self.dir / "ap.stats.json")],
+             "--lockstep" if realtime_speed is None else "--realtime", "--port-file", str(self.dir / "ap.ports"), "--stats", str(self.dir / "ap.stats.json")],
             stderr=self.ap_log, stdout=subprocess.DEVNULL, cwd=REPO)
         self.ap_addr = parse_endpoint(_wait_file(self.dir / "ap.ports", self.ap)["gcs"])
         self.rec = Record()
@@ -136,18 +160,8 @@ class SilRig:
             out.append(msg)
         return out
 
-    def expect(self, pred, timeout: float = 5.0):
-        """The first message not yet expected that matches ``pred``."""
-        end = time.monotonic() + timeout
-        while True:
-            for i, m in enumerate(self.pending):
-                if pred(m):
-                    del self.pending[: i + 1]
-                    return m
-            self.pending.clear()
-            if time.monotonic() >= end:
-                return None
-            self.pending += self.poll(0.05)
+    def _fetch(self, timeout: float) -> list:
+        return self.poll(timeout)
 
     def command(self, cmd: int, *p: float, to=None, component: int = 1, timeout: float = 5.0):
         params = [float(x) for x in p] + [0.0] * (7 - len(p))
@@ -200,6 +214,12 @@ class SilRig:
             self.flight.terminate()
             self.flight.wait(10)
         return code, self.ap_stats()
+
+    def flight_stats(self) -> dict:
+        try:
+            return json.loads((self.dir / "flight.stats.json").read_text())
+        except (OSError, json.JSONDecodeError):
+            return {}
 
     def ap_stats(self) -> dict:
         try:

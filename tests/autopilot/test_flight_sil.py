@@ -261,3 +261,20 @@ def test_ground_link_loss_lands_the_vehicle(tmp_path):
     texts = [text for _, _, text in rig.rec.texts]
     assert any(text.startswith("ground link lost after") and text.endswith("land") for text in texts)
     assert any(text.startswith("landed") for text in texts)
+
+
+def test_real_time_clock_hover_from_an_airborne_start(tmp_path):
+    with SilRig(tmp_path, ic="hover:10", realtime_speed=4.0) as rig:
+        rig.release()
+        assert rig.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == M.MAV_RESULT_ACCEPTED
+        assert rig.run_until(lambda r: r.t > 12.0, 30.0)
+        code, stats = rig.stop()
+        flight = rig.flight_stats()
+    t, a = rig.rec.arrays()
+    hover = window(t, a, 2.0, 12.0)
+    assert np.all(hover["mode"] == FlightMode.HOVER)  # armed in the air: hover at once
+    assert float(np.max(np.abs(hover["alt"] - hover["alt_sp"]))) < 0.5
+    assert math.degrees(float(np.max(np.abs(hover["roll"])))) < 2.0
+    c = flight["counters"]
+    assert code == 0 and c["accepted"] > 0.95 * c["steps"]  # answered on time at 4x real time
+    assert stats["counters"]["repeated_states"] == 0

@@ -148,7 +148,6 @@ def reached(f: InProcessFlight) -> list[int]:
     return [m.seq for m in f.outbox if m.get_type() == "MISSION_ITEM_REACHED"]
 
 
-@pytest.mark.sil
 def test_hover_scenario_mission_flies_to_the_end_in_sim_time():
     f = InProcessFlight()
     items = items_of("hover")

@@ -23,7 +23,7 @@ from sil.mavlink import mavlink as M
 from sil.messages import HIL_STATE, ActuatorCommand, StateSample
 from sil.telemetry import FlightMode
 
-from .silrig import TextJoiner
+from .silrig import Expecting, TextJoiner
 
 REPO = Path(__file__).resolve().parents[2]
 P_INDEX = {s.name: i for i, s in enumerate(PARAMS)}
@@ -36,7 +36,7 @@ def sample(t_us: int, alt: float = 0.15, **kw) -> StateSample:
     return StateSample(t_us, **v)
 
 
-class Rig:
+class Rig(Expecting):
     """The autopilot process plus a scripted flight and a ground station."""
 
     def __init__(self, tmp: Path, params: dict | None = None, extra: tuple[str, ...] = ()) -> None:
@@ -89,18 +89,8 @@ class Rig:
         self.seen += out
         return out
 
-    def expect(self, pred, timeout: float = 3.0):
-        """The first message not yet expected that matches ``pred``."""
-        end = time.monotonic() + timeout
-        while True:
-            for i, m in enumerate(self.pending):
-                if pred(m):
-                    del self.pending[: i + 1]
-                    return m
-            self.pending.clear()
-            if time.monotonic() >= end:
-                return None
-            self.pending += self.gcs_msgs(0.05)
+    def _fetch(self, timeout: float) -> list:
+        return self.gcs_msgs(timeout)
 
     def command(self, cmd: int, *p: float, confirmation: int = 0):
         params = [float(x) for x in p] + [0.0] * (7 - len(p))

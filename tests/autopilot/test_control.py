@@ -1,0 +1,142 @@
+"""The whole control law on the real JSBSim model, in-process (fast): the
+ctrl record, test injection, gain changes in flight, the manual gains in
+transition and fixed wing, determinism, a non-finite state."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from autopilot.config import build_config
+from sil.mavlink import mavlink as M
+from sil.messages import StateSample
+from sil.telemetry import Axis, FlightMode, Injection, Regime, Signal
+
+from .inproc import InProcessFlight
+from .silrig import step_metrics
+
+MANUAL = {"RLL": (1.5, 0.08, 0.0), "PIT": (0.5, 0.08, 0.0)}
+
+
+def hovering(params=None) -> InProcessFlight:
+    f = InProcessFlight(params)
+    f.step()
+    assert f.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1).ok
+    assert f.command(M.MAV_CMD_NAV_VTOL_TAKEOFF, 0, 0, 0, 0, 0, 0, 10).ok
+    assert f.run(30.0, until=lambda f: f.mode == FlightMode.HOVER)
+    f.run(3.0)
+    return f
+
+
+def in_regime(regime: Regime, params=None) -> InProcessFlight:
+    f = hovering(params)
+    if regime is Regime.TRANSITION:
+        assert f.command(M.MAV_CMD_USER_2, 11.0).ok
+        assert f.run(60.0, until=lambda f: f.ap.modes.hold_reached)
+        f.run(3.0)
+    elif regime is Regime.FW:
+        assert f.command(M.MAV_CMD_DO_VTOL_TRANSITION, 4).ok
+        assert f.run(60.0, until=lambda f: f.mode == FlightMode.CRUISE)
+        f.run(15.0)
+    assert f.ap.modes.regime is regime
+    return f
+
+
+def step(f: InProcessFlight, axis: Axis, seconds: float = 6.0) -> dict[str, float]:
+    k0 = len(f.ctrl)
+    assert f.command(M.MAV_CMD_USER_1, float(axis), float(Signal.STEP), float(Injection.SETPOINT), 0.2, seconds).ok
+    f.run(seconds + 0.5)
+    s = f.series(k0)
+    name = axis.name.lower()
+    sp = s[f"{name}_sp"]
+    i0 = int(np.nonzero(sp - sp[0] > 0.1)[0][0])
+    n = int(4.0 * f.rate_hz)
+    t = np.arange(n) / f.rate_hz
+    return step_metrics(t, s[name][i0:i0 + n], s[name][i0 - 1], 0.2)
+
+
+@pytest.mark.parametrize("regime", [Regime.TRANSITION, Regime.FW])
+def test_manual_gains_in_transition_and_fixed_wing_are_stable_and_slower(regime):
+    pre = {Regime.TRANSITION: "T", Regime.FW: "F"}[regime]
+    params = {f"{pre}_{ax}_{k}": v for ax, g in MANUAL.items() for k, v in zip("PID", g)}
+    results = {}
+    for label, p in (("manual", params), ("default", {})):
+        f = in_regime(regime, p)
+        results[label] = {ax: step(f, ax) for ax in (Axis.ROLL, Axis.PITCH)}
+        f.run(3.0)
+        assert f.ap.modes.regime is regime  # still flying the regime after both steps
+    print(f"\n0.2 rad steps, {regime.name.lower()}: " + "; ".join(
+        f"{label} {ax.name.lower()}: overshoot {m['overshoot_pct']:.1f} %, rise {m['rise_s']:.2f} s, "
+        f"peak {m['peak_s']:.2f} s, level after 4 s {m['final']:.2f}"
+        for label, r in results.items() for ax, m in r.items()))
+    for ax in (Axis.ROLL, Axis.PITCH):
+        man, dflt = results["manual"][ax], results["default"][ax]
+        assert man["final"] > 0.3  # stable: it holds most of the step, no divergence
+        # visibly untuned: slower to rise or short of the setpoint (or both)
+        assert not (man["rise_s"] <= 1.2 * dflt["rise_s"]) or man["final"] < dflt["final"] - 0.1
+
+
+def test_ctrl_record_is_what_flew_during_an_output_sweep():
+    f = hovering()
+    k0 = len(f.ctrl)
+    assert f.command(M.MAV_CMD_USER_1, float(Axis.PITCH), float(Signal.SWEEP), math.nan, math.nan, 10.0).ok
+    f.run(5.0)
+    s = f.series(k0)
+    live = s["test_axis"] == Axis.PITCH
+    assert live.sum() > 400
+    assert np.allclose(s["pitch_cmd"][live], np.clip(s["pitch_pid"][live] + s["test_value"][live], -1, 1))
+    assert np.all(s["test_signal"][live] == Signal.SWEEP) and np.all(s["test_injection"][live] == Injection.OUTPUT)
+    assert np.max(np.abs(s["test_value"])) == pytest.approx(0.10, abs=0.005)  # Table 2, quad pitch
+    assert np.allclose(s["roll_cmd"], s["roll_pid"])  # other axes untouched
+    assert np.all(s["pitch_kp"] == pytest.approx(2.5)) and np.all(s["pitch_damp"] == pytest.approx(0.1))
+    assert np.all(s["aileron"] == 0.0) and np.all(s["blend"] == 0.0)  # quad: rotors only
+
+
+def test_ctrl_record_in_cruise_maps_commands_to_surfaces():
+    f = in_regime(Regime.FW)
+    s = f.series(len(f.ctrl) - 200)
+    d = build_config({}).attitude[Regime.FW]
+    moment = np.clip(s["roll_cmd"] - d.roll.damp * s["p"], -1, 1)
+    assert np.allclose(s["aileron"], moment)
+    assert np.all(s["thrust_cmd"] == 0.0) and np.all(s["blend"] == 1.0)
+    assert np.all(s["airspeed_sp"] == 18.0) and np.all(s["mode"] == FlightMode.CRUISE)
+
+
+def test_gain_change_in_flight_is_bumpless_and_applies_at_the_next_step():
+    f = hovering()
+    f.ap.set_config(build_config({"Q_RLL_P": 1.0, "Q_RLL_D": 0.1}))
+    k = len(f.ctrl)
+    f.run(0.5)
+    s = f.series(k - 50)
+    assert s["roll_kp"][49] == pytest.approx(2.5) and s["roll_kp"][50] == pytest.approx(1.0)
+    jumps = np.abs(np.diff(s["roll_pid"]))
+    assert jumps[49] < 0.01
+
+
+def test_same_inputs_same_flight():
+    a, b = hovering(), hovering()
+    assert a.ctrl == b.ctrl
+
+
+def test_a_non_finite_state_turns_the_motors_off():
+    f = hovering()
+    s = f.model.state()
+    good = StateSample.from_vehicle_state(s, 10**9)
+    bad = StateSample(good.time_usec + 10_000, good.qw, good.qx, good.qy, good.qz, math.nan, good.q, good.r,
+                      good.lat_deg, good.lon_deg, good.alt_msl_m, good.vn, good.ve, good.vd, good.ias_mps,
+                      good.airspeed_mps, good.ax, good.ay, good.az)
+    u = f.ap.step(bad)
+    assert f.mode == FlightMode.FAILSAFE and not f.ap.modes.armed
+    assert list(u) == [0.0] * 8
+    assert any(sev == M.MAV_SEVERITY_CRITICAL and "not finite" in text for sev, text in f.ap.modes.events)
+
+
+def test_a_regime_change_aborts_a_running_test():
+    f = hovering()
+    assert f.command(M.MAV_CMD_USER_1, 0.0, float(Signal.SWEEP), math.nan, math.nan, 30.0).ok
+    f.run(1.0)
+    assert f.command(M.MAV_CMD_DO_VTOL_TRANSITION, 4).ok
+    f.run(0.05)
+    assert not f.ap.test.active and f.ap.test.finished_reason == "aborted: flight regime changed"
