@@ -144,8 +144,13 @@ class Panel:
     curves: tuple[Curve, ...] = field(default_factory=tuple)
 
 
-def step_figure(panels: Sequence[Panel], path: Path, title: str, ylabel: str) -> Path:
-    """Step responses, one panel per mode side by side (the paper's Figs. 17-18)."""
+def step_figure(panels: Sequence[Panel], path: Path, title: str, ylabel: str,
+                amplitude: float | None = None) -> Path:
+    """Step responses, one panel per mode side by side (the paper's Figs. 17-18).
+
+    With ``amplitude`` (rad), a panel whose curves run far off the step (a
+    diverging prediction) is clipped to it and says so.
+    """
     if not panels:
         raise TunerError(f"{title}: no step responses to plot")
     fig, axes = _figure(1, len(panels), width=4.6, height=3.6)
@@ -153,7 +158,8 @@ def step_figure(panels: Sequence[Panel], path: Path, title: str, ylabel: str) ->
         for c in panel.curves:
             ax.plot(c.t, c.y, color=COLOURS.get(c.kind), ls="--" if c.dashed else "-",
                     lw=1.0 if c.kind == "setpoint" or c.dashed else 1.7, label=c.label)
-        ax.set_title(panel.title, fontsize=10)
+        clipped = amplitude is not None and _clip_to_step(ax, amplitude)
+        ax.set_title(panel.title + (" (clipped)" if clipped else ""), fontsize=10)
         ax.set_xlabel("time from the step (s)")
         ax.set_ylabel(ylabel)
         ax.grid(True, alpha=0.3)
