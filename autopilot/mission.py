@@ -69,6 +69,17 @@ _LOCAL_FRAMES = frozenset({_M.MAV_FRAME_LOCAL_NED, _M.MAV_FRAME_LOCAL_ENU,
 _FRAMES = _GLOBAL_FRAMES | _LOCAL_FRAMES | {_M.MAV_FRAME_MISSION}
 
 
+def int_params(frame: int, x: int, y: int) -> tuple[float, float]:
+    """param5, param6 from the integer ``x``, ``y`` of MISSION_ITEM_INT or
+    COMMAND_INT: degE7 in global frames, m x 1e4 in local frames, the plain
+    integer otherwise (MAV_FRAME_MISSION)."""
+    if frame in _GLOBAL_FRAMES:
+        return x * 1e-7, y * 1e-7
+    if frame in _LOCAL_FRAMES:
+        return x * 1e-4, y * 1e-4
+    return float(x), float(y)
+
+
 def command_name(command: int) -> str:
     entry = _M.enums["MAV_CMD"].get(command)
     return entry.name.replace("MAV_CMD_", "") if entry is not None else str(command)
@@ -94,12 +105,7 @@ class Item:
             x, y = (int(round(v * scale)) if math.isfinite(v) else 0 for v in (p5, p6))
         else:
             x, y = int(msg.x), int(msg.y)
-            if frame in _GLOBAL_FRAMES:
-                p5, p6 = x * 1e-7, y * 1e-7
-            elif frame in _LOCAL_FRAMES:
-                p5, p6 = x * 1e-4, y * 1e-4
-            else:
-                p5, p6 = float(x), float(y)
+            p5, p6 = int_params(frame, x, y)
         return cls(int(msg.command), int(frame),
                    (float(msg.param1), float(msg.param2), float(msg.param3), float(msg.param4),
                     p5, p6, float(msg.z)), x, y)

@@ -64,7 +64,7 @@ from sil import __version__ as _version
 from .config import PARAMS, build_config
 from .control import Autopilot
 from .errors import AutopilotError, ParamError
-from .mission import MissionRunner, MissionServer
+from .mission import MissionRunner, MissionServer, command_name, int_params
 from .modes import CRITICAL, INFO, WARNING
 from .param_service import MAV_TYPE_VTOL_FIXEDROTOR, ParamService, statustext_messages
 from .params import ParamStore, format_value
@@ -216,7 +216,12 @@ class AutopilotProcess:
         self.store = CheckedParamStore(PARAMS, path=cfg.params_path)
         self.load_report = self.store.load() if cfg.params_path is not None else None
         self._applied_version = self.store.version
-        self.ap = Autopilot(build_config(self.store.values()), self.dt)
+        try:
+            config = build_config(self.store.values())
+        except AutopilotError as exc:
+            # each value passed its bounds, but together they do not fly
+            raise AutopilotError(f"{cfg.params_path}: {exc}; fix or remove the file") from None
+        self.ap = Autopilot(config, self.dt)
         sil_host = cfg.sim[0]
         sil_bind = ("127.0.0.1", 0) if sil_host.startswith("127.") or sil_host == "localhost" else ("0.0.0.0", 0)
         self.sil = Link("sil", sil_bind, peers=[cfg.sim], system_id=SYSTEM_ID, component_id=COMPONENT_ID,
@@ -500,7 +505,7 @@ class AutopilotProcess:
                                                       msg.param5, msg.param6, msg.param7))
             elif kind == "COMMAND_INT":
                 if self._for_us(msg):
-                    p5, p6 = _int_params(msg.frame, msg.x, msg.y)
+                    p5, p6 = int_params(msg.frame, msg.x, msg.y)
                     self._on_command(msg, addr, now, (msg.param1, msg.param2, msg.param3, msg.param4,
                                                       p5, p6, msg.z))
             elif kind == "SET_MODE":
@@ -556,7 +561,6 @@ class AutopilotProcess:
         if result != _M.MAV_RESULT_ACCEPTED:
             self.counters.commands_refused += 1
             if reason:
-                from .mission import command_name
                 self.ap.modes.event(WARNING, f"{command_name(command)} refused: {reason}")
         ack = _M.MAVLink_command_ack_message(command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent())
         self.gcs.send(ack, to=addr)
@@ -606,17 +610,6 @@ class AutopilotProcess:
                 f"({rtf:.1f}x), mode {s['mode']}; {c.repeated_states} repeated and {c.stale_states} stale "
                 f"states, {c.bad_states} bad; {c.commands} commands ({c.commands_refused} refused); "
                 f"exit {self.exit_code}: {self.exit_reason}")
-
-
-def _int_params(frame: int, x: int, y: int) -> tuple[float, float]:
-    """COMMAND_INT x, y as param5, param6 (see :mod:`autopilot.mission`)."""
-    from .mission import _GLOBAL_FRAMES, _LOCAL_FRAMES
-
-    if frame in _GLOBAL_FRAMES:
-        return x * 1e-7, y * 1e-7
-    if frame in _LOCAL_FRAMES:
-        return x * 1e-4, y * 1e-4
-    return float(x), float(y)
 
 
 def _quaternion(roll: float, pitch: float, yaw: float) -> tuple[float, float, float, float]:

@@ -140,3 +140,28 @@ def test_a_regime_change_aborts_a_running_test():
     assert f.command(M.MAV_CMD_DO_VTOL_TRANSITION, 4).ok
     f.run(0.05)
     assert not f.ap.test.active and f.ap.test.finished_reason == "aborted: flight regime changed"
+
+
+def test_stop_command_ends_a_test_and_returns_to_normal_flight():
+    f = hovering()
+    assert f.command(M.MAV_CMD_USER_1, 1.0, float(Signal.STEP), math.nan, 0.1, 20.0).ok
+    f.run(2.0)
+    assert f.ap.test.active
+    assert f.command(M.MAV_CMD_USER_1, -1.0).ok
+    f.run(0.05)
+    assert not f.ap.test.active and f.ap.test.finished_reason == "stopped by command"
+    assert f.series(len(f.ctrl) - 1)["test_axis"][0] == -1
+    f.run(8.0)
+    assert abs(f.ap.nav.alt - 10.0) < 0.5
+    assert abs(f.ap.nav.pitch) < math.radians(2.0)
+
+
+def test_mission_item_legacy_float_params():
+    from autopilot.mission import Item
+
+    tx = M.MAVLink(None, srcSystem=255, srcComponent=190)
+    msg = M.MAVLink(None).decode(bytearray(M.MAVLink_mission_item_message(
+        1, 1, 0, M.MAV_FRAME_MISSION, M.MAV_CMD_USER_1, 0, 1, 0.0, 3.0, math.nan, math.nan, 12.5, 0.0, 0.0, 0
+    ).pack(tx)))
+    item = Item.from_message(msg)
+    assert item.params[4] == 12.5 and item.x == 12

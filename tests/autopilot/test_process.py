@@ -339,3 +339,59 @@ def test_bad_command_lines_and_ports():
 def test_checked_store_is_what_the_process_uses(tmp_path):
     store = CheckedParamStore(PARAMS)
     assert store["Q_RLL_P"] == pytest.approx(2.5)
+
+
+def test_an_inconsistent_parameter_file_is_a_clear_start_up_error(tmp_path):
+    path = tmp_path / "params.json"
+    path.write_text(json.dumps({"format": "qpsil-params", "version": 1,
+                                "params": {"T_BLEND_LO": 20.0, "T_BLEND_HI": 18.0}}))
+    p = subprocess.run([sys.executable, "-m", "autopilot", "--sim", "udp:127.0.0.1:5000", "--gcs-bind",
+                        "udp:127.0.0.1:0", "--params", str(path)], capture_output=True, text=True, cwd=REPO,
+                       timeout=30)
+    assert p.returncode == 1
+    assert str(path) in p.stderr and "T_BLEND_LO < T_BLEND_HI" in p.stderr
+    assert json.loads(path.read_text())["params"]["T_BLEND_LO"] == 20.0  # the file is left for the user
+
+
+def test_command_int_and_set_mode_messages(rig):
+    rig.state(sample(0, alt=20.0))
+    rig.gcs.send(M.MAVLink_command_int_message(1, 1, M.MAV_FRAME_MISSION, M.MAV_CMD_COMPONENT_ARM_DISARM,
+                                               0, 0, 1.0, 0, 0, 0, 0, 0, 0.0), to=rig.ap_gcs)
+    ack = rig.expect(lambda m: m.get_type() == "COMMAND_ACK" and m.command == M.MAV_CMD_COMPONENT_ARM_DISARM)
+    assert ack.result == M.MAV_RESULT_ACCEPTED
+    rig.gcs.send(M.MAVLink_set_mode_message(1, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, FlightMode.LAND),
+                 to=rig.ap_gcs)
+    ack = rig.expect(lambda m: m.get_type() == "COMMAND_ACK" and m.command == M.MAVLINK_MSG_ID_SET_MODE)
+    assert ack.result == M.MAV_RESULT_ACCEPTED
+    rig.state(sample(10_000, alt=20.0))
+    assert rig.expect(lambda m: m.get_type() == "HEARTBEAT" and m.custom_mode == FlightMode.LAND) is not None
+    rig.gcs.send(M.MAVLink_set_mode_message(1, 0, FlightMode.HOVER), to=rig.ap_gcs)  # not a custom mode
+    ack = rig.expect(lambda m: m.get_type() == "COMMAND_ACK" and m.command == M.MAVLINK_MSG_ID_SET_MODE)
+    assert ack.result == M.MAV_RESULT_DENIED
+
+
+def test_mission_upload_download_and_start_over_udp(rig):
+    from sil.mission import item_matches, scenario_items
+    from sil.scenario import load_scenario
+
+    items = scenario_items(load_scenario("hover"))
+    assert rig.command(M.MAV_CMD_MISSION_START, 0, 0) == M.MAV_RESULT_DENIED  # nothing uploaded
+    rig.gcs.send(M.MAVLink_mission_count_message(1, 1, len(items), 0), to=rig.ap_gcs)
+    while True:
+        m = rig.expect(lambda m: m.get_type() in ("MISSION_REQUEST_INT", "MISSION_ACK"))
+        if m.get_type() == "MISSION_ACK":
+            break
+        rig.gcs.send(items[m.seq].to_mavlink(m.seq), to=rig.ap_gcs)
+    assert m.type == M.MAV_MISSION_ACCEPTED
+    rig.gcs.send(M.MAVLink_mission_request_list_message(1, 1, 0), to=rig.ap_gcs)
+    count = rig.expect(lambda m: m.get_type() == "MISSION_COUNT")
+    assert count.count == len(items)
+    rig.gcs.send(M.MAVLink_mission_request_int_message(1, 1, 1, 0), to=rig.ap_gcs)
+    got = rig.expect(lambda m: m.get_type() == "MISSION_ITEM_INT")
+    assert item_matches(items[1], got)
+    assert rig.command(M.MAV_CMD_MISSION_START, 0, len(items) - 1) == M.MAV_RESULT_ACCEPTED
+    rig.state(sample(0))  # the first step runs the first item: arm
+    cur = rig.expect(lambda m: m.get_type() == "MISSION_CURRENT" and m.mission_state == M.MISSION_STATE_ACTIVE)
+    assert cur is not None and cur.total == len(items)
+    rig.state(sample(10_000))
+    assert rig.expect(lambda m: m.get_type() == "MISSION_ITEM_REACHED" and m.seq == 0) is not None
