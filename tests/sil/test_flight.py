@@ -381,6 +381,7 @@ def test_malformed_frames_and_unknown_ids_are_counted_not_fatal():
     assert ls.rx_bad >= 3 and ls.rx_unknown == 1
 
 
+@pytest.mark.sil
 def test_silent_peer_times_out_with_one_clear_line_and_stats(tmp_path):
     silent = Link("silent")  # bound but never answers
     stats = tmp_path / "stats.json"
@@ -467,6 +468,7 @@ def test_paused_until_continue_then_pause_again():
     assert f.server.counters.commands_accepted == 3
 
 
+@pytest.mark.sil
 def test_commands_ping_and_heartbeat():
     with Flight(paused=True) as f:
         gcs = Link("gcs", system_id=255, component_id=190)
