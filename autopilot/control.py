@@ -396,10 +396,13 @@ class Autopilot:
         cfg = self.cfg
         if new == FlightMode.CRUISE:
             self._cruise_thrust0 = self.thrust
-            # continue the pitch and throttle the transition flew
-            fwg = cfg.fixed_wing
-            self.fw.reset(pitch_integrator=self.att_sp[1] - fwg.pitch_trim,
-                          throttle_integrator=self.pusher - fwg.thr_trim)
+            if old == FlightMode.TRANSITION:
+                # continue the pitch and throttle the transition flew
+                fwg = cfg.fixed_wing
+                self.fw.reset(pitch_integrator=self.att_sp[1] - fwg.pitch_trim,
+                              throttle_integrator=self.pusher - fwg.thr_trim)
+            else:  # armed in cruise: start from the trim
+                self.fw.reset()
         elif new == FlightMode.TRANSITION and old != FlightMode.TRANSITION:
             self.fw.aspd_pid.reset(integrator=self.pusher - cfg.fixed_wing.thr_trim)
             self.pos.reset()  # its east channel becomes the lateral-speed loop

@@ -165,9 +165,9 @@ class ModeMachine:
         self.tg.east_sp = nav.east
 
     def on_ground(self, nav: Nav) -> bool:
-        """Low, still and slow: the vehicle sits on the ground."""
-        return (nav.alt < GROUND_HEIGHT_M and abs(nav.climb) < 0.3 and nav.ground_speed < 0.5
-                and nav.airspeed < 3.0)
+        """Low, still and not moving over the ground: the vehicle sits on it
+        (airspeed says nothing here: the wind blows over a parked vehicle)."""
+        return nav.alt < GROUND_HEIGHT_M and abs(nav.climb) < 0.3 and nav.ground_speed < 0.5
 
     def _go_hover(self, nav: Nav, why: str, *, keep_alt: bool = False) -> None:
         self._capture_position(nav)

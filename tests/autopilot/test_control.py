@@ -165,3 +165,17 @@ def test_mission_item_legacy_float_params():
     ).pack(tx)))
     item = Item.from_message(msg)
     assert item.params[4] == 12.5 and item.x == 12
+
+
+def test_armed_in_cruise_holds_the_trimmed_flight():
+    from sil.fdm import InitialCondition
+
+    f = InProcessFlight(ic=InitialCondition("cruise", height_m=100.0, airspeed_mps=18.0))
+    f.step()
+    assert f.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1).ok
+    assert f.mode == FlightMode.CRUISE
+    f.run(30.0)
+    s = f.series(1)
+    assert np.max(np.abs(s["alt"] - 100.0)) < 1.0
+    assert np.max(np.abs(s["airspeed"] - 18.0)) < 0.5
+    assert np.all(s["mode"] == FlightMode.CRUISE)

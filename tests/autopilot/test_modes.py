@@ -230,3 +230,10 @@ def test_change_speed_bounds():
     assert m.change_speed(20.0).ok and m.tg.airspeed_sp == 20.0
     assert m.change_speed(-1.0).ok and m.tg.airspeed_sp == 20.0  # -1: no change
     assert m.change_speed(50.0).result == DENIED and m.tg.airspeed_sp == 20.0
+
+
+def test_wind_over_a_parked_vehicle_is_still_on_the_ground():
+    m = machine()
+    assert m.arm(nav(airspeed=6.0)).ok  # 6 m/s of wind, no motion over the ground
+    assert m.landed and m.mode == FlightMode.HOVER
+    assert m.takeoff(nav(airspeed=6.0), 10.0).ok
