@@ -110,14 +110,14 @@ class ValidationOptions:
     control_rate_hz: float = 100.0
 
     def __post_init__(self) -> None:
-        for name, allowed in (("modes", MODE_ORDER), ("axes", VALIDATE_AXES)):
+        for name, one, allowed in (("modes", "mode", MODE_ORDER), ("axes", "axis", VALIDATE_AXES)):
             v = getattr(self, name)
             if v is None:
                 continue
             v = tuple(v)
             bad = [x for x in v if x not in allowed]
             if bad or not v:
-                raise ValidationError(f"cannot validate {name[:-1]} {bad[0] if bad else 'none'!r}: "
+                raise ValidationError(f"cannot validate {one} {bad[0] if bad else 'none'!r}: "
                                       f"choose from {', '.join(allowed)}")
             object.__setattr__(self, name, tuple(x for x in allowed if x in v))
         for name in ("amplitude", "settle_s", "physics_rate_hz", "control_rate_hz"):

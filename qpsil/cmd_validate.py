@@ -1,0 +1,172 @@
+"""``qpsil validate GAINS.toml [--against manual|current|OTHER.toml]``: prove
+tuned gains in flight.
+
+Flies the paper's 0.2 rad roll and pitch steps in the SIL (JSBSim,
+lockstep) in every mode the gains file holds, once with the baseline gains
+and once with the tuned gains, each pushed to its autopilot over MAVLink
+before the simulation is released (see :mod:`tuner.validation`). Prints,
+per mode, axis and metric, the baseline and tuned values, the improvement
+in percent beside the paper's (58.5 % overshoot, 74.0 % rise time, 65.0 %
+peak time), and the model's prediction for the tuned gains with its error
+against the flight. Writes ``DIR/validation.json``, the figures
+``DIR/step-roll.png`` and ``DIR/step-pitch.png`` (the paper's Figs. 17-18)
+and both sessions (``DIR/baseline``, ``DIR/tuned``: MCAP logs, process logs).
+
+Exit status: 0 flown and compared (whatever the comparison shows, unless
+``--strict``); 1 with ``--strict`` when the tuned gains do not beat the
+baseline on overshoot, rise and peak time everywhere; 2 bad input (one
+line, nothing flown) or a failed flight.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import time
+from pathlib import Path
+from typing import Any
+
+from .cmd_tune import _split
+
+UNITS = {"overshoot_pct": ("overshoot", "%", ".2f"), "rise_time": ("rise time", "s", ".3f"),
+         "peak_time": ("peak time", "s", ".3f"), "settling_time": ("settling time", "s", ".3f"),
+         "steady_state_error": ("steady-state error", "rad", ".4f")}
+
+
+def register(p: argparse.ArgumentParser) -> None:
+    p.add_argument("gains", type=Path, metavar="GAINS.toml", help="tuned gains (qpsil tune writes them)")
+    p.add_argument("--against", default="manual", metavar="manual|current|OTHER.toml",
+                   help="baseline: the paper's manual gains (default), the autopilot's current defaults, "
+                        "or another gains file")
+    p.add_argument("--out", type=Path, metavar="DIR", help="output folder (default logs/validate-<time>)")
+    p.add_argument("--modes", action="append", metavar="MODES",
+                   help="modes to fly, comma-separated (default: every mode in the gains file)")
+    p.add_argument("--axes", action="append", metavar="AXES",
+                   help="axes to fly, comma-separated roll,pitch (default: those in the gains file)")
+    p.add_argument("--model", type=Path, metavar="MODEL",
+                   help="model file for the predictions (default: the one the provenance names, "
+                        "found beside the gains file)")
+    p.add_argument("--no-predict", action="store_true", help="compare flights only, no model predictions")
+    p.add_argument("--seed", type=int, default=0, metavar="N", help="session seed (default 0)")
+    p.add_argument("--amplitude", type=float, default=0.2, metavar="RAD", help="step size (default 0.2 rad)")
+    p.add_argument("--horizon", type=float, metavar="S",
+                   help="metrics window after each step (default: the tuning step's duration, 3 s)")
+    p.add_argument("--sequential", action="store_true", help="fly the two sessions one after the other")
+    p.add_argument("--strict", action="store_true",
+                   help="exit 1 unless the tuned gains beat the baseline on overshoot, rise and peak time "
+                        "in every mode and axis")
+    p.add_argument("--quiet", action="store_true", help="no progress bars")
+
+
+def _fmt(x: float | None, fmt: str) -> str:
+    if x is None:
+        return "n/a"
+    if isinstance(x, float) and math.isinf(x):
+        return "never"
+    if isinstance(x, float) and math.isnan(x):
+        return "-"
+    return format(x, fmt)
+
+
+def results_table(result: Any) -> Any:
+    """mode, axis, metric, baseline, tuned, improvement, paper, predicted, prediction error."""
+    from rich.table import Table
+
+    from tuner.validation import PAPER_IMPROVEMENT_PCT
+
+    table = Table(title=f"{result.amplitude:g} rad steps in the SIL: {result.baseline_name} vs tuned",
+                  title_justify="left")
+    for col in ("mode", "axis", "metric", result.baseline_name, "tuned", "improvement", "paper",
+                "predicted", "prediction error"):
+        table.add_column(col, justify="left" if col in ("mode", "axis", "metric") else "right")
+    for i, a in enumerate(result.axes):
+        for j, metric in enumerate(UNITS):
+            name, unit, fmt = UNITS[metric]
+            b, t = a.baseline.metrics[metric], a.tuned.metrics[metric]
+            imp = a.improvement_pct[metric]
+            paper = PAPER_IMPROVEMENT_PCT.get(metric)
+            pred = None if a.predicted_tuned is None else a.predicted_tuned.metrics[metric]
+            err = a.prediction_error(metric)
+            colour = {"better": "green", "worse": "red"}.get(a.verdicts[metric], "")
+            imp_text = _fmt(imp, "+.1f") + (" %" if imp is not None else "")
+            if colour and metric in UNITS:
+                imp_text = f"[{colour}]{imp_text}[/{colour}]"
+            table.add_row(a.mode if j == 0 else "", a.axis if j == 0 else "", f"{name} ({unit})",
+                          _fmt(b, fmt), _fmt(t, fmt), imp_text, "" if paper is None else f"{paper:.1f} %",
+                          _fmt(pred, fmt), "" if pred is None else _fmt(err, "+" + fmt),
+                          end_section=j == len(UNITS) - 1)
+    return table
+
+
+def summary_lines(result: Any) -> list[str]:
+    from tuner.validation import PAPER_IMPROVEMENT_PCT, PAPER_METRICS
+
+    n = len(result.axes)
+    parts = []
+    for m in PAPER_METRICS:
+        v = result.mean_improvement(m)
+        parts.append(f"{UNITS[m][0]} {_fmt(v, '+.1f')} % (paper {PAPER_IMPROVEMENT_PCT[m]:.1f} %)")
+    lines = [f"mean improvement over {n} mode/axis: " + ", ".join(parts)]
+    wins = [a.label for a in result.axes if a.beats_baseline]
+    lines.append(f"tuned beats {result.baseline_name} on overshoot, rise and peak time in {len(wins)} of {n}"
+                 + (f" (not in {', '.join(a.label for a in result.axes if not a.beats_baseline)})"
+                    if len(wins) < n else ""))
+    for a in result.axes:
+        if a.predicted_tuned is not None:
+            lines.append(f"  {a.label}: model vs flight (tuned) RMS {a.predicted_tuned.rms_error:.4f} rad, "
+                         f"({result.baseline_name}) RMS {a.predicted_baseline.rms_error:.4f} rad")
+        else:
+            lines.append(f"  {a.label}: {a.prediction_note}")
+    return lines
+
+
+def run(args: argparse.Namespace) -> int:
+    from rich.console import Console
+    from rich.markup import escape
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from tuner import gainsfile
+    from tuner.validation import ValidationOptions, figures, validate
+
+    out = Console(highlight=False)
+    if not out.is_terminal:
+        out = Console(highlight=False, width=130)
+    err = Console(stderr=True, highlight=False)
+    modes, axes = _split(args.modes), _split(args.axes)
+    options = ValidationOptions(modes=tuple(modes) if modes else None, axes=tuple(axes) if axes else None,
+                                against=args.against, amplitude=args.amplitude, horizon_s=args.horizon,
+                                seed=args.seed, parallel=not args.sequential, model=args.model,
+                                predict=not args.no_predict)
+    tuned = gainsfile.load(args.gains)
+    folder = args.out or Path("logs") / f"validate-{args.gains.stem}-{time.strftime('%Y%m%d-%H%M%S')}"
+
+    from tuner.validation import plan as make_plan
+
+    planned = make_plan(tuned, options)  # every input checked before anything flies
+    err.print(f"validating {escape(str(args.gains))}: {', '.join(f'{m}/{a}' for m, a in planned.steps)} "
+              f"against {escape(planned.baseline_name)} -> {escape(str(folder))}")
+    progress = Progress(TextColumn("{task.description:<9}"), BarColumn(), MofNCompleteColumn(),
+                        TextColumn("t = {task.fields[t]:>6.1f} s  {task.fields[step]}"), TimeElapsedColumn(),
+                        console=err, disable=args.quiet)
+    tasks = {name: progress.add_task(name, total=None, t=0.0, step="starting") for name in ("baseline", "tuned")}
+
+    def status(name: str, s: Any) -> None:
+        progress.update(tasks[name], total=s["steps"], completed=max(0, s["step"] - 1), t=s["sim_time"],
+                        step=s["label"])
+
+    with progress:
+        result = validate(tuned, folder, options, status=status)
+        for name in tasks:
+            progress.update(tasks[name], completed=progress.tasks[tasks[name]].total or 0, step="done")
+    out.print(results_table(result))
+    for line in summary_lines(result):
+        out.print(escape(line))
+    for path in figures(result, folder):
+        out.print(f"figure: {escape(str(path))}")
+    out.print(f"summary: {escape(str(folder / 'validation.json'))}")
+    for f in result.flights:
+        out.print(f"{f.name} flight: {escape(str(f.log))} ({f.sim_time_s:.1f} s simulated in {f.wall_time_s:.1f} s)",
+                  style="dim")
+    if args.strict and not result.beats_baseline:
+        return 1
+    return 0
