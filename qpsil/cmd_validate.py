@@ -51,6 +51,8 @@ def register(p: argparse.ArgumentParser) -> None:
     p.add_argument("--amplitude", type=float, default=0.2, metavar="RAD", help="step size (default 0.2 rad)")
     p.add_argument("--horizon", type=float, metavar="S",
                    help="metrics window after each step (default: the tuning step's duration, 3 s)")
+    p.add_argument("--reanalyse", action="store_true",
+                   help="fly nothing: analyse again the sessions an earlier validation left in --out DIR")
     p.add_argument("--sequential", action="store_true", help="fly the two sessions one after the other")
     p.add_argument("--strict", action="store_true",
                    help="exit 1 unless the tuned gains beat the baseline on overshoot, rise and peak time "
@@ -138,6 +140,10 @@ def run(args: argparse.Namespace) -> int:
                                 seed=args.seed, parallel=not args.sequential, model=args.model,
                                 predict=not args.no_predict)
     tuned = gainsfile.load(args.gains)
+    if args.reanalyse and args.out is None:
+        from tuner.validation import ValidationError
+
+        raise ValidationError("--reanalyse needs --out DIR (the folder of an earlier validation)")
     folder = args.out or Path("logs") / f"validate-{args.gains.stem}-{time.strftime('%Y%m%d-%H%M%S')}"
 
     from tuner.validation import plan as make_plan
@@ -155,7 +161,7 @@ def run(args: argparse.Namespace) -> int:
                         step=s["label"])
 
     with progress:
-        result = validate(tuned, folder, options, status=status)
+        result = validate(tuned, folder, options, status=status, reanalyse=args.reanalyse)
         for name in tasks:
             progress.update(tasks[name], completed=progress.tasks[tasks[name]].total or 0, step="done")
     out.print(results_table(result))

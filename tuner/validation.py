@@ -743,30 +743,65 @@ def fly(plan_: Plan, out_dir: Path, options: ValidationOptions = ValidationOptio
     for (name, _), res in zip(sessions, results):
         infos.append(FlightInfo(name, res.out_dir, res.log_path, res.ok, res.reason, res.sim_time_s,
                                 res.wall_time_s, MappingProxyType(pushed[name])))
+        (Path(res.out_dir) / "pushed.json").write_text(json.dumps(pushed[name], indent=1, sort_keys=True) + "\n")
         if not res.ok:
             raise ValidationError(f"the {name} flight failed: {res.reason} (logs in {res.out_dir})")
     return infos[0], infos[1]
 
 
 def validate(gains: Path | gainsfile.GainsFile, out_dir: Path, options: ValidationOptions = ValidationOptions(),
-             *, status: StatusFn | None = None, event: Callable[[str, float, str], None] | None = None
-             ) -> ValidationResult:
+             *, status: StatusFn | None = None, event: Callable[[str, float, str], None] | None = None,
+             reanalyse: bool = False) -> ValidationResult:
     """Plan, fly both sessions, extract the steps and compare (the whole validation).
 
     Every input is checked before anything flies: a bad gains file, a
     missing mode/axis, a baseline file without the steps, or the wrong model
     file is a one-line ValidationError/GainsFileError and nothing runs.
+    With ``reanalyse``, nothing flies: the sessions already in ``out_dir``
+    (from an earlier validation with the same plan) are analysed again, so
+    every number of a report can be regenerated from its logs.
+    Writes ``out_dir/validation.json``.
     """
     tuned = gains if isinstance(gains, gainsfile.GainsFile) else gainsfile.load(gains)
     plan_ = plan(tuned, options)
     predictor, note = load_predictor(tuned, options)
-    baseline, tuned_flight = fly(plan_, out_dir, options, status=status, event=event)
+    if reanalyse:
+        baseline, tuned_flight = flown(plan_, out_dir)
+    else:
+        baseline, tuned_flight = fly(plan_, out_dir, options, status=status, event=event)
     b_steps = steps_from_log(baseline.log, plan_.horizon_s)
     t_steps = steps_from_log(tuned_flight.log, plan_.horizon_s)
     result = compare(plan_, b_steps, t_steps, predictor=predictor, flights=(baseline, tuned_flight),
                      gains_path=tuned.path, no_prediction=note)
     (Path(out_dir) / "validation.json").write_text(json.dumps(result.to_json(), indent=1, allow_nan=False) + "\n")
     return result
+
+
+def flown(plan_: Plan, out_dir: Path) -> tuple[FlightInfo, FlightInfo]:
+    """The two sessions an earlier :func:`fly` left in ``out_dir`` (ValidationError
+    if they are missing, failed, or flew another plan)."""
+    out_dir = Path(out_dir)
+    try:
+        text = (out_dir / "validate.toml").read_text()
+    except OSError:
+        raise ValidationError(f"{out_dir}: no earlier validation here (no validate.toml)") from None
+    if text != plan_.scenario_text:
+        raise ValidationError(f"{out_dir}: the sessions here flew another plan (modes, axes, amplitude or "
+                              f"airspeeds differ from these options)")
+    infos = []
+    for name in ("baseline", "tuned"):
+        folder = out_dir / name
+        try:
+            summary = json.loads((folder / "summary.json").read_text())
+            pushed = json.loads((folder / "pushed.json").read_text())
+        except (OSError, json.JSONDecodeError):
+            raise ValidationError(f"{folder}: no complete {name} session (summary.json, pushed.json)") from None
+        if not summary.get("ok"):
+            raise ValidationError(f"{folder}: the {name} session failed: {summary.get('reason')}")
+        infos.append(FlightInfo(name, folder, folder / "session.mcap", True, str(summary.get("reason", "")),
+                                float(summary.get("sim_time_s", 0.0)), float(summary.get("wall_time_s", 0.0)),
+                                MappingProxyType({str(k): float(v) for k, v in pushed.items()})))
+    return infos[0], infos[1]
 
 
 # -- figures -------------------------------------------------------------------------

@@ -52,6 +52,14 @@ def test_bad_input_is_one_line_and_nothing_flies(tmp_path, capsys, text, extra, 
     assert not out.exists()  # no session was started
 
 
+def test_reanalyse_needs_an_earlier_validation(tuned, tmp_path, capsys):
+    _, gains = tuned
+    assert main(["validate", str(gains), "--reanalyse", "--quiet"]) == 2
+    assert "--reanalyse needs --out DIR" in capsys.readouterr().err
+    assert main(["validate", str(gains), "--reanalyse", "--out", str(tmp_path), "--quiet"]) == 2
+    assert "no earlier validation here" in capsys.readouterr().err
+
+
 def test_a_model_that_is_not_the_tuned_one(tuned, tmp_path, capsys):
     _, gains = tuned
     other = write_model_file(tmp_path / "other.json", {"quad/roll": "arx"})
@@ -80,3 +88,8 @@ def test_validate_flies_and_reports(tuned, tmp_path, capsys):
     assert r["predicted_tuned"] is not None
     assert (out / "step-pitch.png").read_bytes()[:4] == b"\x89PNG"
     assert (out / "baseline" / "session.mcap").exists() and (out / "tuned" / "session.mcap").exists()
+    # every number regenerated from the logs alone
+    assert main(["validate", str(gains), "--axes", "pitch", "--out", str(out), "--reanalyse", "--quiet"]) == 0
+    assert json.loads((out / "validation.json").read_text()) == doc
+    assert main(["validate", str(gains), "--out", str(out), "--reanalyse", "--quiet"]) == 2
+    assert "flew another plan" in capsys.readouterr().err
