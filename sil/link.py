@@ -290,12 +290,21 @@ class Link:
 
     # -- sending ---------------------------------------------------------
     def pack(self, msg: Message) -> bytes:
-        """Encode one message with this link's ids and sequence number."""
-        return msg.pack(self.mav)
+        """Encode one message with this link's ids and the next sequence number.
+
+        ``msg.pack(mav)`` alone does not advance pymavlink's sequence (its
+        ``send`` does), so every frame would carry seq 0 and receivers could
+        not count losses; the link advances it per frame.
+        """
+        mav = self.mav
+        data = msg.pack(mav)
+        mav.seq = (mav.seq + 1) & 0xFF
+        return data
 
     def send(self, *msgs: Message, to: Address | Sequence[Address] | None = None) -> None:
         """Send ``msgs`` as one datagram to ``to`` (default: every peer)."""
-        data = b"".join([m.pack(self.mav) for m in msgs])
+        pack = self.pack
+        data = b"".join([pack(m) for m in msgs])
         self.stats.tx_msgs += len(msgs)
         self.send_raw(data, to)
 
@@ -315,9 +324,11 @@ class Link:
         """
         mav = self.mav
         if mav.signing.sign_outgoing:
-            return msg_cls(*args).pack(mav)
+            return self.pack(msg_cls(*args))
         c = self._codecs.get(msg_cls) or self.codec(msg_cls)
-        return c.frame(c.payload(*args), mav.seq, mav.srcSystem, mav.srcComponent)
+        seq = mav.seq
+        mav.seq = (seq + 1) & 0xFF
+        return c.frame(c.payload(*args), seq, mav.srcSystem, mav.srcComponent)
 
     def fast_decode(self, *msg_classes: type[Message]) -> None:
         """Decode these message types with :class:`FrameCodec` instead of

@@ -121,6 +121,7 @@ def test_frame_codec_matches_pymavlink(msg):
     with Link("a", component_id=25) as a:
         args = [getattr(msg, n) for n in msg.fieldnames]
         fast = a.pack_fields(type(msg), *args)
+        a.mav.seq = 0  # both frames carry the same sequence number
         assert fast == a.pack(msg)
         ref = a.mav.decode(bytearray(fast))
         got = a.codec(type(msg)).decode(fast)
@@ -163,3 +164,15 @@ def test_host_names_resolve_once():
         assert a.peers == [("127.0.0.1", 9)] and a.tap == ("127.0.0.1", 10)
     with pytest.raises(LinkError, match="cannot resolve host 'no-such-host.invalid'"):
         Link("b", peers=[("no-such-host.invalid", 9)])
+
+
+def test_sequence_numbers_advance_per_frame():
+    with Link("a") as a, Link("b") as b:
+        a.send(_hb(), _hb(), to=b.address)
+        a.send_raw(a.pack_fields(type(_hb()), *[getattr(_hb(), n) for n in _hb().fieldnames]), b.address)
+        seqs = []
+        for _ in range(10):
+            seqs += [m.get_seq() for m in b.recv(timeout=0.2)]
+            if len(seqs) == 3:
+                break
+        assert seqs == [0, 1, 2]

@@ -76,6 +76,7 @@ def test_state_decoded_is_a_fixed_point():
     with Link("enc") as link:
         frame = link.pack(StateSample.from_vehicle_state(make_state(), 42).encode())
         once = StateSample.decode(link.mav.decode(bytearray(frame)))
+        link.mav.seq = 0  # same sequence number, so the frames compare byte for byte
         frame2 = link.pack(once.encode())
         twice = StateSample.decode(link.mav.decode(bytearray(frame2)))
     assert frame2 == frame and twice == once
@@ -185,8 +186,10 @@ def test_fast_path_frames_equal_typed_path():
     vs = make_state()
     with Link("f", component_id=25) as link:
         typed = link.pack(StateSample.from_vehicle_state(vs, 99).encode())
+        link.mav.seq = 0
         fast = link.pack_fields(mavlink.MAVLink_hil_state_quaternion_message, *state_fields(vs, 99))
         assert fast == typed
         cmd = ActuatorCommand(99, HOVER, armed=True, lockstep=True)
-        assert link.pack_fields(mavlink.MAVLink_hil_actuator_controls_message, *cmd.fields()) == \
-            link.pack(cmd.encode())
+        fast_cmd = link.pack_fields(mavlink.MAVLink_hil_actuator_controls_message, *cmd.fields())
+        link.mav.seq -= 1
+        assert fast_cmd == link.pack(cmd.encode())
