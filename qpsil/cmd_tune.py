@@ -141,6 +141,10 @@ def comparison_table(a: Any) -> Any:
                       style="bold" if m.method == "de" else None)
         if m.method in ("ziegler-nichols", "arx"):
             notes.append(f"{m.method}: {m.note}")
+        if m.method == "de" and m.prediction is not None and m.prediction.outside:
+            notes.append("de: the predicted step leaves the identified range of " + ", ".join(
+                f"{k} ({100 * v:.0f} % of samples)" for k, v in m.prediction.outside.items())
+                + ": the model extrapolates there")
     if notes:
         table.caption = escape("\n".join(notes))
         table.caption_justify = "left"

@@ -49,6 +49,7 @@ from typing import Any, Callable, Mapping, Sequence
 import numpy as np
 
 from sysid import modelfile
+from sysid.narx import layout_of, outside_ranges
 
 from . import baselines, gainsfile
 from .closedloop import CMD_SUFFIX, ClosedLoop, Gains, PidOptions
@@ -364,7 +365,13 @@ def build_loop(model: Any, mode: str, axis: str, options: TuneOptions, *, airspe
 @dataclass(frozen=True, eq=False)
 class Prediction:
     """A candidate's step on the model: cost, metrics (floats; ``inf`` =
-    never reached), and the trajectory ``t`` s, ``y`` rad, ``u`` normalised."""
+    never reached), and the trajectory ``t`` s, ``y`` rad, ``u`` normalised.
+
+    ``outside``: signal -> fraction of the step's samples outside the range
+    the model was identified in (only the signals that leave it; empty if
+    the model records no ranges). There the model extrapolates, and its
+    prediction deserves less trust.
+    """
 
     gains: Gains
     cost: float
@@ -372,6 +379,7 @@ class Prediction:
     t: np.ndarray
     y: np.ndarray
     u: np.ndarray
+    outside: Mapping[str, float] = field(default_factory=lambda: MappingProxyType({}))
 
 
 def predict(loop: ClosedLoop, gains: Gains, test: StepTest = StepTest(),
@@ -381,7 +389,21 @@ def predict(loop: ClosedLoop, gains: Gains, test: StepTest = StepTest(),
     m = ev.metrics.lane(0).as_dict()
     tr = ev.trajectory
     return Prediction(gains, float(ev.costs[0]), MappingProxyType(m), tr.t.copy(),
-                      tr.output(loop.tuned)[0].copy(), tr.command(loop.tuned)[0].copy())
+                      tr.output(loop.tuned)[0].copy(), tr.command(loop.tuned)[0].copy(),
+                      MappingProxyType(_outside(loop, tr)))
+
+
+def _outside(loop: ClosedLoop, tr: Any) -> dict[str, float]:
+    """Fractions of the step outside the model's identified ranges (sysid.narx.outside_ranges)."""
+    ranges = getattr(loop.model, "ranges", None)
+    if not ranges:
+        return {}
+    n = len(tr.t)
+    u = np.empty((n, len(loop.input_names)))
+    for i, name in enumerate(loop.input_names):
+        axis = name[:-len(CMD_SUFFIX)] if name.endswith(CMD_SUFFIX) else None
+        u[:, i] = tr.command(axis)[0] if axis in loop.loop_names else loop.scheduling[name]
+    return outside_ranges(ranges, layout_of(loop.model), tr.y[0], u)
 
 
 # -- results -------------------------------------------------------------------------
@@ -413,6 +435,7 @@ class MethodResult:
             "cost": None if p is None else _finite_or_none(p.cost),
             "metrics": None if p is None else {k: _finite_or_none(p.metrics[k]) for k in REPORT_METRICS},
             "unstable": None if p is None else bool(p.metrics["unstable"]),
+            "outside_identified_range": None if p is None else dict(p.outside),
             "diverged": None if p is None else bool(p.metrics["diverged"]),
         }
 

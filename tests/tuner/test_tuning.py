@@ -259,3 +259,15 @@ def test_model_file_of_another_version_or_missing(model_path, tmp_path):
 def test_gains_must_be_finite():
     with pytest.raises(TunerError, match="gain kp must be finite"):
         Gains(math.nan, 0.0, 0.0)
+
+
+def test_predictions_say_where_they_leave_the_identified_range(tuned):
+    a = tuned.axis("quad", "roll")
+    model_range = tuning.select_models(tuning.load_model_file(tuned.model_path)[0], modes=["quad"],
+                                       axes=["roll"])[0].model.ranges
+    lo, hi = model_range["roll"]
+    y = a.tuned.prediction.y
+    frac = float(np.mean((y < lo) | (y > hi)))
+    assert hi < 0.2  # the synthetic sweep stays well inside the 0.2 rad step, as Table 2's do
+    assert a.tuned.prediction.outside["roll"] == pytest.approx(frac)
+    assert tuned.to_json()["results"][0]["methods"][-1]["outside_identified_range"]["roll"] == pytest.approx(frac)
