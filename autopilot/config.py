@@ -158,6 +158,10 @@ PARAMS: tuple[ParamSpec, ...] = tuple(_attitude_specs() + [
     _p("F_HDG_P", 1.0, 0.0, 5.0, "rad/rad", "cruise heading error to bank setpoint"),
     _p("F_RLL_MAX", 30.0 * _DEG, 5.0 * _DEG, 50.0 * _DEG, "rad", "largest bank setpoint in cruise"),
     # -- attitude tests (ArduPilot SID_* style) --------------------------------
+    _p("SID_AXIS", 0, 0, 2, "", "test axis when the command gives none (NaN): 0 roll, 1 pitch, 2 yaw",
+       ParamType.UINT8),
+    _p("SID_MAGNITUDE", 0.0, 0.0, 1.0, "norm or rad",
+       "test amplitude when the command gives none, in the injection's unit (0 = the SID_*_A defaults)"),
     _p("SID_W_MIN", 0.3, 0.01, 100.0, "rad/s", "sweep start frequency (Table 2)"),
     _p("SID_W_MAX", 12.0, 0.1, 200.0, "rad/s", "sweep end frequency (Table 2)"),
     _p("SID_T_REC", 60.0, 2.0, 600.0, "s", "sweep record time T_rec (the default sweep window)"),
@@ -238,6 +242,8 @@ class CruiseSettings:
 
 @dataclass(frozen=True)
 class TestSettings:
+    axis: int
+    magnitude: float
     w_min: float
     w_max: float
     t_rec: float
@@ -346,7 +352,7 @@ def build_config(values: Mapping[str, float]) -> AutopilotConfig:
         cruise=CruiseSettings(airspeed=v["F_ASPD"], airspeed_min=v["F_ASPD_MIN"],
                               airspeed_max=v["F_ASPD_MAX"]),
         test=TestSettings(
-            w_min=v["SID_W_MIN"], w_max=v["SID_W_MAX"], t_rec=v["SID_T_REC"],
+            axis=int(v["SID_AXIS"]), magnitude=v["SID_MAGNITUDE"], w_min=v["SID_W_MIN"], w_max=v["SID_W_MAX"], t_rec=v["SID_T_REC"],
             fade_in=v["SID_T_FADE_IN"], fade_out=v["SID_T_FADE_OUT"], doublet_half=v["SID_DBL_T"],
             doublet_window=v["SID_DBL_WIN"], step_window=v["SID_STEP_WIN"],
             step_amplitude=v["SID_STEP_A"], setpoint_amplitude=v["SID_SP_A"],

@@ -35,7 +35,7 @@ from sil.telemetry import CTRL_FIELDS, Axis, FlightMode, Injection, Regime, ctrl
 from .attitude import AttitudeController, ball_angle, coordinated_yaw_rate
 from .config import AutopilotConfig
 from .guidance import ClimbController, FixedWingGuidance, PositionController
-from .mixer import QuadMixer, TransitionSchedule
+from .mixer import QuadMixer, TransitionSchedule, mix_fixed_wing
 from sil.mavlink import mavlink
 
 from .modes import DENIED, FORCE_MAGIC, INFO, UNSUPPORTED, WARNING, ModeMachine, Outcome
@@ -339,11 +339,9 @@ class Autopilot:
         else:
             u[0] = u[1] = u[2] = u[3] = 0.0
             self.thrust = 0.0
-        pusher = 0.0 if pusher < 0.0 else (1.0 if pusher > 1.0 else pusher)
+        pusher, u[AILERON], u[ELEVATOR], u[RUDDER] = mix_fixed_wing(
+            w_surf * m[0], w_surf * m[1], w_surf * m[2], pusher)
         u[PUSHER] = pusher
-        u[AILERON] = w_surf * m[0]
-        u[ELEVATOR] = w_surf * m[1]
-        u[RUDDER] = w_surf * m[2]
         self.pusher = pusher
         self.blend = 1.0 - w_rotor
         a = self.att_sp

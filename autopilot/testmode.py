@@ -74,11 +74,16 @@ class TestMode:
         it is refused (the command is then DENIED and nothing changes).
 
         ``axis``, ``signal``, ``injection`` are the MAV_CMD_USER_1 values
-        (floats); ``injection``, ``amplitude``, ``duration`` NaN take the
-        defaults (``duration`` <= 0 too, as a mission item cannot carry NaN).
+        (floats); ``axis``, ``injection``, ``amplitude``, ``duration`` NaN
+        take the defaults (SID_AXIS; the signal's injection; SID_MAGNITUDE,
+        or if that is 0 the per-regime SID_*_A / SID_STEP_A / SID_SP_A; the
+        signal's window), ``duration`` <= 0 too, as a mission item cannot
+        carry NaN.
         """
         if self.active:
             return f"a {self.signal.name.lower()} test on {self.axis.name.lower()} is running: stop it first"
+        if _unset(axis):
+            axis = float(cfg.axis)
         try:
             ax = Axis(int(axis))
             sig = Signal(int(signal))
@@ -95,7 +100,9 @@ class TestMode:
                 inj = Injection(int(injection))
             except (ValueError, OverflowError):
                 return f"test injection {injection!r} unknown (0 setpoint, 1 output)"
-        if _unset(amplitude):
+        if _unset(amplitude) and cfg.magnitude > 0.0:
+            a = cfg.magnitude
+        elif _unset(amplitude):
             if inj is Injection.SETPOINT:
                 a = cfg.step_amplitude if sig is Signal.STEP else cfg.setpoint_amplitude
             else:

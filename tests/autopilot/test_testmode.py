@@ -96,3 +96,13 @@ def test_one_test_at_a_time_and_stop():
     assert not tm.stop("again")
     assert tm.start(1.0, Regime.QUAD, 1.0, 1.0, NAN, NAN, NAN, CFG) == ""
     assert tm.test_id == 2 and tm.axis is Axis.PITCH
+
+
+def test_sid_axis_and_magnitude_fill_in_for_a_command_without_them():
+    cfg = replace(CFG, axis=1, magnitude=0.07)
+    tm = TestMode()
+    assert tm.start(0.0, Regime.FW, NAN, 3.0, NAN, NAN, NAN, cfg) == ""
+    assert tm.axis is Axis.PITCH and tm.amplitude == pytest.approx(0.07)
+    tm.stop("x")
+    assert tm.start(0.0, Regime.FW, NAN, 3.0, NAN, 0.3, NAN, cfg) == ""
+    assert tm.amplitude == pytest.approx(0.3)  # the command's own amplitude wins
