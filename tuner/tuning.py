@@ -525,8 +525,13 @@ class TuningResult:
     def gains_entries(self) -> tuple[gainsfile.Gains, ...]:
         return tuple(a.gains_entry() for a in self.axes)
 
-    def provenance(self) -> dict[str, Any]:
-        """Flat scalars for the gains file's [provenance] (deterministic: no clock)."""
+    def provenance(self, gains_dir: Path | None = None) -> dict[str, Any]:
+        """Flat scalars for the gains file's [provenance] (deterministic: no clock).
+
+        With ``gains_dir`` (the folder the gains file goes to), ``model_path``
+        records where the model file is relative to it, so validation finds
+        it; the hash says whether it is still the same model.
+        """
         o = self.options
         de = o.de
         w = ", ".join(f"{f.name}={getattr(o.weights, f.name):g}" for f in fields(o.weights))
@@ -551,6 +556,8 @@ class TuningResult:
             "step_duration_s": o.test.duration,
             "hold": o.hold,
         }
+        if gains_dir is not None:
+            prov["model_path"] = Path(os.path.relpath(self.model_path.resolve(), Path(gains_dir).resolve())).as_posix()
         for a in self.axes:
             p = f"{a.mode}_{a.axis}"
             t = a.tuned
@@ -563,15 +570,15 @@ class TuningResult:
             prov[f"{p}_damp_source"] = a.damp_source
         return prov
 
-    def gains_toml(self) -> str:
-        """The gains file text (checked by parsing it back)."""
-        text = gainsfile.dumps(self.gains_entries(), self.provenance())
+    def gains_toml(self, gains_dir: Path | None = None) -> str:
+        """The gains file text (checked by parsing it back); ``gains_dir`` as for :meth:`provenance`."""
+        text = gainsfile.dumps(self.gains_entries(), self.provenance(gains_dir))
         gainsfile.parse(tomllib.loads(text))
         return text
 
     def write_gains(self, path: str | os.PathLike[str]) -> Path:
         """Write the gains file atomically (temporary file + rename)."""
-        return write_atomic(Path(path), self.gains_toml())
+        return write_atomic(Path(path), self.gains_toml(Path(path).parent))
 
     def to_json(self) -> dict[str, Any]:
         return {"format": "qpsil-tune", "version": 1, "model_file": str(self.model_path),

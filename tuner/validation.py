@@ -651,17 +651,24 @@ def load_predictor(tuned: gainsfile.GainsFile, options: ValidationOptions) -> tu
 
 def find_model(tuned: gainsfile.GainsFile, explicit: Path | None) -> tuple[Path | None, str]:
     """The model file for predictions, and a note: ``explicit``, else the
-    provenance's ``model_file`` beside the gains file or in the working directory."""
+    provenance's ``model_path`` (relative to the gains file), else its
+    ``model_file`` beside the gains file or in the working directory."""
     if explicit is not None:
         return Path(explicit), ""
-    name = tuned.provenance.get("model_file")
-    if not isinstance(name, str) or not name:
+    prov = tuned.provenance
+    name = prov.get("model_file")
+    here = tuned.path.parent if tuned.path else Path.cwd()
+    candidates = []
+    if isinstance(prov.get("model_path"), str) and prov["model_path"]:
+        candidates.append(here / prov["model_path"])
+    if isinstance(name, str) and name:
+        candidates += [here / name, Path.cwd() / name]
+    if not candidates:
         return None, "the gains file names no model file (give --model to compare with predictions)"
-    for folder in ([tuned.path.parent] if tuned.path else []) + [Path.cwd()]:
-        candidate = folder / name
+    for candidate in candidates:
         if candidate.is_file():
             return candidate, ""
-    return None, f"model file {name} not found beside the gains file or here (give --model)"
+    return None, f"model file {name} not found where the gains file says, beside it, or here (give --model)"
 
 
 # -- flying --------------------------------------------------------------------------

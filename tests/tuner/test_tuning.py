@@ -191,6 +191,7 @@ def test_gains_file_round_trips_with_provenance(tuned, model_path, tmp_path):
     p = gf.provenance
     assert p["model_sha256"] == modelfile.sha256_file(model_path)
     assert p["model_file"] == "models.json" and p["seed"] == 3
+    assert (path.parent / p["model_path"]).resolve() == model_path.resolve()  # validation finds it from here
     assert (p["de_population"], p["de_generations"], p["de_strategy"]) == (8, 6, "rand1bin")
     assert p["de_kp_bounds"] == "0, 5" and p["qpsil_version"] == tuning.qpsil_version()
     assert p["quad_roll_cost"] == tuned.axis("quad", "roll").tuned.cost
