@@ -198,7 +198,8 @@ class Autopilot:
                 self.modes.tg.north_sp = self.nav.north
                 self.modes.tg.east_sp = self.nav.east
         if self.modes.regime is Regime.FW and self._test_saved:
-            self.fw.aspd_pid.integrator = self._test_saved[3] + self._pusher_hold - self.pusher
+            # the pusher was held through the test: its loop resumes where it was
+            self.fw.aspd_pid.integrator = self._test_saved[3]
         severity = INFO if reason == "complete" else WARNING
         self.modes.event(severity, f"test {t.test_id} end: {reason}")
 
