@@ -57,7 +57,7 @@ _ENTRY_KEYS = {"rbf": {"kind", "structure", "normalisation", "parameters", "rang
                "arx": {"kind", "structure", "parameters", "ranges", "training", "logs", "scores"}}
 _REQUIRED = {
     "rbf": {"structure": ("output_names", "input_names", "ny", "nu", "dt", "n_hidden", "target",
-                          "regressors", "linear", "local", "gate"),
+                          "regressors", "linear", "local", "gate", "anchored"),
             "normalisation": ("x_mean", "x_std", "y_mean", "y_std"),
             "parameters": ("centres", "widths", "weights")},
     "arx": {"structure": ("output_names", "input_names", "ny", "nu", "dt"),
@@ -223,8 +223,9 @@ def _entry(path: Path, key: str, d: Any) -> ModelEntry:
                 raise ModelFileError(f"{path}: {where}.{section} is missing {k!r}")
     allowed = list(_REQUIRED[kind]["parameters"])
     if kind == "rbf":
-        needed = (["bias"] if d["structure"]["local"] is not True else []) + \
-                 (["linear"] if d["structure"]["linear"] is True else [])
+        sd = d["structure"]
+        needed = (["bias"] if sd["local"] is not True and sd["anchored"] is not True else []) + \
+                 (["linear"] if sd["linear"] is True else [])
         for k in needed:
             if k not in d["parameters"]:
                 raise ModelFileError(f"{path}: {where}.parameters is missing {k!r}")

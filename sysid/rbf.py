@@ -27,6 +27,18 @@ give it inputs and a target it can resolve:
   linear terms"): the linear ARX part is in the model, the Gaussians model
   what is not linear (saturation, a changing effectiveness).
 
+* ``anchored=True``: the trim point is an equilibrium. Data are deviations
+  from trim, so at phi = 0 (every deviation zero) the attitude must stay
+  put: the network's output is taken relative to its own value there,
+  y(phi) = F(phi) - F(phi_trim), and there is no free bias. Without this a
+  least-squares fit happily explains a slow drift of the trim during a
+  test (outer loops, an integrator) by a constant increment per step,
+  which a free-run simulation then integrates into a ramp (on a SIL
+  collect flight, fixed-wing pitch: free-run R2 0.25 with a free bias,
+  0.75 anchored). Gate signals (below) are not deviations: phi_trim keeps their
+  current values (every lag), so every airspeed has its own equilibrium;
+  an anchored model gates on inputs only.
+
 Two options make a model that spans flight modes (the paper's "unified"
 model, with airspeed as a scheduling input) as good as one per mode:
 
@@ -45,9 +57,9 @@ model, with airspeed as a scheduling input) as good as one per mode:
   the local offsets).
 
 All trained parameters live in one flat vector :attr:`RbfNarx.theta`,
-ordered ``[centres (H x ng), log widths (H), weights (m x H), bias (m; not
-in local models), linear (m x nz, or m x H x nz in local models; only with
-linear=True)]``; centres and widths are in normalised units (z), ng is the
+ordered ``[centres (H x ng), log widths (H), weights (m x H), bias (m; only
+in global models that are not anchored), linear (m x nz, or m x H x nz in
+local models; only with linear=True)]``; centres and widths are in normalised units (z), ng is the
 number of regressors the Gaussians see (all nz without a gate).
 """
 
@@ -83,6 +95,7 @@ class RbfStructure:
     linear: bool = True
     local: bool = False
     gate: tuple[str, ...] = ()
+    anchored: bool = True
 
     def __post_init__(self) -> None:
         if not isinstance(self.layout, RegressorLayout):
@@ -95,7 +108,7 @@ class RbfStructure:
             raise DataError(f"RbfStructure.target must be one of {TARGETS}, got {self.target!r}")
         if self.regressors not in REGRESSOR_FORMS:
             raise DataError(f"RbfStructure.regressors must be one of {REGRESSOR_FORMS}, got {self.regressors!r}")
-        for name in ("linear", "local"):
+        for name in ("linear", "local", "anchored"):
             if not isinstance(getattr(self, name), bool):
                 raise DataError(f"RbfStructure.{name} must be true or false, got {getattr(self, name)!r}")
         if isinstance(self.gate, str):
@@ -107,12 +120,18 @@ class RbfStructure:
                 raise DataError(f"RbfStructure.gate names {g!r}, which is not a signal of the model {known}")
         if len(set(gate)) != len(gate):
             raise DataError(f"RbfStructure.gate repeats a signal: {gate}")
+        if self.anchored:
+            for g in gate:
+                if g in self.layout.output_names:
+                    raise DataError(f"RbfStructure: an anchored model cannot gate on the output {g!r} "
+                                    f"(outputs are deviations from trim); gate on scheduling inputs "
+                                    f"or set anchored=False")
         object.__setattr__(self, "gate", gate)
 
     @classmethod
     def paper(cls, layout: RegressorLayout, n_hidden: int = 5) -> "RbfStructure":
         """The paper's literal network: raw lags in, absolute output, no linear term."""
-        return cls(layout, n_hidden, target="absolute", regressors="lags", linear=False)
+        return cls(layout, n_hidden, target="absolute", regressors="lags", linear=False, anchored=False)
 
     @classmethod
     def scheduled(cls, layout: RegressorLayout, gate: tuple[str, ...] = ("airspeed",),
@@ -135,6 +154,22 @@ class RbfStructure:
         return np.array([pos[g] for g in self.gate], dtype=np.intp)
 
     @property
+    def gate_signal_index(self) -> np.ndarray:
+        """Positions in z of every lag of the gate signals (T is block-diagonal
+        per signal, so these coordinates depend on the gate signals alone):
+        what the trim point keeps."""
+        lay = self.layout
+        out = []
+        for j, n in enumerate(lay.output_names):
+            if n in self.gate:
+                out += range(j * lay.ny, (j + 1) * lay.ny)
+        base = lay.n_out * lay.ny
+        for i, n in enumerate(lay.input_names):
+            if n in self.gate:
+                out += range(base + i * lay.nu, base + (i + 1) * lay.nu)
+        return np.array(out, dtype=np.intp)
+
+    @property
     def n_g(self) -> int:
         return len(self.gate_index)
 
@@ -142,11 +177,16 @@ class RbfStructure:
         """The blocks of theta, in order, with their shapes."""
         h, nz, m = self.n_hidden, self.n_z, self.layout.n_out
         out = [("centres", (h, self.n_g)), ("log_widths", (h,)), ("weights", (m, h))]
-        if not self.local:
+        if self.has_bias:
             out.append(("bias", (m,)))
         if self.linear:
             out.append(("linear", (m, h, nz) if self.local else (m, nz)))
         return out
+
+    @property
+    def has_bias(self) -> bool:
+        """A free output bias: only global, not anchored models have one."""
+        return not (self.local or self.anchored)
 
     @property
     def linear_shape(self) -> tuple[int, ...]:
@@ -185,14 +225,14 @@ class RbfStructure:
         return {"output_names": list(lay.output_names), "input_names": list(lay.input_names),
                 "ny": lay.ny, "nu": lay.nu, "dt": lay.dt, "n_hidden": self.n_hidden,
                 "target": self.target, "regressors": self.regressors, "linear": self.linear,
-                "local": self.local, "gate": list(self.gate)}
+                "local": self.local, "gate": list(self.gate), "anchored": self.anchored}
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any]) -> "RbfStructure":
         lay = RegressorLayout(tuple(d["output_names"]), tuple(d["input_names"]),
                               d["ny"], d["nu"], d["dt"])
         return cls(lay, d["n_hidden"], d["target"], d["regressors"], d["linear"], d["local"],
-                   tuple(d["gate"]))
+                   tuple(d["gate"]), d["anchored"])
 
 
 @dataclass(frozen=True)
@@ -230,6 +270,11 @@ class Normalisation:
         xm, xs = stats(x)
         ym, ys = stats(target)
         return cls(xm, xs, ym, ys)
+
+    def anchor(self) -> tuple[np.ndarray, np.ndarray]:
+        """(z0, o0): the trim point phi = 0 in normalised regressors and the
+        normalised output that means "no change" there (target 0)."""
+        return -self.x_mean / self.x_std, -self.y_mean / self.y_std
 
     def to_dict(self) -> dict[str, Any]:
         return {k: getattr(self, k).tolist() for k in ("x_mean", "x_std", "y_mean", "y_std")}
@@ -282,8 +327,8 @@ class RbfNarx:
             raise SysidError(f"RbfNarx widths must be > 0, got {self.widths}")
         s(self, "weights", _frozen(self.weights, (m, h), "weights"))
         s(self, "bias", _frozen(np.zeros(m) if self.bias is None else self.bias, (m,), "bias"))
-        if st.local and np.any(self.bias != 0):
-            raise SysidError("RbfNarx has a bias but its structure is local (the weights are the offsets)")
+        if not st.has_bias and np.any(self.bias != 0):
+            raise SysidError("RbfNarx has a bias but its structure has none (local or anchored)")
         lin = np.zeros(st.linear_shape) if self.linear is None else self.linear
         s(self, "linear", _frozen(lin, st.linear_shape, "linear"))
         if not st.linear and np.any(self.linear != 0):
@@ -296,24 +341,43 @@ class RbfNarx:
         # a few matrices so predict() is a handful of array operations:
         #   zg = phi Ag^T + cg  (the Gaussians' coordinates)
         #   global: y = h Wy^T + phi G^T + g
-        #   local:  y = hn Wy^T + sum_j hn_j (phi G_j^T) + phi B^T + y_mean
+        #   local:  y = hn Wy^T + sum_j hn_j (phi G_j^T) + phi B^T + g
+        # Anchoring only changes the constants: without a gate the trim
+        # point is one fixed phi, so g = -(the rest at phi = 0); with a gate
+        # the Gaussians see only gate coordinates, which the trim point
+        # shares, so F(phi) - F(phi_trim) keeps the linear terms of the
+        # non-gate coordinates alone (W and the gate columns of L cancel).
         A = st.transform() / n.x_std[:, None]
         c = -n.x_mean / n.x_std
         gi = st.gate_index
         ys = n.y_std[:, None]
+        L = self.linear
+        W = self.weights
+        if st.anchored and st.gate:
+            L = L.copy()
+            L[..., st.gate_signal_index] = 0.0
+            W = np.zeros_like(W)
         if st.local:
-            Wy = ys * (self.weights + self.linear @ c)                 # (m, H)
-            Gj = n.y_std[None, :, None] * np.einsum("mhk,kr->hmr", self.linear, A)  # (H, m, n_reg)
-            G = np.ascontiguousarray(Gj.reshape(h * m, -1).T)          # (n_reg, H m)
+            # (anchored with a gate: the offsets W_j + L_j c cancel as well)
+            Wy = np.zeros((m, h)) if st.anchored and st.gate else ys * (W + L @ c)   # (m, H)
+            Gj = n.y_std[None, :, None] * np.einsum("mhk,kr->hmr", L, A)  # (H, m, n_reg)
+            G = np.ascontiguousarray(Gj.reshape(h * m, -1).T) if st.linear else None
             g = n.y_mean.copy()
-            lin_part = (G, st.base().T.copy()) if st.linear else (None, st.base().T.copy())
+            lin_part = (G, st.base().T.copy())
         else:
-            Wy = ys * self.weights
-            G = np.ascontiguousarray((st.base() + ys * (self.linear @ A)).T)
-            g = n.y_mean + n.y_std * (self.bias + self.linear @ c)
+            Wy = ys * W
+            G = np.ascontiguousarray((st.base() + ys * (L @ A)).T)
+            g = n.y_mean + n.y_std * (self.bias + L @ c)
             lin_part = (G, None)
-        s(self, "_fast", (np.ascontiguousarray(A[gi].T), c[gi].copy(), self.centres,
-                          -0.5 / self.widths ** 2, np.ascontiguousarray(Wy.T), lin_part, g))
+        fast = [np.ascontiguousarray(A[gi].T), c[gi].copy(), self.centres,
+                -0.5 / self.widths ** 2, np.ascontiguousarray(Wy.T), lin_part, g]
+        s(self, "_fast", tuple(fast))
+        if st.anchored:
+            # y(phi_trim) = 0: subtract what the folded model gives there
+            # (for a gate: at any gate value, so evaluate with the gate at 0
+            # after the cancellation above, where only g is left).
+            fast[6] = g - self.predict(np.zeros(st.layout.n_reg))
+            s(self, "_fast", tuple(fast))
 
     # -- NarxModel --------------------------------------------------------------
     @property
@@ -377,7 +441,7 @@ class RbfNarx:
         """All trained parameters as one flat vector (see module doc for the order)."""
         st = self.structure
         parts = [self.centres.ravel(), np.log(self.widths), self.weights.ravel()]
-        if not st.local:
+        if st.has_bias:
             parts.append(self.bias)
         if st.linear:
             parts.append(self.linear.ravel())
@@ -387,7 +451,7 @@ class RbfNarx:
         """The same structure and normalisation with parameters ``theta``."""
         C, logw, W, b, L = unpack_theta(self.structure, np.asarray(theta, dtype=float))
         st = self.structure
-        return RbfNarx(st, self.norm, C, np.exp(logw), W, None if st.local else b,
+        return RbfNarx(st, self.norm, C, np.exp(logw), W, b if st.has_bias else None,
                        L if st.linear else None, self.ranges)
 
     def normalised_regressors(self, phi: np.ndarray) -> np.ndarray:
@@ -398,7 +462,7 @@ class RbfNarx:
     def jacobian(self, phi: np.ndarray) -> np.ndarray:
         """d y / d theta, (..., n_params, m), in output units per parameter unit."""
         z = self.normalised_regressors(phi)
-        _, pi = forward(self.structure, self.theta, z, gradient=True)
+        _, pi = forward(self.structure, self.theta, z, gradient=True, anchor=self.norm.anchor())
         return pi * self.norm.y_std
 
     # -- serialisation ----------------------------------------------------------
@@ -406,7 +470,7 @@ class RbfNarx:
         st = self.structure
         params = {"centres": self.centres.tolist(), "widths": self.widths.tolist(),
                   "weights": self.weights.tolist()}
-        if not st.local:
+        if st.has_bias:
             params["bias"] = self.bias.tolist()
         if st.linear:
             params["linear"] = self.linear.tolist()
@@ -421,7 +485,7 @@ class RbfNarx:
         st = RbfStructure.from_dict(d["structure"])
         p = d["parameters"]
         return cls(st, Normalisation.from_dict(d["normalisation"]), p["centres"], p["widths"],
-                   p["weights"], None if st.local else p["bias"], p["linear"] if st.linear else None,
+                   p["weights"], p["bias"] if st.has_bias else None, p["linear"] if st.linear else None,
                    d.get("ranges"))
 
     def __repr__(self) -> str:
@@ -455,18 +519,9 @@ def unpack_theta(st: RbfStructure, theta: np.ndarray) -> tuple[np.ndarray, ...]:
     return blocks["centres"], blocks["log_widths"], blocks["weights"], b, L
 
 
-def forward(st: RbfStructure, theta: np.ndarray, z: np.ndarray, gradient: bool = False
-            ) -> tuple[np.ndarray, np.ndarray | None]:
-    """Normalised output o (..., m) at normalised regressors z (..., nz)
-    and, with ``gradient``, Pi = d o / d theta (..., n_params, m). Analytic,
-    with g_ij = W_ij h_j (global) or hn_j (a_ij - o_i) (local, a_ij the
-    j-th local model's output i)::
-
-        d o_i / d c_j      = g_ij (zg - c_j) / s_j^2
-        d o_i / d log s_j  = g_ij |zg - c_j|^2 / s_j^2
-        d o_i / d W_ij = h_j (hn_j),  d o_i / d b_i = 1,
-        d o_i / d L_i = z (global),  d o_i / d L_ij = hn_j z (local)
-    """
+def _raw_forward(st: RbfStructure, theta: np.ndarray, z: np.ndarray, gradient: bool
+                 ) -> tuple[np.ndarray, np.ndarray | None]:
+    """The network before anchoring (see :func:`forward`)."""
     C, logw, W, b, L = unpack_theta(st, theta)
     H, nz, m = st.n_hidden, st.n_z, st.layout.n_out
     ng = st.n_g
@@ -498,7 +553,7 @@ def forward(st: RbfStructure, theta: np.ndarray, z: np.ndarray, gradient: bool =
     for k in range(m):
         pi[..., i + k * H:i + (k + 1) * H, k] = h
     i += m * H
-    if not st.local:
+    if st.has_bias:
         for k in range(m):
             pi[..., i + k, k] = 1.0
         i += m
@@ -513,26 +568,55 @@ def forward(st: RbfStructure, theta: np.ndarray, z: np.ndarray, gradient: bool =
     return o, pi
 
 
-def output_gradient(st: RbfStructure, theta: np.ndarray, z: np.ndarray) -> np.ndarray:
+def trim_point(st: RbfStructure, z: np.ndarray, z0: np.ndarray) -> np.ndarray:
+    """The trim point of z (..., nz): z0 in every coordinate but those of
+    the gate signals, which keep z's values (a scheduling signal is not a
+    deviation)."""
+    za = np.broadcast_to(z0, z.shape).copy()
+    if st.gate:
+        gi = st.gate_signal_index
+        za[..., gi] = z[..., gi]
+    return za
+
+
+def forward(st: RbfStructure, theta: np.ndarray, z: np.ndarray, gradient: bool = False,
+            anchor: tuple[np.ndarray, np.ndarray] | None = None) -> tuple[np.ndarray, np.ndarray | None]:
+    """Normalised output o (..., m) at normalised regressors z (..., nz)
+    and, with ``gradient``, Pi = d o / d theta (..., n_params, m). Analytic,
+    with g_ij = W_ij h_j (global) or hn_j (a_ij - o_i) (local, a_ij the
+    j-th local model's output i)::
+
+        d o_i / d c_j      = g_ij (zg - c_j) / s_j^2
+        d o_i / d log s_j  = g_ij |zg - c_j|^2 / s_j^2
+        d o_i / d W_ij = h_j (hn_j),  d o_i / d b_i = 1,
+        d o_i / d L_i = z (global),  d o_i / d L_ij = hn_j z (local)
+
+    An anchored structure needs ``anchor`` = (z0, o0) (Normalisation.anchor):
+    o(z) = F(z) - F(trim_point(z)) + o0, and Pi the same difference.
+    """
+    o, pi = _raw_forward(st, theta, z, gradient)
+    if not st.anchored:
+        return o, pi
+    if anchor is None:
+        raise SysidError("forward: an anchored structure needs anchor=(z0, o0)")
+    z0, o0 = anchor
+    oa, pia = _raw_forward(st, theta, trim_point(st, np.asarray(z, dtype=float), z0), gradient)
+    return o - oa + o0, (pi - pia if gradient else None)
+
+
+def output_gradient(st: RbfStructure, theta: np.ndarray, z: np.ndarray,
+                    anchor: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
     """Pi = d o / d theta (..., n_params, m) of the normalised output (see :func:`forward`)."""
-    return forward(st, theta, z, gradient=True)[1]
+    return forward(st, theta, z, gradient=True, anchor=anchor)[1]
 
 
-def regressor_gradient(model: RbfNarx, phi: np.ndarray) -> np.ndarray:
-    """d y / d phi, (..., m, n_reg), of the model's output at regression
-    vectors phi (..., n_reg): the Jacobian the free-run sensitivities chain
-    through. With g_ij as in :func:`forward`, d o_i / d zg = -sum_j g_ij
-    (zg - c_j) / s_j^2, plus the linear term L_i (global) or sum_j hn_j L_ij
-    (local)."""
-    st = model.structure
-    z = model.normalised_regressors(phi)
-    C, logw, W, b, L = model.centres, np.log(model.widths), model.weights, model.bias, model.linear
+def _raw_dz(st: RbfStructure, C, logw, W, L, z: np.ndarray) -> np.ndarray:
+    """d F / d z (..., m, nz) of the network before anchoring."""
     zg = z[..., st.gate_index] if st.gate else z
     inv2 = np.exp(-2.0 * logw)
     d = zg[..., None, :] - C
     logits = -0.5 * np.einsum("...ij,...ij->...i", d, d) * inv2
-    m = st.layout.n_out
-    do_dz = np.zeros(z.shape[:-1] + (m, st.n_z))
+    do_dz = np.zeros(z.shape[:-1] + (st.layout.n_out, st.n_z))
     if st.local:
         h = _softmax(logits)
         a = W + np.einsum("mhk,...k->...mh", L, z)
@@ -544,9 +628,27 @@ def regressor_gradient(model: RbfNarx, phi: np.ndarray) -> np.ndarray:
         g = W * h[..., None, :]
         do_dz += L
     do_dz[..., st.gate_index] -= np.einsum("...mh,...hg->...mg", g * inv2[..., None, :], d)
+    return do_dz
+
+
+def regressor_gradient(model: RbfNarx, phi: np.ndarray) -> np.ndarray:
+    """d y / d phi, (..., m, n_reg), of the model's output at regression
+    vectors phi (..., n_reg): the Jacobian the free-run sensitivities chain
+    through. With g_ij as in :func:`forward`, d F_i / d zg = -sum_j g_ij
+    (zg - c_j) / s_j^2, plus the linear term L_i (global) or sum_j hn_j L_ij
+    (local); anchored with a gate, the trim point moves with the gate
+    coordinates, so their derivative there is subtracted."""
+    st = model.structure
+    z = model.normalised_regressors(phi)
+    params = (model.centres, np.log(model.widths), model.weights, model.linear)
+    do_dz = _raw_dz(st, *params, z)
+    if st.anchored and st.gate:
+        z0, _ = model.norm.anchor()
+        gi = st.gate_signal_index
+        do_dz[..., gi] -= _raw_dz(st, *params, trim_point(st, z, z0))[..., gi]
     A = st.transform() / model.norm.x_std[:, None]
     return model.norm.y_std[:, None] * (do_dz @ A) + st.base()
 
 
 __all__ = ["RbfStructure", "Normalisation", "RbfNarx", "unpack_theta", "forward", "output_gradient",
-           "regressor_gradient", "TARGETS", "REGRESSOR_FORMS"]
+           "regressor_gradient", "trim_point", "TARGETS", "REGRESSOR_FORMS"]

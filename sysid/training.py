@@ -30,7 +30,7 @@ What :func:`train_rbf` does, in order:
    widths from each cluster's spread;
 3. output-layer weights by least squares with the initial Gaussians
    (``init_output="lstsq"``; ``"zeros"`` starts from nothing, as a plain
-   RPE would);
+   RPE would); by default staged, the linear term first (:func:`fit_output`);
 4. ``epochs`` passes of CT updates over all samples (in a fresh random
    order each epoch by default, or in time order as the paper ran it:
    ``order``). The constant trace keeps forgetting, so in time order the
@@ -62,10 +62,11 @@ from scipy.linalg import blas
 
 from .errors import DataError, SysidError
 from .narx import DataLike, check_excitation, signal_ranges
-from .rbf import Normalisation, RbfNarx, RbfStructure, forward, unpack_theta
+from .rbf import Normalisation, RbfNarx, RbfStructure, forward, trim_point, unpack_theta
 
 ORDERS = ("time", "shuffled")
 INIT_OUTPUTS = ("lstsq", "zeros")
+OUTPUT_FITS = ("staged", "joint")
 
 #: callback(update_index, P) after every CT update; P must not be modified.
 UpdateCallback = Callable[[int, np.ndarray], None]
@@ -79,8 +80,11 @@ class CtSettings:
     ``epochs``: passes over the data; ``order``: "time" | "shuffled";
     ``kmeans_iters``: Lloyd iterations; ``width_scale``: factor on the
     initial widths; ``init_output``: "lstsq" | "zeros"; ``refit_output``:
-    final least-squares refit of the output layer; ``ridge``: Tikhonov
-    weight of those least-squares fits (normalised units).
+    final least-squares refit of the output layer; ``output_fit``: how
+    those least-squares fits share the work between the linear term and
+    the Gaussians of a global model with ``linear=True`` (see
+    :func:`fit_output`); ``ridge``: Tikhonov weight of those fits
+    (normalised units).
     ``sim_horizon``: if > 0, a last stage that fine-tunes all parameters
     on the simulation error over windows of that many samples (see
     :func:`refine_simulation`); ``sim_stride``: samples between window
@@ -96,6 +100,7 @@ class CtSettings:
     width_scale: float = 1.0
     init_output: str = "lstsq"
     refit_output: bool = True
+    output_fit: str = "staged"
     ridge: float = 1e-8
     sim_horizon: int = 0
     sim_stride: int = 0
@@ -117,6 +122,8 @@ class CtSettings:
             raise DataError(f"CtSettings.init_output must be one of {INIT_OUTPUTS}, got {self.init_output!r}")
         if isinstance(self.kmeans_iters, bool) or not isinstance(self.kmeans_iters, int) or self.kmeans_iters < 1:
             raise DataError(f"CtSettings.kmeans_iters must be an integer >= 1, got {self.kmeans_iters!r}")
+        if self.output_fit not in OUTPUT_FITS:
+            raise DataError(f"CtSettings.output_fit must be one of {OUTPUT_FITS}, got {self.output_fit!r}")
         if not isinstance(self.refit_output, bool):
             raise DataError(f"CtSettings.refit_output must be true or false, got {self.refit_output!r}")
         if not (isinstance(self.ridge, (int, float)) and math.isfinite(self.ridge) and self.ridge >= 0):
@@ -129,7 +136,7 @@ class CtSettings:
     @classmethod
     def paper(cls, epochs: int = 3) -> "CtSettings":
         """Plain CT/RPE: time order, weights from zero, no least-squares steps."""
-        return cls(epochs=epochs, order="time", init_output="zeros", refit_output=False)
+        return cls(epochs=epochs, order="time", init_output="zeros", refit_output=False, output_fit="joint")
 
     def to_dict(self) -> dict:
         return {k: getattr(self, k) for k in self.__dataclass_fields__}
@@ -217,58 +224,101 @@ def initial_widths(x: np.ndarray, centres: np.ndarray, labels: np.ndarray) -> np
 # -- the pieces of training ----------------------------------------------------
 
 
-def _output_design(st: RbfStructure, theta: np.ndarray, z: np.ndarray) -> np.ndarray:
-    """Columns of the output layer, which is linear in (W, b, L): global
-    [h, 1, z (if linear)]; local [hn, hn (x) z (if linear)]."""
-    C, logw, W, b, L = unpack_theta(st, theta)
+Anchor = tuple[np.ndarray, np.ndarray]
+
+
+def _raw_design(st: RbfStructure, C: np.ndarray, logw: np.ndarray, z: np.ndarray) -> np.ndarray:
     zg = z[:, st.gate_index] if st.gate else z
     d = zg[:, None, :] - C
     logits = -0.5 * (d * d).sum(-1) * np.exp(-2.0 * logw)
     if st.local:
         e = np.exp(logits - logits.max(1, keepdims=True))
         h = e / e.sum(1, keepdims=True)
-        cols = [h] + ([(h[:, :, None] * z[:, None, :]).reshape(len(z), -1)] if st.linear else [])
-    else:
-        cols = [np.exp(logits), np.ones((len(z), 1))] + ([z] if st.linear else [])
+        return np.concatenate([h] + ([(h[:, :, None] * z[:, None, :]).reshape(len(z), -1)] if st.linear else []), 1)
+    cols = [np.exp(logits)] + ([np.ones((len(z), 1))] if st.has_bias else []) + ([z] if st.linear else [])
     return np.concatenate(cols, axis=1)
 
 
-def _fit_output(st: RbfStructure, theta: np.ndarray, z: np.ndarray, target: np.ndarray, ridge: float) -> None:
-    """Least-squares output layer (W, b, L) for the current Gaussians, in place."""
+def _output_design(st: RbfStructure, theta: np.ndarray, z: np.ndarray, anchor: Anchor) -> np.ndarray:
+    """Columns of the output layer, which is linear in (W, b, L): global
+    [h, 1 (if a bias), z (if linear)]; local [hn, hn (x) z (if linear)];
+    anchored, their difference from the same columns at the trim point."""
+    C, logw = unpack_theta(st, theta)[:2]
+    X = _raw_design(st, C, logw, z)
+    if st.anchored:
+        X = X - _raw_design(st, C, logw, trim_point(st, z, anchor[0]))
+    return X
+
+
+def fit_output(st: RbfStructure, theta: np.ndarray, z: np.ndarray, target: np.ndarray, ridge: float,
+               anchor: Anchor, mode: str = "staged") -> None:
+    """Least-squares output layer (W, b, L) for the current Gaussians, in
+    place in ``theta``; ``z``, ``target`` normalised.
+
+    ``mode="joint"``: one least-squares fit of all output weights.
+    ``mode="staged"`` (global models with a linear term): first the linear
+    term alone, which is then exactly the least-squares ARX model of the
+    same regressors, then the Gaussians on what it leaves. Fitted jointly,
+    the Gaussians (smooth, correlated with the regressors) also move the
+    linear coefficients, that is the poles, which set what a simulation
+    does over seconds; on a SIL collect flight that cost closed-loop
+    simulation accuracy in all six modes and axes (R2 0.90-0.994 joint,
+    0.964-0.996 staged; quad roll 0.900 -> 0.988). On a strongly
+    saturating plant the joint fit is the better one (the linear term
+    takes the best linear approximation of the saturation first). Staged, the
+    linear dynamics are the ARX model's and the Gaussians can only add to
+    them.
+    """
     C, logw, W, b, L = unpack_theta(st, theta)
-    X = _output_design(st, theta, z)
-    # Ridge on everything but the bias, scaled to the data (normalised units).
-    reg = np.full(X.shape[1], ridge * len(z))
+    X = _output_design(st, theta, z, anchor)
+    if st.anchored:
+        target = target - anchor[1]   # o = X coef + o0
     h = st.n_hidden
-    if not st.local:
-        reg[h] = 0.0
-    coef = np.linalg.solve(X.T @ X + np.diag(reg), X.T @ target)  # (ncol, m)
+
+    def solve(cols: np.ndarray, t: np.ndarray, free: list[int]) -> np.ndarray:
+        # Ridge on everything but the bias, scaled to the data (normalised units).
+        reg = np.full(cols.shape[1], ridge * len(z))
+        reg[free] = 0.0
+        return np.linalg.solve(cols.T @ cols + np.diag(reg), cols.T @ t)   # (ncol, m)
+
+    bias_col = [h] if st.has_bias else []
+    if mode == "staged" and st.linear and not st.local:
+        rest = solve(X[:, h:], target, [0] if st.has_bias else [])
+        coef = np.concatenate([solve(X[:, :h], target - X[:, h:] @ rest, []), rest])
+    else:
+        coef = solve(X, target, bias_col)
     W[...] = coef[:h].T
     rest = coef[h:]
-    if not st.local:
+    if st.has_bias:
         b[...] = rest[0]
         rest = rest[1:]
     if st.linear:
         L[...] = rest.T.reshape(L.shape)
 
 
-def _normalised_output(st: RbfStructure, theta: np.ndarray, z: np.ndarray) -> np.ndarray:
-    return forward(st, theta, z)[0]
+def _normalised_output(st: RbfStructure, theta: np.ndarray, z: np.ndarray, anchor: Anchor) -> np.ndarray:
+    return forward(st, theta, z, anchor=anchor)[0]
 
 
 def ct_pass(st: RbfStructure, theta: np.ndarray, P: np.ndarray, z: np.ndarray, target: np.ndarray,
             order: Sequence[int] | np.ndarray, alpha_min: float, alpha_max: float,
-            callback: UpdateCallback | None = None, step0: int = 0) -> int:
+            callback: UpdateCallback | None = None, step0: int = 0, anchor: Anchor | None = None) -> int:
     """One pass of CT updates over the samples in ``order``; ``theta`` and
     ``P`` are updated in place. ``z`` (N, nz) normalised regressors,
-    ``target`` (N, m) normalised targets. Returns the number of updates."""
+    ``target`` (N, m) normalised targets, ``anchor`` (z0, o0) for an
+    anchored structure (Normalisation.anchor). Returns the number of updates."""
     if P.shape != (st.n_params, st.n_params) or not P.flags.c_contiguous:
         raise SysidError(f"CT training: P must be a C-contiguous ({st.n_params}, {st.n_params}) array")
+    if st.anchored and anchor is None:
+        raise SysidError("CT training: an anchored structure needs anchor=(z0, o0)")
+    args = (st, theta, P, z, target, order, alpha_min, alpha_max, callback, step0, anchor)
+    if st.anchored and st.gate:
+        return _ct_pass_generic(*args)
     if st.layout.n_out == 1:
-        return _ct_pass_siso(st, theta, P, z, target[:, 0], order, alpha_min, alpha_max, callback, step0)
+        return _ct_pass_siso(st, theta, P, z, target[:, 0], *args[5:])
     if st.local or st.gate:
-        return _ct_pass_generic(st, theta, P, z, target, order, alpha_min, alpha_max, callback, step0)
-    return _ct_pass_mimo(st, theta, P, z, target, order, alpha_min, alpha_max, callback, step0)
+        return _ct_pass_generic(*args)
+    return _ct_pass_mimo(*args)
 
 
 def _constant_trace(P: np.ndarray, diag: np.ndarray, span: float, alpha_min: float) -> None:
@@ -286,25 +336,32 @@ def _gaussians(zt: np.ndarray, C: np.ndarray, logw: np.ndarray):
     return d, r2, inv2, np.exp(-0.5 * r2 * inv2)
 
 
-def _ct_pass_siso(st, theta, P, z, target, order, amin, amax, callback, step0) -> int:
+def _ct_pass_siso(st, theta, P, z, target, order, amin, amax, callback, step0, anchor) -> int:
     # One output: Pi is a vector and the gain's inverse a scalar. Written for
     # the ~20 small-array operations per sample that set the training time:
     # the parameter blocks are views into theta and into Pi, so an update of
     # theta or a write into Pi needs no copying or reassembly, and the
     # covariance update is one in-place BLAS rank-1 update (dger on P's
     # Fortran view; P - v v^T / den is symmetric, so either view will do).
-    # Gaussians on a gate and local linear models (see sysid.rbf.forward for
-    # g = d o / d logit) are branches of the same loop.
+    # Gaussians on a gate, local linear models (see sysid.rbf.forward for
+    # g = d o / d logit) and anchoring at a fixed trim point z0 (the same
+    # terms at z0, subtracted) are branches of the same loop.
     n = st.n_params
     C, logw, W, b, L = unpack_theta(st, theta)
     w0 = W[0]
     l0 = L[0]
+    b0 = b[0:1]
     pi = np.zeros(n)
     piC, piw, piW, pib, piL = unpack_theta(st, pi)
     piW, piL = piW[0], piL[0]
-    if not st.local:
+    if st.has_bias:
         pib[0] = 1.0
     gate = st.gate_index if st.gate else None
+    anchored = st.anchored
+    if anchored:
+        z0 = anchor[0]
+        o0 = float(anchor[1][0])
+        z0g = z0 if gate is None else z0[gate]
     diag = P.reshape(-1)[::n + 1]  # a view: P is C-contiguous (checked by ct_pass)
     PF = P.T
     span = amax - amin
@@ -314,25 +371,44 @@ def _ct_pass_siso(st, theta, P, z, target, order, amin, amax, callback, step0) -
     for t in order:
         zt = z[t]
         d, r2, inv2, h = _gaussians(zt if gate is None else zt[gate], C, logw)
+        if anchored:
+            d0, r20, _, h0 = _gaussians(z0g, C, logw)
         if local:
             total = h.sum()
             h = h / total if total > 1e-200 else _safe_normalised(r2, inv2)
-            if linear:
-                a = w0 + l0 @ zt
-                np.multiply(h[:, None], zt, out=piL)
-            else:
-                a = w0
+            a = w0 + l0 @ zt if linear else w0
             o = h @ a
             g = h * (a - o) * inv2
+            if linear:
+                np.multiply(h[:, None], zt, out=piL)
+            if anchored:
+                total = h0.sum()
+                h0 = h0 / total if total > 1e-200 else _safe_normalised(r20, inv2)
+                a0 = w0 + l0 @ z0 if linear else w0
+                oa = h0 @ a0
+                g0 = h0 * (a0 - oa) * inv2
+                if linear:
+                    piL -= h0[:, None] * z0
         else:
-            o = w0 @ h + b[0]
+            o = w0 @ h + b0[0]
             if linear:
                 o += l0 @ zt
-                piL[...] = zt
             g = w0 * h * inv2
+            if anchored:
+                oa = w0 @ h0 + (l0 @ z0 if linear else 0.0)
+                g0 = w0 * h0 * inv2
+                if linear:
+                    np.subtract(zt, z0, out=piL)
+            elif linear:
+                piL[...] = zt
         np.multiply(g[:, None], d, out=piC)
         np.multiply(g, r2, out=piw)
         piW[...] = h
+        if anchored:
+            o = o - oa + o0
+            piC -= g0[:, None] * d0
+            piw -= g0 * r20
+            piW -= h0
         # Eq. 25 with a scalar (1 + Pi^T P Pi): v = P Pi, K = v / den,
         # P' = P - v v^T / den, trace(P') = trace(P) - v.v / den, then the
         # constant-trace rescale P = span P' / trace(P') + alpha_min I.
@@ -357,10 +433,11 @@ def _safe_normalised(r2: np.ndarray, inv2: np.ndarray) -> np.ndarray:
     return e / e.sum()
 
 
-def _ct_pass_mimo(st, theta, P, z, target, order, amin, amax, callback, step0) -> int:
+def _ct_pass_mimo(st, theta, P, z, target, order, amin, amax, callback, step0, anchor) -> int:
     # Several outputs share the Gaussian layer; each has its own output
     # weights, so Pi's weight, bias and linear blocks are block-diagonal:
-    # they are written through one strided view per output.
+    # they are written through one strided view per output. Global
+    # structures without a gate (the joint roll+pitch model), anchored or not.
     H, nz, n = st.n_hidden, st.n_z, st.n_params
     m = st.layout.n_out
     C, logw, W, b, L = unpack_theta(st, theta)
@@ -369,11 +446,14 @@ def _ct_pass_mimo(st, theta, P, z, target, order, amin, amax, callback, step0) -
     piC = pi[:i0]                    # (H nz, m)
     piw = pi[i0:i0 + H]              # (H, m)
     iW = i0 + H
-    iB = iW + m * H
-    iL = iB + m
+    iL = iW + m * H + (m if st.has_bias else 0)
     pi_w = [pi[iW + o * H:iW + (o + 1) * H, o] for o in range(m)]
     pi_l = [pi[iL + o * nz:iL + (o + 1) * nz, o] for o in range(m)]
-    pi[iB + np.arange(m), np.arange(m)] = 1.0
+    if st.has_bias:
+        pi[iW + m * H + np.arange(m), np.arange(m)] = 1.0
+    anchored = st.anchored
+    if anchored:
+        z0, o0 = anchor
     eye = np.eye(m)
     diag = P.reshape(-1)[::n + 1]
     span = amax - amin
@@ -384,13 +464,23 @@ def _ct_pass_mimo(st, theta, P, z, target, order, amin, amax, callback, step0) -
         o = W @ h + b
         if st.linear:
             o += L @ zt
+            lz = zt - z0 if anchored else zt
             for view in pi_l:
-                view[...] = zt
+                view[...] = lz
+        g = W * (h * inv2)                                 # (m, H)
+        dC = g[:, :, None] * d
+        dw = g * r2
+        if anchored:
+            d0, r20, _, h0 = _gaussians(z0, C, logw)
+            o = o - (W @ h0 + (L @ z0 if st.linear else 0.0)) + o0
+            g0 = W * (h0 * inv2)
+            dC -= g0[:, :, None] * d0
+            dw -= g0 * r20
+            h = h - h0
         for view in pi_w:
             view[...] = h
-        g = W * (h * inv2)                                 # (m, H)
-        piC[...] = (g[:, :, None] * d).reshape(m, i0).T
-        piw[...] = (g * r2).T
+        piC[...] = dC.reshape(m, i0).T
+        piw[...] = dw.T
         _matrix_update(theta, P, diag, pi, target[t] - o, eye, span, amin)
         k += 1
         if callback is not None:
@@ -398,7 +488,7 @@ def _ct_pass_mimo(st, theta, P, z, target, order, amin, amax, callback, step0) -
     return k - step0
 
 
-def _ct_pass_generic(st, theta, P, z, target, order, amin, amax, callback, step0) -> int:
+def _ct_pass_generic(st, theta, P, z, target, order, amin, amax, callback, step0, anchor) -> int:
     # Any structure (local models, gates): Pi from the vectorised analytic
     # gradient of sysid.rbf.forward, one sample at a time. About twice the
     # cost per sample of the specialised passes above, which it must match
@@ -409,7 +499,7 @@ def _ct_pass_generic(st, theta, P, z, target, order, amin, amax, callback, step0
     span = amax - amin
     k = step0
     for t in order:
-        o, pi = forward(st, theta, z[t], gradient=True)
+        o, pi = forward(st, theta, z[t], gradient=True, anchor=anchor)
         _matrix_update(theta, P, diag, pi, target[t] - o, eye, span, amin)
         k += 1
         if callback is not None:
@@ -479,8 +569,9 @@ def train_rbf(data: DataLike, structure: RbfStructure, rng: np.random.Generator 
     centres, labels = kmeans(zg, st.n_hidden, rng, s.kmeans_iters)
     C[...] = centres
     logw[...] = np.log(s.width_scale * initial_widths(zg, centres, labels))
+    anchor = norm.anchor()
     if s.init_output == "lstsq":
-        _fit_output(st, theta, z, tgt, s.ridge)
+        fit_output(st, theta, z, tgt, s.ridge, anchor, s.output_fit)
 
     stages: list[str] = []
     mse: list[float] = []
@@ -489,7 +580,7 @@ def train_rbf(data: DataLike, structure: RbfStructure, rng: np.random.Generator 
     def record(stage: str) -> None:
         if not np.all(np.isfinite(theta)):
             raise SysidError(f"CT training diverged at {stage}: parameters are not finite")
-        err = tgt - _normalised_output(st, theta, z)
+        err = tgt - _normalised_output(st, theta, z, anchor)
         stages.append(stage)
         mse.append(float(np.mean(err ** 2)))
         rmse.append(tuple(float(v) for v in np.sqrt(np.mean(err ** 2, axis=0)) * norm.y_std))
@@ -501,13 +592,14 @@ def train_rbf(data: DataLike, structure: RbfStructure, rng: np.random.Generator 
     for epoch in range(s.epochs):
         order = rng.permutation(n_samples) if s.order == "shuffled" else np.arange(n_samples)
         with np.errstate(over="ignore", invalid="ignore"):
-            updates += ct_pass(st, theta, P, z, tgt, order, s.alpha_min, s.alpha_max, callback, updates)
+            updates += ct_pass(st, theta, P, z, tgt, order, s.alpha_min, s.alpha_max, callback, updates,
+                               anchor)
         record(f"epoch {epoch + 1}")
     if s.refit_output:
-        _fit_output(st, theta, z, tgt, s.ridge)
+        fit_output(st, theta, z, tgt, s.ridge, anchor, s.output_fit)
         record("refit")
     C, logw, W, b, L = unpack_theta(st, theta)
-    model = RbfNarx(st, norm, C, np.exp(logw), W, None if st.local else b, L if st.linear else None,
+    model = RbfNarx(st, norm, C, np.exp(logw), W, b if st.has_bias else None, L if st.linear else None,
                     signal_ranges(st.layout, data))
     if s.sim_horizon > 0:
         model, _, _ = refine_simulation(model, data, s.sim_horizon, s.sim_stride, s.sim_iters)
@@ -556,6 +648,7 @@ def simulate_sensitivity(model: RbfNarx, phi0: np.ndarray, u: np.ndarray
     B, H, _ = u.shape
     m, n_reg, n_p = lay.n_out, lay.n_reg, st.n_params
     theta = model.theta
+    anchor = model.norm.anchor()
     y_std = model.norm.y_std
     idx = lay.shift_index()
     ys = np.empty((B, H, m))
@@ -565,7 +658,7 @@ def simulate_sensitivity(model: RbfNarx, phi0: np.ndarray, u: np.ndarray
     phi = phi0
     for t in range(H):
         yt = model.predict(phi)
-        direct = np.swapaxes(output_gradient(st, theta, model.normalised_regressors(phi)), -1, -2)
+        direct = np.swapaxes(output_gradient(st, theta, model.normalised_regressors(phi), anchor), -1, -2)
         st_t = direct * y_std[:, None] + regressor_gradient(model, phi) @ s_phi
         ys[:, t] = yt
         sens[:, t] = st_t

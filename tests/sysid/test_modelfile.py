@@ -72,7 +72,8 @@ def test_document_is_self_describing(saved):
     assert set(entry) == {"kind", "structure", "normalisation", "parameters", "ranges", "training", "logs",
                           "scores"}
     assert entry["structure"]["n_hidden"] == 5 and entry["structure"]["output_names"] == ["roll"]
-    assert set(entry["parameters"]) == {"centres", "widths", "weights", "bias", "linear"}
+    assert set(entry["parameters"]) == {"centres", "widths", "weights", "linear"}   # anchored: no bias
+    assert set(doc["models"]["quad/roll"]["parameters"]) == {"centres", "widths", "weights", "bias"}
     assert doc["models"]["fw/pitch"]["parameters"]["a"] == [[[-1.9, 0.91]]]
 
 
@@ -105,7 +106,9 @@ BAD = {
     "missing structure key": (lambda d: _del(d, ["models", "fw/roll", "structure", "ny"]), "structure is missing 'ny'"),
     "missing widths": (lambda d: _del(d, ["models", "fw/roll", "parameters", "widths"]), "parameters is missing 'widths'"),
     "missing linear": (lambda d: _del(d, ["models", "fw/roll", "parameters", "linear"]), "parameters is missing 'linear'"),
-    "missing bias": (lambda d: _del(d, ["models", "fw/roll", "parameters", "bias"]), "parameters is missing 'bias'"),
+    "missing bias": (lambda d: _del(d, ["models", "quad/roll", "parameters", "bias"]), "parameters is missing 'bias'"),
+    "bias in an anchored model": (lambda d: _set(d, ["models", "fw/roll", "parameters", "bias"], [0.1]),
+                                  "parameters has unknown key 'bias'"),
     "missing gate": (lambda d: _del(d, ["models", "unified/roll+pitch", "structure", "gate"]),
                      "structure is missing 'gate'"),
     "local with a bias": (lambda d: _set(d, ["models", "unified/roll+pitch", "parameters", "bias"], [0.0, 1.0]),

@@ -19,8 +19,13 @@ STRUCTURES = {
     "gated": RbfStructure(SCHED, gate=("airspeed",)),
     "local": RbfStructure(SCHED, n_hidden=3, local=True),
     "local-gated": RbfStructure.scheduled(SCHED),
-    "local-gated-joint": RbfStructure(JOINT, local=True, gate=("roll_cmd", "pitch")),
+    "local-gated-joint": RbfStructure(JOINT, local=True, gate=("roll_cmd", "pitch"), anchored=False),
+    "local-gated-joint-anchored": RbfStructure(JOINT, local=True, gate=("pitch_cmd",)),
     "normalised-rbf": RbfStructure(SISO, local=True, linear=False),
+    "free-bias": RbfStructure(SISO, anchored=False),
+    "joint-free-bias": RbfStructure(JOINT, anchored=False),
+    "local-free": RbfStructure(SCHED, n_hidden=3, local=True, gate=("airspeed",), anchored=False),
+    "gated-two": RbfStructure(SCHED, n_hidden=3, local=True, gate=("airspeed", "roll_cmd")),
 }
 
 
@@ -30,7 +35,7 @@ def random_model(st: RbfStructure, seed: int = 0) -> RbfNarx:
     norm = Normalisation(rng.normal(0, 0.1, nz), rng.uniform(0.05, 2.0, nz),
                          rng.normal(0, 0.1, m), rng.uniform(0.01, 1.0, m))
     lin = rng.normal(0, 0.5, st.linear_shape) if st.linear else None
-    bias = None if st.local else rng.normal(0, 0.1, m)
+    bias = rng.normal(0, 0.1, m) if st.has_bias else None
     return RbfNarx(st, norm, rng.normal(0, 1, (h, st.n_g)), rng.uniform(0.5, 1.5, h),
                    rng.normal(0, 1, (m, h)), bias, lin)
 
@@ -46,7 +51,8 @@ def random_phi(st: RbfStructure, n: int, seed: int = 1) -> np.ndarray:
 def test_parameter_count_matches_the_brief():
     st = RbfStructure.paper(SISO)
     assert st.n_params == 5 * 3 + 5 + 5 + 1  # centres, widths, weights, bias
-    assert RbfStructure(SISO).n_params == 26 + 3  # plus the linear term
+    assert RbfStructure(SISO, anchored=False).n_params == 26 + 3  # plus the linear term
+    assert RbfStructure(SISO).n_params == 26 + 3 - 1  # anchored: no free bias
     assert RbfStructure(JOINT).n_z == 6
     sched = RbfStructure.scheduled(SCHED)      # 5 centres on airspeed, 5 local ARX models
     assert sched.n_g == 1 and sched.n_params == 5 + 5 + 5 + 5 * 6
@@ -75,10 +81,22 @@ def test_predict_matches_the_layered_definition(name):
     h = np.exp(-((zg[:, None, :] - m.centres) ** 2).sum(-1) / (2 * m.widths ** 2))
     if st.local:
         h = h / h.sum(1, keepdims=True)
-        o = np.stack([sum(h[:, j] * (m.weights[i, j] + z @ m.linear[i, j]) for j in range(st.n_hidden))
-                      for i in range(st.layout.n_out)], axis=1)
-    else:
-        o = h @ m.weights.T + m.bias + z @ m.linear.T
+
+    def net(z):
+        zg = z[:, st.gate_index]
+        h = np.exp(-((zg[:, None, :] - m.centres) ** 2).sum(-1) / (2 * m.widths ** 2))
+        if st.local:
+            h = h / h.sum(1, keepdims=True)
+            return np.stack([sum(h[:, j] * (m.weights[i, j] + z @ m.linear[i, j]) for j in range(st.n_hidden))
+                             for i in range(st.layout.n_out)], axis=1)
+        return h @ m.weights.T + m.bias + z @ m.linear.T
+    o = net(z)
+    if st.anchored:   # relative to the trim point: z0 but for the gate coordinates
+        z0, o0 = m.norm.anchor()
+        za = np.tile(z0, (len(z), 1))
+        keep = st.gate_signal_index
+        za[:, keep] = z[:, keep]
+        o = o - net(za) + o0
     y = phi @ st.base().T + m.norm.y_mean + m.norm.y_std * o
     np.testing.assert_allclose(m.predict(phi), y, rtol=1e-12, atol=1e-14)
     np.testing.assert_allclose(m.hidden(phi), h, rtol=1e-12)
@@ -130,7 +148,8 @@ def test_one_ct_update_is_eq25_with_the_analytic_jacobian(name):
     P = A @ A.T / st.n_params + 0.1 * np.eye(st.n_params)
     amin, amax = 0.1, 10.0
 
-    o, pi = forward(st, theta, z[0], gradient=True)               # (m,), (n_params, m)
+    anchor = model.norm.anchor()
+    o, pi = forward(st, theta, z[0], gradient=True, anchor=anchor)  # (m,), (n_params, m)
     e = target[0] - o
     K = P @ pi @ np.linalg.inv(np.eye(m) + pi.T @ P @ pi)
     theta_expect = theta + K @ e
@@ -138,7 +157,7 @@ def test_one_ct_update_is_eq25_with_the_analytic_jacobian(name):
     P_expect = (amax - amin) * P1 / np.trace(P1) + amin * np.eye(st.n_params)
 
     P_run = np.ascontiguousarray(P.copy())
-    ct_pass(st, theta, P_run, z, target, [0], amin, amax)
+    ct_pass(st, theta, P_run, z, target, [0], amin, amax, anchor=anchor)
     np.testing.assert_allclose(theta, theta_expect, rtol=1e-10, atol=1e-12)
     np.testing.assert_allclose(P_run, P_expect, rtol=1e-10, atol=1e-12)
 
@@ -157,8 +176,7 @@ def test_generic_ct_pass_matches_the_specialised_ones(name):
     for fn in (ct_pass, _ct_pass_generic):
         theta = model.theta.copy()
         P = np.eye(st.n_params) * 0.5
-        fn(st, theta, P, z, target, order, 0.1, 10.0) if fn is ct_pass else fn(
-            st, theta, P, z, target, order, 0.1, 10.0, None, 0)
+        fn(st, theta, P, z, target, order, 0.1, 10.0, None, 0, model.norm.anchor())
         runs.append((theta, P))
     np.testing.assert_allclose(runs[0][0], runs[1][0], rtol=1e-9, atol=1e-12)
     np.testing.assert_allclose(runs[0][1], runs[1][1], rtol=1e-9, atol=1e-12)
@@ -183,6 +201,21 @@ def test_dict_round_trip(name):
     phi = random_phi(st, 9)
     np.testing.assert_array_equal(back.predict(phi), m.predict(phi))
     assert back.structure == st
+
+
+@pytest.mark.parametrize("name", [n for n in STRUCTURES if STRUCTURES[n].anchored])
+def test_anchored_models_hold_the_trim_point(name):
+    # deviations all zero: no change, whatever the gate signals (airspeed) say
+    st = STRUCTURES[name]
+    m = random_model(st)
+    phi = np.zeros((7, st.n_z))
+    lay = st.layout
+    for k, g in enumerate(st.gate):   # a steady value of each gate input, all lags
+        i = lay.input_names.index(g)
+        start = lay.n_out * lay.ny + i * lay.nu
+        phi[:, start:start + lay.nu] = np.linspace(-20, 20, 7)[:, None] * (k + 1)
+    np.testing.assert_allclose(m.predict(phi), 0.0, atol=1e-12)
+    assert not np.allclose(m.predict(random_phi(st, 3)), 0.0)
 
 
 def test_local_model_far_from_every_centre_stays_finite():
@@ -227,8 +260,10 @@ def test_bad_structures_and_parameters():
     with pytest.raises(SysidError, match="linear=False"):
         RbfNarx(RbfStructure.paper(SISO), m.norm, m.centres, m.widths, m.weights, m.bias, m.linear)
     local = RbfStructure(SISO, local=True)
-    with pytest.raises(SysidError, match="bias but its structure is local"):
-        RbfNarx(local, m.norm, m.centres, m.widths, m.weights, m.bias, np.zeros(local.linear_shape))
+    with pytest.raises(SysidError, match="bias but its structure has none"):
+        RbfNarx(local, m.norm, m.centres, m.widths, m.weights, np.ones(1), np.zeros(local.linear_shape))
+    with pytest.raises(DataError, match="cannot gate on the output 'roll'"):
+        RbfStructure(SISO, gate=("roll",))
     with pytest.raises(DataError, match="gate names 'airspeed'"):
         RbfStructure(SISO, gate=("airspeed",))
     with pytest.raises(DataError, match="gate must be a sequence"):

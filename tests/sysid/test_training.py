@@ -46,10 +46,14 @@ def joint_data():
 
 
 def test_ct_recovers_a_known_nonlinear_system():
+    # A strongly nonlinear system wants the output layer fitted jointly:
+    # the default "staged" fit gives the linear term first claim, the right
+    # prior for nearly linear attitude dynamics, not for a saturation this
+    # hard (staged it still simulates to R2 0.96 here).
     y, u = narx_data(3000, seed=5)
     yv, uv = narx_data(1000, seed=6)
     layout = RegressorLayout(("y",), ("u",), ny=2, nu=1, dt=1.0)
-    res = train_rbf((y, u), RbfStructure(layout), rng=3)
+    res = train_rbf((y, u), RbfStructure(layout), rng=3, settings=CtSettings(output_fit="joint"))
     s = score(res.model, (yv, uv))
     assert s.one_step.r2[0] > 0.99
     assert s.free_run.r2[0] > 0.99
@@ -57,6 +61,8 @@ def test_ct_recovers_a_known_nonlinear_system():
     assert s.persistence.r2[0] < 0.9
     arx = score(fit_arx((y, u), layout), (yv, uv))
     assert arx.free_run.r2[0] < s.free_run.r2[0] - 0.02
+    staged = score(train_rbf((y, u), RbfStructure(layout), rng=3).model, (yv, uv))
+    assert arx.free_run.r2[0] < staged.free_run.r2[0] < s.free_run.r2[0]
 
 
 def test_paper_form_and_plain_ct_also_recover_it():
@@ -81,6 +87,20 @@ def test_fixed_wing_roll_simulates(fw_roll):
         assert closed_loop_r2(res.model, y[:, 0], sig, fw_roll["kp"]) > 0.99
 
 
+def test_staged_output_fit_keeps_the_arx_dynamics(fw_roll):
+    # staged: the linear term is the least-squares ARX model of the same
+    # regressors; the Gaussians only add to it
+    from sysid.rbf import RbfNarx
+
+    res = train_rbf(fw_roll["train"], RbfStructure(ROLL), rng=0)
+    m = res.model
+    linear_only = RbfNarx(m.structure, m.norm, m.centres, m.widths, np.zeros_like(m.weights), None, m.linear)
+    arx = fit_arx(fw_roll["train"], ROLL)
+    phi, _ = ROLL.build(*fw_roll["val"][0])
+    np.testing.assert_allclose(linear_only.predict(phi), arx.predict(phi), rtol=0, atol=1e-9)
+    assert not np.allclose(m.predict(phi), arx.predict(phi), rtol=0, atol=1e-9)
+
+
 def test_hover_roll_simulates_in_closed_loop(hover_roll):
     res = train_rbf(hover_roll["train"], RbfStructure(ROLL), rng=0)
     for (y, u), sig in zip(hover_roll["val"], hover_roll["val_signals"]):
@@ -93,7 +113,10 @@ def test_joint_roll_pitch_model(joint_data):
     assert res.model.output_names == ("roll", "pitch")
     s = score(res.model, val)
     assert min(s.one_step.r2) > 0.999
-    assert min(s.free_run.r2) > 0.95
+    assert min(s.free_run.r2) > 0.85
+    # this synthetic plant saturates hard: the joint output fit does better
+    joint = train_rbf(train, RbfStructure(JOINT), rng=0, settings=CtSettings(output_fit="joint"))
+    assert min(score(joint.model, val).free_run.r2) > 0.95
 
 
 def test_unified_model_scheduled_on_airspeed():
@@ -169,7 +192,8 @@ def test_same_seed_same_model_other_seed_other_model(fw_roll):
 
 def test_history_records_every_stage(fw_roll):
     y, u = fw_roll["train"]
-    res = train_rbf((y[:2000], u[:2000]), RbfStructure(ROLL), rng=0, settings=CtSettings(epochs=2))
+    res = train_rbf((y[:2000], u[:2000]), RbfStructure(ROLL), rng=0,
+                    settings=CtSettings(epochs=2, output_fit="joint"))
     assert res.history.stages == ("init", "epoch 1", "epoch 2", "refit")
     assert res.model.ranges["roll"] == (float(y[:2000].min()), float(y[:2000].max()))
     assert set(res.model.ranges) == {"roll", "roll_cmd"}
@@ -227,7 +251,7 @@ def test_bad_training_data_is_named():
     bad[100] = np.nan
     with pytest.raises(DataError, match="'roll' is not finite at sample 100"):
         train_rbf((bad, u), st, rng=0)
-    with pytest.raises(DataError, match="samples for 29 parameters"):
+    with pytest.raises(DataError, match="samples for 28 parameters"):
         train_rbf((y[:40], u[:40]), st, rng=0)
 
 
