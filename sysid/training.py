@@ -374,19 +374,11 @@ def _ct_pass_siso(st, theta, P, z, target, order, amin, amax, callback, step0, a
         if anchored:
             d0, r20, _, h0 = _gaussians(z0g, C, logw)
         if local:
-            total = h.sum()
-            h = h / total if total > 1e-200 else _safe_normalised(r2, inv2)
-            a = w0 + l0 @ zt if linear else w0
-            o = h @ a
-            g = h * (a - o) * inv2
+            h, o, g = _local_terms(h, r2, inv2, w0, l0, zt, linear)
             if linear:
                 np.multiply(h[:, None], zt, out=piL)
             if anchored:
-                total = h0.sum()
-                h0 = h0 / total if total > 1e-200 else _safe_normalised(r20, inv2)
-                a0 = w0 + l0 @ z0 if linear else w0
-                oa = h0 @ a0
-                g0 = h0 * (a0 - oa) * inv2
+                h0, oa, g0 = _local_terms(h0, r20, inv2, w0, l0, z0, linear)
                 if linear:
                     piL -= h0[:, None] * z0
         else:
@@ -424,6 +416,16 @@ def _ct_pass_siso(st, theta, P, z, target, order, amin, amax, callback, step0, a
         if callback is not None:
             callback(k, P)
     return k - step0
+
+
+def _local_terms(h, r2, inv2, w0, l0, z, linear):
+    """Local model network at one sample, one output: normalised Gaussians
+    hn, output o = sum_j hn_j (w_j + l_j z), and g_j = hn_j (a_j - o) / s_j^2."""
+    total = h.sum()
+    h = h / total if total > 1e-200 else _safe_normalised(r2, inv2)
+    a = w0 + l0 @ z if linear else w0
+    o = h @ a
+    return h, o, h * (a - o) * inv2
 
 
 def _safe_normalised(r2: np.ndarray, inv2: np.ndarray) -> np.ndarray:
