@@ -312,8 +312,6 @@ def ct_pass(st: RbfStructure, theta: np.ndarray, P: np.ndarray, z: np.ndarray, t
     if st.anchored and anchor is None:
         raise SysidError("CT training: an anchored structure needs anchor=(z0, o0)")
     args = (st, theta, P, z, target, order, alpha_min, alpha_max, callback, step0, anchor)
-    if st.anchored and st.gate:
-        return _ct_pass_generic(*args)
     if st.layout.n_out == 1:
         return _ct_pass_siso(st, theta, P, z, target[:, 0], *args[5:])
     if st.local or st.gate:
@@ -344,8 +342,11 @@ def _ct_pass_siso(st, theta, P, z, target, order, amin, amax, callback, step0, a
     # covariance update is one in-place BLAS rank-1 update (dger on P's
     # Fortran view; P - v v^T / den is symmetric, so either view will do).
     # Gaussians on a gate, local linear models (see sysid.rbf.forward for
-    # g = d o / d logit) and anchoring at a fixed trim point z0 (the same
-    # terms at z0, subtracted) are branches of the same loop.
+    # g = d o / d logit) and anchoring (the same terms at the trim point,
+    # subtracted) are branches of the same loop. Without a gate the trim
+    # point is the fixed z0; with one it is z0 but for the gate signals'
+    # coordinates, and since the Gaussians see only those, they are the
+    # same at both points (only the linear terms differ).
     n = st.n_params
     C, logw, W, b, L = unpack_theta(st, theta)
     w0 = W[0]
@@ -361,7 +362,8 @@ def _ct_pass_siso(st, theta, P, z, target, order, amin, amax, callback, step0, a
     if anchored:
         z0 = anchor[0]
         o0 = float(anchor[1][0])
-        z0g = z0 if gate is None else z0[gate]
+        keep = st.gate_signal_index
+        za = z0.copy()
     diag = P.reshape(-1)[::n + 1]  # a view: P is C-contiguous (checked by ct_pass)
     PF = P.T
     span = amax - amin
@@ -372,25 +374,29 @@ def _ct_pass_siso(st, theta, P, z, target, order, amin, amax, callback, step0, a
         zt = z[t]
         d, r2, inv2, h = _gaussians(zt if gate is None else zt[gate], C, logw)
         if anchored:
-            d0, r20, _, h0 = _gaussians(z0g, C, logw)
+            if gate is None:
+                d0, r20, _, h0 = _gaussians(za, C, logw)
+            else:
+                za[keep] = zt[keep]
+                d0, r20, h0 = d, r2, h
         if local:
             h, o, g = _local_terms(h, r2, inv2, w0, l0, zt, linear)
             if linear:
                 np.multiply(h[:, None], zt, out=piL)
             if anchored:
-                h0, oa, g0 = _local_terms(h0, r20, inv2, w0, l0, z0, linear)
+                h0, oa, g0 = _local_terms(h0, r20, inv2, w0, l0, za, linear)
                 if linear:
-                    piL -= h0[:, None] * z0
+                    piL -= h0[:, None] * za
         else:
             o = w0 @ h + b0[0]
             if linear:
                 o += l0 @ zt
             g = w0 * h * inv2
             if anchored:
-                oa = w0 @ h0 + (l0 @ z0 if linear else 0.0)
+                oa = w0 @ h0 + (l0 @ za if linear else 0.0)
                 g0 = w0 * h0 * inv2
                 if linear:
-                    np.subtract(zt, z0, out=piL)
+                    np.subtract(zt, za, out=piL)
             elif linear:
                 piL[...] = zt
         np.multiply(g[:, None], d, out=piC)
