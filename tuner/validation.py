@@ -174,15 +174,21 @@ def select_steps(tuned: gainsfile.GainsFile, modes: Sequence[str] | None,
     want_axes = list(axes) if axes is not None else [a for a in VALIDATE_AXES if any(k[1] == a for k in have)]
     if not want_axes:
         raise ValidationError(f"{where}: no roll or pitch gains to validate")
-    steps = []
+    files = ", ".join(g.label for g in tuned.gains)
+    steps: list[tuple[str, str]] = []
     for mode in want_modes:
-        for axis in want_axes:
-            if (mode, axis) not in have:
-                if modes is None and axes is None:
-                    continue  # a file tuned for some axes of some modes: fly what it has
-                raise ValidationError(f"{where}: no {mode}/{axis} gains to validate "
-                                      f"(the file has {', '.join(g.label for g in tuned.gains)})")
-            steps.append((mode, axis))
+        if modes is not None and axes is not None:  # both named: every pair is asked for
+            missing = [f"{mode}/{a}" for a in want_axes if (mode, a) not in have]
+            if missing:
+                raise ValidationError(f"{where}: no {', '.join(missing)} gains to validate (the file has {files})")
+        mode_steps = [(mode, a) for a in want_axes if (mode, a) in have]
+        if not mode_steps and modes is not None:
+            raise ValidationError(f"{where}: no {mode} gains to validate (the file has {files})")
+        steps += mode_steps
+    for axis in axes or ():
+        if not any(a == axis for _, a in steps):
+            raise ValidationError(f"{where}: no {axis} gains to validate in {', '.join(want_modes)} "
+                                  f"(the file has {files})")
     if not steps:
         raise ValidationError(f"{where}: nothing to validate for modes {want_modes} and axes {want_axes}")
     return tuple(steps)

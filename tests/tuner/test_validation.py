@@ -185,8 +185,9 @@ def _gains_file(tmp_path, name, entries, prov=None):
 
 
 @pytest.mark.parametrize("opts, message", [
-    ({"modes": ("transition",)}, r"no transition/roll gains to validate \(the file has quad/roll\)"),
-    ({"axes": ("pitch",)}, r"no quad/pitch gains"),
+    ({"modes": ("transition",)}, r"no transition gains to validate \(the file has quad/roll\)"),
+    ({"axes": ("pitch",)}, r"no pitch gains to validate in quad \(the file has quad/roll\)"),
+    ({"modes": ("quad",), "axes": ("roll", "pitch")}, r"no quad/pitch gains to validate"),
     ({"against": "other.toml"}, r"other.toml: no such gains file"),
 ])
 def test_bad_requests_are_one_line_before_anything_flies(tmp_path, opts, message):
@@ -317,3 +318,12 @@ def test_validation_flies_both_sessions_with_gains_pushed_over_mavlink(tuned_fil
     print(f"\nSIL quad/roll: manual {dict((k, round(a.baseline.metrics[k], 3)) for k in validation.PAPER_METRICS)}"
           f" tuned {dict((k, round(a.tuned.metrics[k], 3)) for k in validation.PAPER_METRICS)}"
           f" improvement {dict(a.improvement_pct)}")
+
+
+def test_a_named_mode_flies_the_axes_it_has(tmp_path):
+    gf = _gains_file(tmp_path, "g.toml", [gainsfile.Gains("quad", "roll", 2.0, 0.3, 0.1),
+                                          gainsfile.Gains("quad", "pitch", 2.0, 0.3, 0.1),
+                                          gainsfile.Gains("fw", "roll", 2.0, 0.3, 0.1)])
+    assert validation.select_steps(gf, ("fw",), None) == (("fw", "roll"),)
+    assert validation.select_steps(gf, None, ("pitch",)) == (("quad", "pitch"),)
+    assert validation.select_steps(gf, None, None) == (("quad", "roll"), ("quad", "pitch"), ("fw", "roll"))
