@@ -171,20 +171,27 @@ def parse_args(argv: Sequence[str]) -> ProcessConfig:
 
 
 class CheckedParamStore(ParamStore):
-    """A ParamStore that also refuses writes that would make the table
-    inconsistent (T_BLEND_LO >= T_BLEND_HI, a trim outside its limits, ...):
-    :func:`autopilot.config.build_config` decides, and the write is refused
-    with its reason, as a rejected PARAM_SET must be."""
+    """A ParamStore with the table's cross-parameter rules
+    (:func:`autopilot.config.build_config` decides: T_BLEND_LO below
+    T_BLEND_HI, trims inside their limits, ...): a write that breaks one is
+    refused with the rule as its reason, as a rejected PARAM_SET must be, and
+    a parameter file that breaks one is not loaded (the store's ``load``
+    keeps the defaults and moves the file aside to ``.rejected``)."""
+
+    def check_table(self, values):  # type: ignore[override]
+        try:
+            build_config(values)
+        except AutopilotError as exc:
+            raise ParamError(str(exc).removeprefix("parameters inconsistent: ")) from None
 
     def set(self, name: str, value: object):  # type: ignore[override]
         v = self.check(name, value)
         trial = self.values()
         trial[name] = v
         try:
-            build_config(trial)
-        except AutopilotError as exc:
-            why = str(exc).removeprefix("parameters inconsistent: ")
-            raise ParamError(f"{name} = {format_value(v)}: {why}") from None
+            self.check_table(trial)
+        except ParamError as exc:
+            raise ParamError(f"{name} = {format_value(v)}: {exc}") from None
         return super().set(name, value)
 
 
@@ -216,12 +223,7 @@ class AutopilotProcess:
         self.store = CheckedParamStore(PARAMS, path=cfg.params_path)
         self.load_report = self.store.load() if cfg.params_path is not None else None
         self._applied_version = self.store.version
-        try:
-            config = build_config(self.store.values())
-        except AutopilotError as exc:
-            # each value passed its bounds, but together they do not fly
-            raise AutopilotError(f"{cfg.params_path}: {exc}; fix or remove the file") from None
-        self.ap = Autopilot(config, self.dt)
+        self.ap = Autopilot(build_config(self.store.values()), self.dt)
         sil_host = cfg.sim[0]
         sil_bind = ("127.0.0.1", 0) if sil_host.startswith("127.") or sil_host == "localhost" else ("0.0.0.0", 0)
         self.sil = Link("sil", sil_bind, peers=[cfg.sim], system_id=SYSTEM_ID, component_id=COMPONENT_ID,
@@ -378,7 +380,6 @@ class AutopilotProcess:
         sil = self.sil
         reply = sil.pack_fields(HIL_ACTUATORS, t_us, (u[0], u[1], u[2], u[3], u[4], u[5], u[6], u[7]) + _PAD,
                                 ARMED_FLAG if armed else 0, LOCKSTEP_FLAG if self.cfg.lockstep else 0)
-        sil.mav.seq = (sil.mav.seq + 1) & 0xFF
         self._reply = reply
         self._last_usec = t_us
         sil.send_raw(reply, msgs=1)
@@ -386,10 +387,7 @@ class AutopilotProcess:
 
     # -- telemetry -------------------------------------------------------------------
     def _pack(self, cls, *args: Any) -> bytes:
-        gcs = self.gcs
-        data = gcs.pack_fields(cls, *args)
-        gcs.mav.seq = (gcs.mav.seq + 1) & 0xFF
-        return data
+        return self.gcs.pack_fields(cls, *args)
 
     def _telemetry(self, t_us: int) -> None:
         ap = self.ap

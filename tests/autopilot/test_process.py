@@ -341,16 +341,32 @@ def test_checked_store_is_what_the_process_uses(tmp_path):
     assert store["Q_RLL_P"] == pytest.approx(2.5)
 
 
-def test_an_inconsistent_parameter_file_is_a_clear_start_up_error(tmp_path):
+def test_an_inconsistent_parameter_file_is_set_aside_and_the_defaults_fly(tmp_path):
     path = tmp_path / "params.json"
     path.write_text(json.dumps({"format": "qpsil-params", "version": 1,
                                 "params": {"T_BLEND_LO": 20.0, "T_BLEND_HI": 18.0}}))
-    p = subprocess.run([sys.executable, "-m", "autopilot", "--sim", "udp:127.0.0.1:5000", "--gcs-bind",
-                        "udp:127.0.0.1:0", "--params", str(path)], capture_output=True, text=True, cwd=REPO,
-                       timeout=30)
-    assert p.returncode == 1
-    assert str(path) in p.stderr and "T_BLEND_LO < T_BLEND_HI" in p.stderr
-    assert json.loads(path.read_text())["params"]["T_BLEND_LO"] == 20.0  # the file is left for the user
+    r = Rig(tmp_path)
+    try:
+        assert read_param(r, "T_BLEND_LO").param_value == pytest.approx(8.0)  # the default
+        r.stop()
+    finally:
+        r.close()
+    log = (tmp_path / "ap.log").read_text()
+    assert "T_BLEND_LO < T_BLEND_HI" in log and "params.json.rejected" in log
+    kept = json.loads((tmp_path / "params.json.rejected").read_text())["params"]
+    assert kept == {"T_BLEND_LO": 20.0, "T_BLEND_HI": 18.0}  # nothing lost: the file is kept aside
+
+
+def test_sequence_numbers_advance_per_frame(rig):
+    rig.state(sample(0))
+    rig.state(sample(10_000))
+    kinds = ("DEBUG_FLOAT_ARRAY", "ATTITUDE_TARGET")
+    end = time.monotonic() + 3.0
+    while sum(m.get_type() in kinds for m in rig.seen) < 4 and time.monotonic() < end:
+        rig.gcs_msgs(0.1)
+    seqs = [m.get_seq() for m in rig.seen if m.get_type() in kinds]
+    assert len(seqs) == 4 and len(set(seqs)) == 4
+    assert seqs[1] == (seqs[0] + 1) & 0xFF  # one step's frames, numbered one after another
 
 
 def test_command_int_and_set_mode_messages(rig):
