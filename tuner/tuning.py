@@ -328,7 +328,7 @@ def operating_airspeed(choice: ModelChoice, options: TuneOptions) -> float:
     if choice.scope == "per-mode":
         v = _training_value(choice.entry, "airspeed_mps", choice.mode, choice.axis)
         if v is not None:
-            return v
+            return round(v, 2)  # a mean over the identification flight: cm/s is plenty
     return float(options.airspeed[choice.mode])
 
 
@@ -336,7 +336,7 @@ def plant_damper(choice: ModelChoice) -> tuple[float, str]:
     """The rate damper the model was identified with, and where the number came from."""
     v = _training_value(choice.entry, "damp", choice.mode, choice.axis)
     if v is not None:
-        return v, "model file"
+        return float(str(np.float32(v))), "model file"  # logged as float32: 0.100000001 is the 0.1 that flew
     return current_gains(choice.mode, choice.axis)[1], "autopilot default"
 
 
