@@ -75,7 +75,8 @@ def main() -> None:
 
     print(f"training on {len(train[0])} samples ({len(train[0]) * DT:.0f} s at {1 / DT:.0f} Hz); "
           f"best of {r} (median)")
-    default = train_row("RBF CT default (3 epochs + LS refit)", RbfStructure(lay), CtSettings())
+    default = train_row("RBF CT default (3 epochs, staged LS refit)", RbfStructure(lay), CtSettings())
+    train_row("RBF CT, joint LS refit", RbfStructure(lay), CtSettings(output_fit="joint"))
     train_row("RBF k-means + least squares only (0 CT epochs)", RbfStructure(lay), CtSettings(epochs=0))
     train_row("RBF paper form, plain CT (3 epochs)", RbfStructure.paper(lay), CtSettings.paper())
     train_row("RBF CT + simulation fine-tune (H=100, 15 it)", RbfStructure(lay),

@@ -135,8 +135,16 @@ class RbfStructure:
 
     @classmethod
     def scheduled(cls, layout: RegressorLayout, gate: tuple[str, ...] = ("airspeed",),
-                  n_hidden: int = 5) -> "RbfStructure":
-        """A unified model: local linear models blended over the ``gate`` signals."""
+                  n_hidden: int = 3) -> "RbfStructure":
+        """A unified model: local linear models blended over the ``gate`` signals.
+
+        Three neurons by default, one local model per flight regime (quad,
+        transition, fixed wing): k-means on airspeed then finds the three
+        operating points. More neurons split a regime's airspeed band, and
+        the ones at its edges are fitted on few samples: on a SIL collect
+        flight five neurons made the fixed-wing part diverge on a doublet
+        flown 1 m/s faster than the sweep, three simulated it to R2 0.97.
+        """
         return cls(layout, n_hidden, local=True, gate=tuple(gate))
 
     @property

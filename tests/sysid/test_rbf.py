@@ -54,8 +54,8 @@ def test_parameter_count_matches_the_brief():
     assert RbfStructure(SISO, anchored=False).n_params == 26 + 3  # plus the linear term
     assert RbfStructure(SISO).n_params == 26 + 3 - 1  # anchored: no free bias
     assert RbfStructure(JOINT).n_z == 6
-    sched = RbfStructure.scheduled(SCHED)      # 5 centres on airspeed, 5 local ARX models
-    assert sched.n_g == 1 and sched.n_params == 5 + 5 + 5 + 5 * 6
+    sched = RbfStructure.scheduled(SCHED)      # 3 centres on airspeed, 3 local ARX models
+    assert sched.n_g == 1 and sched.n_params == 3 + 3 + 3 + 3 * 6
     np.testing.assert_array_equal(sched.gate_index, [4])   # roll(t-1), roll(t-2), cmd(t-1), cmd(t-2), airspeed(t-1)
 
 

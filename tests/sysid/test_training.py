@@ -133,7 +133,7 @@ def test_unified_model_scheduled_on_airspeed():
         sig = Doublet(0.7 * amp).values(tv)
         val.append((plant.fly(sig)[0], sig, plant.kp, v))
     layout = RegressorLayout(("roll",), ("roll_cmd", "airspeed"), ny=2, nu=1, dt=DT)
-    scheduled = train_rbf(train, RbfStructure.scheduled(layout, n_hidden=3), rng=0).model
+    scheduled = train_rbf(train, RbfStructure.scheduled(layout), rng=0).model
     plain = train_rbf(train, RbfStructure(layout), rng=0).model
     for y, sig, kp, v in val:
         assert closed_loop_r2(scheduled, y, sig, kp, (v,)) > 0.99
