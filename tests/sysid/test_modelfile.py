@@ -11,7 +11,7 @@ from sysid.modelfile import ModelEntry, load, save, sha256_file
 from sysid.narx import RegressorLayout
 from sysid.rbf import RbfNarx, RbfStructure
 
-from .test_rbf import random_model, random_phi
+from .test_rbf import random_model
 
 ROLL = RegressorLayout(("roll",), ("roll_cmd",), ny=2, nu=1, dt=0.01)
 JOINT = RegressorLayout(("roll", "pitch"), ("roll_cmd", "pitch_cmd", "airspeed"), ny=2, nu=1, dt=0.01)
