@@ -1,0 +1,829 @@
+"""System identification from session logs to a model file, with the
+paper's Table 4 and Figs. 14-16: what ``qpsil sysid`` and ``qpsil autotune``
+run.
+
+For every flight mode and axis with a sweep (training) and a doublet
+(validation), on the same data (:mod:`sysid.dataset`):
+
+* the per-mode RBF-NNARX model of one axis (``MODE/AXIS``: roll from
+  roll_cmd), 5 Gaussian neurons by default. Unless ``ny``/``nu`` are given,
+  the lags are chosen among :data:`DEFAULT_ORDERS` by the closed-loop
+  simulation error on the *training* sweep (the validation doublets stay
+  unseen until scoring), as the paper chose its regressors by trial;
+* the joint roll+pitch RBF model of the mode (``MODE/roll+pitch``, Table 3's
+  six regressors with ny = 2, nu = 1), trained on both axes' sweeps;
+* the unified RBF model of each axis across the three modes
+  (``unified/AXIS``: the command and airspeed in, Gaussians gated on
+  airspeed blending local linear models, :meth:`sysid.rbf.RbfStructure.scheduled`);
+* the ARX baseline with the per-mode model's lags, by least squares
+  (``MODE/AXIS/arx``, stored where the model file accepts a variant key).
+
+Each is scored on the validation doublets of every mode and axis it covers:
+
+* one step ahead (measured regressors, what the paper's Table 4 reports),
+  beside the persistence predictor y(t) = y(t-1);
+* closed-loop simulation: the recorded attitude setpoint and injected test
+  signal through the autopilot's own PID (:class:`tuner.closedloop.ClosedLoop`,
+  the autopilot's limits and derivative filter) with the gains that flew,
+  around the model, from the measured state at the segment start;
+  compared with the flown attitude. This is what tuning relies on;
+* open-loop free run from the recorded input alone, where the mode's
+  attitude dynamics are stable on their own (:data:`FREE_RUN_MODES`: fixed
+  wing). In hover and in a held transition the attitude integrates the
+  command (no aerodynamic restoring moment to speak of), so any error in
+  the model's gain becomes a drift: those cells read
+  :data:`INTEGRATING` and the figure is kept for information only;
+* training time and prediction time per simulated step, measured here (the
+  numeric cores read no clock).
+
+The recommendation for the tuner (per mode and axis, the model with the
+best validation closed-loop R2, simpler forms first on a tie) is written to
+the model file's ``meta.tune_models`` (:data:`tuner.tuning.MARKER_KEY`).
+Any validation R2 below ``warn_r2`` (0.9) is a warning in the report and
+in the file.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import MappingProxyType
+from typing import Any, Callable, Mapping, Sequence
+
+import numpy as np
+
+from sysid import modelfile
+from sysid.arx import fit_arx
+from sysid.dataset import AXES, MODES, Dataset, Segment
+from sysid.errors import DataError, SysidError
+from sysid.metrics import persistence_r2, r2, rmse
+from sysid.narx import RegressorLayout, free_run, layout_of, simulate_generic
+from sysid.rbf import RbfStructure
+from sysid.training import CtSettings, train_rbf
+
+#: Candidate (ny, nu) of the per-mode and unified models when none is given.
+DEFAULT_ORDERS: tuple[tuple[int, int], ...] = ((2, 1), (2, 2), (3, 2))
+#: The paper's lags (Table 3), used by the joint model unless told otherwise.
+PAPER_ORDER = (2, 1)
+#: Modes whose attitude dynamics are stable on their own: a free run applies.
+FREE_RUN_MODES = ("fw",)
+INTEGRATING = "n/a: integrating"
+#: The paper's Table 4 (one step ahead): (R2, RMSE rad, mean computing time s).
+PAPER_TABLE4: Mapping[tuple[str, str], tuple[float, float, float]] = MappingProxyType({
+    ("quad", "pitch"): (0.956, 0.0046, 4.96e-3), ("quad", "roll"): (0.988, 0.0056, 4.96e-3),
+    ("transition", "pitch"): (0.975, 0.0064, 4.97e-3), ("transition", "roll"): (0.957, 0.0116, 4.97e-3),
+    ("fw", "pitch"): (0.996, 0.0032, 4.99e-3), ("fw", "roll"): (0.936, 0.0080, 4.99e-3)})
+#: Order of preference on a tie in the recommendation (the simpler surrogate first).
+SCOPE_RANK = {"per-mode": 0, "unified": 1, "joint": 2, "arx": 3}
+#: Closed-loop R2 closer than this count as a tie in the recommendation.
+TIE = 0.002
+
+#: progress(label, done, total): called before each model is fitted.
+Progress = Callable[[str, int, int], None]
+
+
+# -- options --------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class SysidOptions:
+    """What to identify and how (validated once).
+
+    ``modes``/``axes``: None = every mode/axis with training and validation
+    data; ``n_hidden``: Gaussian neurons; ``ny``/``nu``: lags (None: chosen
+    among ``orders`` by the training closed-loop error; the joint model
+    then takes :data:`PAPER_ORDER`); ``seed``: training seed (k-means and
+    sample order); ``joint``/``unified``/``arx``: fit those models too;
+    ``ct``: CT training settings; ``warn_r2``: validation R2 below this is
+    a warning; ``timing_steps``: simulated steps timed per model.
+    """
+
+    modes: tuple[str, ...] | None = None
+    axes: tuple[str, ...] | None = None
+    n_hidden: int = 5
+    ny: int | None = None
+    nu: int | None = None
+    orders: tuple[tuple[int, int], ...] = DEFAULT_ORDERS
+    seed: int = 0
+    joint: bool = True
+    unified: bool = True
+    arx: bool = True
+    ct: CtSettings = CtSettings()
+    warn_r2: float = 0.9
+    timing_steps: int = 2000
+
+    def __post_init__(self) -> None:
+        for name, allowed in (("modes", MODES), ("axes", AXES)):
+            v = getattr(self, name)
+            if v is None:
+                continue
+            if isinstance(v, str):
+                v = (v,)
+            v = tuple(dict.fromkeys(v))
+            bad = [x for x in v if x not in allowed]
+            if bad or not v:
+                raise SysidError(f"sysid {name}: {bad[0] if bad else 'none'!r} is not one of {', '.join(allowed)}")
+            object.__setattr__(self, name, v)
+        for name in ("n_hidden", "ny", "nu", "seed", "timing_steps"):
+            v = getattr(self, name)
+            if v is None and name in ("ny", "nu"):
+                continue
+            low = 0 if name == "seed" else 1
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < low:
+                raise SysidError(f"sysid {name} must be an integer >= {low}, got {v!r}")
+            object.__setattr__(self, name, int(v))
+        orders = tuple((int(a), int(b)) for a, b in self.orders)
+        if not orders or any(a < 1 or b < 1 for a, b in orders):
+            raise SysidError(f"sysid orders must be (ny, nu) pairs >= 1, got {self.orders!r}")
+        object.__setattr__(self, "orders", orders)
+        if not isinstance(self.ct, CtSettings):
+            raise SysidError(f"sysid ct must be a CtSettings, got {type(self.ct).__name__}")
+        w = self.warn_r2
+        if isinstance(w, bool) or not isinstance(w, (int, float)) or not math.isfinite(w):
+            raise SysidError(f"sysid warn_r2 must be a number, got {w!r}")
+
+    def candidate_orders(self) -> tuple[tuple[int, int], ...]:
+        """The (ny, nu) to try: the given ones (a missing one filled from
+        each candidate), else every candidate."""
+        if self.ny is not None and self.nu is not None:
+            return ((self.ny, self.nu),)
+        out = [(self.ny or a, self.nu or b) for a, b in self.orders]
+        return tuple(dict.fromkeys(out))
+
+    def joint_order(self) -> tuple[int, int]:
+        return (self.ny or PAPER_ORDER[0], self.nu or PAPER_ORDER[1])
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"modes": list(self.modes) if self.modes else None, "axes": list(self.axes) if self.axes else None,
+                "n_hidden": self.n_hidden, "ny": self.ny, "nu": self.nu, "orders": [list(o) for o in self.orders],
+                "seed": self.seed, "joint": self.joint, "unified": self.unified, "arx": self.arx,
+                "ct": self.ct.to_dict(), "warn_r2": self.warn_r2}
+
+
+# -- scores ---------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Metric:
+    """R2 and RMSE (rad) of one prediction; None where it does not apply
+    or the simulation diverged (``note`` says which)."""
+
+    r2: float | None
+    rmse: float | None
+    note: str = ""
+
+    @classmethod
+    def of(cls, y: np.ndarray, yhat: np.ndarray, note: str = "") -> "Metric":
+        a, b = float(r2(y, yhat)), float(rmse(y, yhat))
+        if not (math.isfinite(a) and math.isfinite(b)):
+            return cls(None, None, note or "diverged")
+        return cls(a, b, note)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"r2": self.r2, "rmse": self.rmse, "note": self.note}
+
+
+@dataclass(frozen=True, eq=False)
+class Validation:
+    """Scores of one model on the validation doublets of one mode/axis.
+
+    ``free_run_applies``: the mode is in :data:`FREE_RUN_MODES` (else the
+    free-run figure is for information only); ``traces``: time (s) and the
+    measured and predicted test-axis output (rad) of each prediction, per
+    segment, for figures.
+    """
+
+    mode: str
+    axis: str
+    one_step: Metric
+    closed_loop: Metric
+    free_run: Metric
+    free_run_applies: bool
+    persistence_r2: float
+    n_samples: int
+    segments: tuple[str, ...]
+    notes: tuple[str, ...] = ()
+    traces: tuple[Mapping[str, np.ndarray], ...] = ()
+
+    @property
+    def label(self) -> str:
+        return f"{self.mode}/{self.axis}"
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"one_step": self.one_step.to_dict(), "closed_loop": self.closed_loop.to_dict(),
+                "free_run": self.free_run.to_dict(), "free_run_applies": self.free_run_applies,
+                "persistence_r2": self.persistence_r2, "n_samples": self.n_samples,
+                "segments": list(self.segments), "notes": list(self.notes)}
+
+
+@dataclass(frozen=True, eq=False)
+class FittedModel:
+    """One identified model, how it was trained and how it scored.
+
+    ``key``: its model-file key; ``scope``: "per-mode", "joint", "unified"
+    or "arx"; ``mode``: a flight mode or "unified"; ``train_s``: wall time
+    of the training call, s; ``predict_us``: wall time per simulated step
+    (one lane, sequential), us; ``selection``: the lag orders tried and
+    their training closed-loop R2; ``validation``: by ``MODE/AXIS``.
+    """
+
+    key: str
+    kind: str
+    scope: str
+    mode: str
+    model: Any
+    train_s: float
+    predict_us: float
+    n_train: int
+    training_segments: tuple[Segment, ...]
+    selection: tuple[Mapping[str, Any], ...]
+    validation: Mapping[str, Validation]
+
+    @property
+    def order(self) -> tuple[int, int]:
+        return (self.model.ny, self.model.nu)
+
+    def training_record(self, options: SysidOptions, ct: CtSettings | None) -> dict[str, Any]:
+        """The model file's ``training`` of this model (read back by the tuner:
+        ``damp`` and ``airspeed_mps``)."""
+        segs = self.training_segments
+        damp: Any
+        airspeed: Any
+        if self.scope == "unified":
+            damp = {f"{s.mode}/{s.axis}": float(s.damp[s.axis_index]) for s in segs}
+            airspeed = {s.mode: float(np.mean([x.trim.airspeed for x in segs if x.mode == s.mode])) for s in segs}
+        else:
+            outs = self.model.output_names
+            damp = {a: float(segs[0].damp[AXES.index(a)]) for a in outs}
+            if len(outs) == 1:
+                damp = damp[outs[0]]
+            airspeed = float(np.mean([s.trim.airspeed for s in segs]))
+        rec: dict[str, Any] = {
+            "method": "least squares (Eq. 21)" if self.kind == "arx" else "CT recursive prediction error (Eq. 25)",
+            "scope": self.scope, "seed": options.seed, "train_s": self.train_s, "predict_us": self.predict_us,
+            "n_samples": self.n_train, "segments": [s.label for s in segs],
+            "trim": {s.label: {"roll": s.trim.y[0], "pitch": s.trim.y[1], "roll_cmd": s.trim.u[0],
+                               "pitch_cmd": s.trim.u[1], "airspeed": s.trim.airspeed,
+                               "window_s": [s.trim.start_s, s.trim.end_s]} for s in segs},
+            "gains_flown": {s.label: {a: dict(zip(("kp", "ki", "kd"), s.gains[i].tolist()))
+                                      for i, a in enumerate(AXES)} for s in segs},
+            "damp": damp, "airspeed_mps": airspeed,
+        }
+        if ct is not None:
+            rec["settings"] = ct.to_dict()
+        if self.selection:
+            rec["selection"] = [dict(s) for s in self.selection]
+        return rec
+
+    def scores_record(self, warnings: Sequence[str]) -> dict[str, Any]:
+        return {"validation": {k: v.to_dict() for k, v in self.validation.items()},
+                "train_s": self.train_s, "predict_us": self.predict_us,
+                "warnings": [w for w in warnings if w.startswith(self.key + " ")]}
+
+
+@dataclass(frozen=True)
+class Recommendation:
+    """The model the tuner should use for one mode/axis, and why."""
+
+    mode: str
+    axis: str
+    key: str
+    reason: str
+    closed_loop_r2: float | None
+
+
+@dataclass(frozen=True, eq=False)
+class SysidReport:
+    """Everything :func:`identify` produced (frozen)."""
+
+    dataset: Dataset
+    options: SysidOptions
+    pairs: tuple[tuple[str, str], ...]
+    models: tuple[FittedModel, ...]
+    recommendations: tuple[Recommendation, ...]
+    warnings: tuple[str, ...]
+    stored_keys: tuple[str, ...]
+    notes: tuple[str, ...] = ()
+
+    def model(self, key: str) -> FittedModel:
+        for m in self.models:
+            if m.key == key:
+                return m
+        raise SysidError(f"no model {key!r} (have {', '.join(m.key for m in self.models)})")
+
+    def candidates(self, mode: str, axis: str) -> list[tuple[FittedModel, Validation]]:
+        """Every model scored on ``mode``/``axis``, per-mode first."""
+        out = [(m, m.validation[f"{mode}/{axis}"]) for m in self.models if f"{mode}/{axis}" in m.validation]
+        return sorted(out, key=lambda mv: (SCOPE_RANK[mv[0].scope], mv[0].key))
+
+    def recommendation(self, mode: str, axis: str) -> Recommendation:
+        for r in self.recommendations:
+            if (r.mode, r.axis) == (mode, axis):
+                return r
+        raise SysidError(f"no recommendation for {mode}/{axis}")
+
+    def tune_models(self) -> dict[str, str]:
+        """``MODE/AXIS`` -> model key, for the model file's ``meta.tune_models``."""
+        return {f"{r.mode}/{r.axis}": r.key for r in self.recommendations}
+
+    def meta(self, extra: Mapping[str, Any] | None = None) -> dict[str, Any]:
+        from tuner.tuning import MARKER_KEY, qpsil_version
+
+        return {"tool": "qpsil sysid", "qpsil_version": qpsil_version(), "options": self.options.to_dict(),
+                "logs": dict(self.dataset.logs), "pairs": [f"{m}/{a}" for m, a in self.pairs],
+                MARKER_KEY: self.tune_models(),
+                "recommendation": {f"{r.mode}/{r.axis}": {"key": r.key, "reason": r.reason}
+                                   for r in self.recommendations},
+                "warnings": list(self.warnings), "skipped": list(self.dataset.skipped),
+                "notes": list(self.notes), **dict(extra or {})}
+
+    def entries(self) -> dict[str, modelfile.ModelEntry]:
+        """Model-file entries of the models that can be stored (see :attr:`stored_keys`)."""
+        out = {}
+        for m in self.models:
+            if m.key not in self.stored_keys:
+                continue
+            ct = None if m.kind == "arx" else self.options.ct
+            used = {s.log for s in m.training_segments}
+            out[m.key] = modelfile.ModelEntry(
+                m.model, m.training_record(self.options, ct),
+                {k: v for k, v in self.dataset.logs.items() if k in used}, m.scores_record(self.warnings))
+        return out
+
+    def save(self, path: str | os.PathLike, meta: Mapping[str, Any] | None = None) -> Path:
+        """Write the model file (atomically)."""
+        return modelfile.save(path, self.entries(), meta=self.meta(meta))
+
+
+# -- scoring --------------------------------------------------------------------------
+
+
+def _pid_options(trim_cmd: float) -> Any:
+    """The autopilot's attitude-PID settings in deviation coordinates: its
+    output clip (-1..1 absolute) moves by the trim command."""
+    from autopilot.attitude import D_CUTOFF_HZ, I_LIMIT, OUT_LIMIT
+    from tuner.closedloop import PidOptions
+
+    return PidOptions(out_min=-OUT_LIMIT - trim_cmd, out_max=OUT_LIMIT - trim_cmd, i_max=I_LIMIT,
+                      d_cutoff_hz=D_CUTOFF_HZ)
+
+
+def closed_loop(model: Any, seg: Segment) -> tuple[np.ndarray, bool]:
+    """Closed-loop simulation of ``seg`` around ``model``: (outputs (N - lag, m)
+    rad for samples t >= lag, diverged).
+
+    Every loop of the model (an output ``x`` with an input ``x_cmd``) is
+    flown by the autopilot's PID with the gains that flew, tracking the
+    recorded setpoint, the recorded output injection added to its command;
+    ``airspeed`` follows the recorded airspeed; the first ``lag`` samples
+    are the measured history, the integrators start at their estimate.
+    """
+    from tuner.closedloop import CMD_SUFFIX, ClosedLoop
+    from tuner.errors import TunerError
+
+    lay = layout_of(model)
+    p = lay.lag
+    loops = [n for n in model.output_names if n + CMD_SUFFIX in model.input_names]
+    idx = [AXES.index(n) for n in loops]
+    exo = {n: seg.signal_array(n)[p:] for n in model.input_names if n not in {x + CMD_SUFFIX for x in loops}}
+    tuned = seg.axis if seg.axis in loops else loops[0]
+    y, u = seg.data(model.output_names, model.input_names)
+    try:
+        loop = ClosedLoop(model, tuned=tuned, hold={n: seg.gains[AXES.index(n)] for n in loops if n != tuned},
+                          scheduling={k: float(v[0]) for k, v in exo.items()},
+                          pid=_pid_options(seg.trim.u[AXES.index(tuned)]))
+        traj = loop.simulate(seg.gains[idx], seg.setpoint[p:, idx], injection=seg.injection[p:, idx],
+                             exogenous=exo, y_past=y[:p], u_past=u[:p], integrator=seg.integrator[idx])
+    except TunerError as exc:
+        raise SysidError(f"closed-loop simulation of {seg.label}: {exc}") from None
+    return traj.y[0], bool(traj.diverged[0])
+
+
+def validate(model: Any, segments: Sequence[Segment], mode: str, axis: str) -> Validation:
+    """Scores of ``model`` on the validation ``segments`` of ``mode``/``axis``
+    (pooled over segments on the samples t >= lag of each)."""
+    lay = layout_of(model)
+    p = lay.lag
+    j = model.output_names.index(axis)
+    meas, osa, cl, fr, traces = [], [], [], [], []
+    pers_y = []
+    notes: list[str] = []
+    cl_div = fr_div = False
+    for seg in segments:
+        y, u = seg.data(model.output_names, model.input_names)
+        phi, target = lay.build(y, u)
+        with np.errstate(over="ignore", invalid="ignore"):
+            pred = model.predict(phi)[:, j]
+            sim_cl, div = closed_loop(model, seg)
+            sim_fr = free_run(model, y, u)[p:, j]
+        cl_div |= div
+        if not np.all(np.isfinite(sim_fr)) or np.max(np.abs(sim_fr)) > 3.0:
+            fr_div = True
+        meas.append(target[:, j])
+        osa.append(pred)
+        cl.append(sim_cl[:, j])
+        fr.append(sim_fr)
+        pers_y.append(y[:, j])
+        if not seg.gains_constant:
+            notes.append(f"{seg.label}: the gains changed during the test; the closed loop flies those at its start")
+        traces.append(MappingProxyType({"t": seg.t[p:], "measured": target[:, j], "one_step": pred,
+                                        "closed_loop": sim_cl[:, j], "free_run": sim_fr}))
+    y_all = np.concatenate(meas)
+    applies = mode in FREE_RUN_MODES
+    fr_note = "" if applies else INTEGRATING
+    cl_m = Metric.of(y_all, np.concatenate(cl), "diverged" if cl_div else "")
+    fr_m = Metric.of(y_all, np.concatenate(fr), "; ".join(x for x in (fr_note, "diverged" if fr_div else "") if x))
+    if cl_div:
+        cl_m = Metric(None, None, "diverged")
+    pers = float(np.mean([persistence_r2(yy, p) for yy in pers_y])) if len(pers_y) > 1 else \
+        float(persistence_r2(pers_y[0], p))
+    return Validation(mode, axis, Metric.of(y_all, np.concatenate(osa)), cl_m, fr_m, applies, pers,
+                      len(y_all), tuple(s.label for s in segments), tuple(notes), tuple(traces))
+
+
+def prediction_time_us(model: Any, seg: Segment, steps: int) -> float:
+    """Wall time per step of a sequential one-lane simulation, us (median of 3)."""
+    lay = layout_of(model)
+    y, u = seg.data(model.output_names, model.input_names)
+    reps = max(1, math.ceil(steps / len(u)))
+    u_long = np.tile(u, (reps, 1))[:max(steps, lay.lag + 1)]
+    y0 = y[:lay.lag]
+    times = []
+    for _ in range(3):
+        t0 = time.perf_counter()
+        with np.errstate(over="ignore", invalid="ignore"):
+            simulate_generic(model, y0, u_long)
+        times.append(time.perf_counter() - t0)
+    return float(np.median(times)) / (len(u_long) - lay.lag) * 1e6
+
+
+# -- fitting --------------------------------------------------------------------------
+
+
+def _data(segs: Sequence[Segment], outputs: tuple[str, ...], inputs: tuple[str, ...]) -> list[tuple[np.ndarray, np.ndarray]]:
+    return [s.data(outputs, inputs) for s in segs]
+
+
+def _train(kind: str, layout: RegressorLayout, segs: Sequence[Segment], options: SysidOptions,
+           structure: Callable[[RegressorLayout], RbfStructure] | None = None) -> tuple[Any, float, int]:
+    """(model, training wall time s, samples) for one layout."""
+    data = _data(segs, layout.output_names, layout.input_names)
+    t0 = time.perf_counter()
+    try:
+        if kind == "arx":
+            model = fit_arx(data, layout)
+            n = sum(len(y) - layout.lag for y, _ in data)
+        else:
+            st = structure(layout) if structure else RbfStructure(layout, options.n_hidden)
+            res = train_rbf(data, st, options.seed, options.ct)
+            model, n = res.model, res.n_samples
+    except DataError as exc:
+        raise DataError(f"{layout.output_names} from {', '.join(s.label for s in segs)}: {exc}") from None
+    return model, time.perf_counter() - t0, n
+
+
+def _training_closed_loop_r2(model: Any, segs: Sequence[Segment]) -> float:
+    """Closed-loop simulation R2 on the training segments (the selection criterion)."""
+    vals = []
+    for seg in segs:
+        if seg.axis not in model.output_names:
+            continue
+        p = layout_of(model).lag
+        j = model.output_names.index(seg.axis)
+        y = seg.signal_array(seg.axis)[p:]
+        try:
+            sim, div = closed_loop(model, seg)
+        except SysidError:
+            return -math.inf
+        v = float(r2(y, sim[:, j])) if not div else -math.inf
+        vals.append(v if math.isfinite(v) else -math.inf)
+    return float(np.mean(vals)) if vals else -math.inf
+
+
+def _fit_selected(kind: str, outputs: tuple[str, ...], inputs: tuple[str, ...], segs: Sequence[Segment],
+                  orders: Sequence[tuple[int, int]], options: SysidOptions, dt: float,
+                  structure: Callable[[RegressorLayout], RbfStructure] | None = None
+                  ) -> tuple[Any, float, int, tuple[Mapping[str, Any], ...]]:
+    """Fit one model per order and keep the best by training closed-loop R2."""
+    tried = []
+    best = None
+    for ny, nu in orders:
+        lay = RegressorLayout(outputs, inputs, ny, nu, dt)
+        model, secs, n = _train(kind, lay, segs, options, structure)
+        crit = _training_closed_loop_r2(model, segs) if len(orders) > 1 else math.nan
+        tried.append({"ny": ny, "nu": nu, "training_closed_loop_r2": crit if math.isfinite(crit) else None,
+                      "train_s": secs})
+        if best is None or (math.isfinite(crit) and crit > best[3] + 1e-12):
+            best = (model, secs, n, crit if math.isfinite(crit) else -math.inf)
+    assert best is not None
+    for t in tried:
+        t["chosen"] = (t["ny"], t["nu"]) == (best[0].ny, best[0].nu)
+    return best[0], best[1], best[2], tuple(tried) if len(orders) > 1 else ()
+
+
+def _key(mode: str, axis: str, variant: str = "") -> str:
+    return f"{mode}/{axis}" + (f"/{variant}" if variant else "")
+
+
+def _storable(key: str) -> bool:
+    try:
+        modelfile.check_key(key)
+    except SysidError:
+        return False
+    return True
+
+
+def identify(dataset: Dataset, options: SysidOptions = SysidOptions(), *,
+             progress: Progress | None = None) -> SysidReport:
+    """Fit, score and compare every model (see the module doc).
+
+    DataError (one line, naming what is missing and where) when a requested
+    mode or axis has no training or validation data.
+    """
+    pairs = dataset.check_modes(options.modes, options.axes)
+    modes = tuple(dict.fromkeys(m for m, _ in pairs))
+    axes = tuple(a for a in AXES if any(a == x for _, x in pairs))
+    dt = dataset.dt
+    jobs: list[tuple[str, Callable[[], FittedModel]]] = []
+    fitted: dict[str, FittedModel] = {}
+
+    def val_of(model: Any, covers: Sequence[tuple[str, str]]) -> dict[str, Validation]:
+        return {f"{m}/{a}": validate(model, dataset.select(m, a, "validation"), m, a) for m, a in covers}
+
+    def timing(model: Any, covers: Sequence[tuple[str, str]]) -> float:
+        m, a = covers[0]
+        return prediction_time_us(model, dataset.select(m, a, "validation")[0], options.timing_steps)
+
+    def per_mode(mode: str, axis: str) -> Callable[[], FittedModel]:
+        def run() -> FittedModel:
+            segs = dataset.select(mode, axis, "train")
+            model, secs, n, sel = _fit_selected("rbf", (axis,), (axis + "_cmd",), segs,
+                                                options.candidate_orders(), options, dt)
+            return FittedModel(_key(mode, axis), "rbf", "per-mode", mode, model, secs,
+                               timing(model, [(mode, axis)]), n, segs, sel, val_of(model, [(mode, axis)]))
+        return run
+
+    def arx(mode: str, axis: str) -> Callable[[], FittedModel]:
+        def run() -> FittedModel:
+            segs = dataset.select(mode, axis, "train")
+            ny, nu = fitted[_key(mode, axis)].order
+            lay = RegressorLayout((axis,), (axis + "_cmd",), ny, nu, dt)
+            model, secs, n = _train("arx", lay, segs, options)
+            return FittedModel(_key(mode, axis, "arx"), "arx", "arx", mode, model, secs,
+                               timing(model, [(mode, axis)]), n, segs, (), val_of(model, [(mode, axis)]))
+        return run
+
+    def joint(mode: str) -> Callable[[], FittedModel]:
+        def run() -> FittedModel:
+            segs = dataset.select(mode, None, "train")
+            ny, nu = options.joint_order()
+            lay = RegressorLayout(AXES, tuple(a + "_cmd" for a in AXES), ny, nu, dt)
+            model, secs, n = _train("rbf", lay, segs, options)
+            covers = [(mode, a) for a in AXES if (mode, a) in pairs]
+            return FittedModel(_key(mode, "roll+pitch"), "rbf", "joint", mode, model, secs,
+                               timing(model, covers), n, segs, (), val_of(model, covers))
+        return run
+
+    def unified(axis: str) -> Callable[[], FittedModel]:
+        def run() -> FittedModel:
+            segs = tuple(s for m in modes for s in dataset.select(m, axis, "train"))
+            covers = [(m, axis) for m in modes if (m, axis) in pairs]
+
+            def structure(lay: RegressorLayout) -> RbfStructure:
+                return RbfStructure.scheduled(lay, ("airspeed",), options.n_hidden)
+
+            model, secs, n, sel = _fit_selected("rbf", (axis,), (axis + "_cmd", "airspeed"), segs,
+                                                options.candidate_orders(), options, dt, structure)
+            return FittedModel(_key("unified", axis), "rbf", "unified", "unified", model, secs,
+                               timing(model, covers), n, segs, sel, val_of(model, covers))
+        return run
+
+    for mode, axis in pairs:
+        jobs.append((f"{mode}/{axis} RBF", per_mode(mode, axis)))
+        if options.arx:
+            jobs.append((f"{mode}/{axis} ARX", arx(mode, axis)))
+    if options.joint:
+        for mode in modes:
+            if all(dataset.select(mode, a, "train") for a in AXES) and any((mode, a) in pairs for a in AXES):
+                jobs.append((f"{mode}/roll+pitch RBF", joint(mode)))
+    notes: list[str] = []
+    if options.unified:
+        for axis in axes:
+            if len([m for m in modes if (m, axis) in pairs]) >= 2:
+                jobs.append((f"unified/{axis} RBF", unified(axis)))
+            else:
+                notes.append(f"no unified {axis} model: it needs data from at least two modes")
+    for i, (label, job) in enumerate(jobs):
+        if progress is not None:
+            progress(label, i, len(jobs))
+        fm = job()
+        fitted[fm.key] = fm
+    if progress is not None:
+        progress("done", len(jobs), len(jobs))
+    models = tuple(fitted.values())
+    stored = tuple(k for k in fitted if _storable(k))
+    dropped = [k for k in fitted if k not in stored]
+    if dropped:
+        notes.append(f"not stored in the model file (it takes one model per MODE/AXIS key): {', '.join(dropped)}; "
+                     f"their scores are in this report")
+    recs = tuple(_recommend(models, mode, axis, stored) for mode, axis in pairs)
+    warnings = tuple(w for m in models for w in _warnings(m, options.warn_r2))
+    return SysidReport(dataset, options, pairs, models, recs, warnings, stored, tuple(notes))
+
+
+def _recommend(models: Sequence[FittedModel], mode: str, axis: str, stored: Sequence[str]) -> Recommendation:
+    label = f"{mode}/{axis}"
+    cands = [(m, m.validation[label]) for m in models if label in m.validation and m.key in stored]
+    if not cands:
+        raise SysidError(f"no stored model covers {label}")
+
+    def cl(v: Validation) -> float:
+        return v.closed_loop.r2 if v.closed_loop.r2 is not None else -math.inf
+
+    best_r2 = max(cl(v) for _, v in cands)
+    close = [(m, v) for m, v in cands if cl(v) >= best_r2 - TIE]
+    m, v = min(close, key=lambda mv: (SCOPE_RANK[mv[0].scope], mv[0].key))
+    others = ", ".join(f"{o.key} {_fmt(cl(w), '.4f')}" for o, w in cands if o is not m)
+    why = (f"closed-loop R2 {_fmt(cl(v), '.4f')} on the validation doublets"
+           + (f" (best within {TIE:g} of {best_r2:.4f}; simpler form preferred)" if cl(v) < best_r2 else " (best)")
+           + (f"; others: {others}" if others else ""))
+    return Recommendation(mode, axis, m.key, why, v.closed_loop.r2)
+
+
+def _warnings(m: FittedModel, limit: float) -> list[str]:
+    out = []
+    for label, v in m.validation.items():
+        checks = [("one-step", v.one_step), ("closed-loop", v.closed_loop)]
+        if v.free_run_applies:
+            checks.append(("free-run", v.free_run))
+        for what, metric in checks:
+            if metric.r2 is None:
+                out.append(f"{m.key} {label}: validation {what} simulation diverged")
+            elif metric.r2 < limit:
+                out.append(f"{m.key} {label}: validation {what} R2 {metric.r2:.3f} is below {limit:g}")
+    return out
+
+
+# -- tables ---------------------------------------------------------------------------
+
+
+def _fmt(x: float | None, spec: str) -> str:
+    if x is None or (isinstance(x, float) and not math.isfinite(x)):
+        return "-"
+    return format(x, spec)
+
+
+def _rmse(x: float | None) -> str:
+    return "-" if x is None else f"{x:.2e}"
+
+
+def _time(s: float) -> str:
+    return f"{s * 1e3:.0f} ms" if s < 1.0 else f"{s:.2f} s"
+
+
+def _model_label(m: FittedModel) -> str:
+    ny, nu = m.order
+    base = {"per-mode": "RBF", "joint": "RBF joint", "unified": "RBF unified", "arx": "ARX"}[m.scope]
+    return f"{base} {ny}/{nu}"
+
+
+TABLE_COLUMNS = ("mode", "axis", "model", "one-step R2", "one-step RMSE", "closed-loop R2", "closed-loop RMSE",
+                 "free-run R2", "free-run RMSE", "persistence R2", "train", "predict/step",
+                 "paper R2", "paper RMSE", "paper time")
+
+
+def table_rows(report: SysidReport) -> list[dict[str, str]]:
+    """Table 4, ours beside the paper's: one row per model per mode/axis
+    (recommended model marked ``*``); strings ready to print."""
+    rows = []
+    for mode, axis in report.pairs:
+        rec = report.recommendation(mode, axis).key
+        paper = PAPER_TABLE4.get((mode, axis))
+        for i, (m, v) in enumerate(report.candidates(mode, axis)):
+            fr_r2 = _fmt(v.free_run.r2, ".4f") if v.free_run_applies else INTEGRATING
+            fr_rmse = _rmse(v.free_run.rmse) if v.free_run_applies else "-"
+            if v.free_run_applies and v.free_run.r2 is None:
+                fr_r2 = "diverged"
+            rows.append({
+                "mode": mode if i == 0 else "", "axis": axis if i == 0 else "",
+                "model": _model_label(m) + (" *" if m.key == rec else ""),
+                "one-step R2": _fmt(v.one_step.r2, ".4f"), "one-step RMSE": _rmse(v.one_step.rmse),
+                "closed-loop R2": _fmt(v.closed_loop.r2, ".4f") if v.closed_loop.r2 is not None else "diverged",
+                "closed-loop RMSE": _rmse(v.closed_loop.rmse),
+                "free-run R2": fr_r2, "free-run RMSE": fr_rmse,
+                "persistence R2": _fmt(v.persistence_r2, ".4f") if i == 0 else "",
+                "train": _time(m.train_s), "predict/step": f"{m.predict_us:.1f} us",
+                "paper R2": f"{paper[0]:.3f}" if paper and i == 0 else "",
+                "paper RMSE": f"{paper[1]:.4f}" if paper and i == 0 else "",
+                "paper time": f"{paper[2] * 1e3:.2f} ms" if paper and i == 0 else "",
+            })
+    return rows
+
+
+def informational_free_runs(report: SysidReport) -> list[str]:
+    """Free-run R2 where it does not apply (integrating modes), for information."""
+    out = []
+    for mode, axis in report.pairs:
+        parts = [f"{_model_label(m)} {_fmt(v.free_run.r2, '.3f') if v.free_run.r2 is not None else 'diverged'}"
+                 for m, v in report.candidates(mode, axis) if not v.free_run_applies]
+        if parts:
+            out.append(f"{mode}/{axis}: {', '.join(parts)}")
+    return out
+
+
+def markdown(report: SysidReport) -> str:
+    """The identification table, recommendations, warnings and notes as Markdown."""
+    rows = table_rows(report)
+    lines = ["| " + " | ".join(TABLE_COLUMNS) + " |", "|" + "---|" * len(TABLE_COLUMNS)]
+    for r in rows:
+        lines.append("| " + " | ".join(r[c] for c in TABLE_COLUMNS) + " |")
+    lines += ["", "R2 and RMSE (rad) on the validation doublets; one-step: measured regressors; closed-loop: "
+              "the recorded setpoint and injected signal through the autopilot's PID with the gains that flew; "
+              f"free-run: the recorded input alone ({INTEGRATING} in hover and transition, where the attitude "
+              "integrates the command); persistence: y(t) = y(t-1); * = the model the tuner uses. "
+              "Paper: Table 4 (one step ahead)."]
+    info = informational_free_runs(report)
+    if info:
+        lines += ["", "Free-run R2 where it does not apply (for information): " + "; ".join(info) + "."]
+    lines += ["", "Recommended models (written to the model file's meta.tune_models):", ""]
+    lines += [f"- {r.mode}/{r.axis}: `{r.key}`: {r.reason}" for r in report.recommendations]
+    if report.warnings:
+        lines += ["", "Warnings:", ""] + [f"- {w}" for w in report.warnings]
+    if report.notes or report.dataset.skipped:
+        lines += ["", "Notes:", ""] + [f"- {n}" for n in (*report.notes, *report.dataset.skipped)]
+    return "\n".join(lines) + "\n"
+
+
+# -- figures --------------------------------------------------------------------------
+
+
+def write_figures(report: SysidReport, out_dir: str | os.PathLike) -> list[Path]:
+    """One PNG per mode/axis like the paper's Figs. 14-16: the validation
+    doublet measured against the recommended model and the ARX baseline,
+    one step ahead, in closed-loop simulation and in free run."""
+    try:
+        from matplotlib.figure import Figure
+    except ImportError:  # pragma: no cover - matplotlib is a dependency
+        raise SysidError("figures need matplotlib (pip install matplotlib)") from None
+    out = Path(out_dir)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise SysidError(f"{out}: cannot create the figure directory: {exc.strerror or exc}") from None
+    paths = []
+    kinds = (("one_step", "one step ahead"), ("closed_loop", "closed-loop simulation"), ("free_run", "free run"))
+    for mode, axis in report.pairs:
+        rec = report.model(report.recommendation(mode, axis).key)
+        shown = [rec] + [m for m in report.models if m.scope == "arx" and m.mode == mode
+                         and f"{mode}/{axis}" in m.validation and m is not rec]
+        fig = Figure(figsize=(11, 7.5), dpi=110, layout="constrained")
+        axs = fig.subplots(3, 1, sharex=True, squeeze=False)[:, 0]
+        for row, (k, title) in zip(axs, kinds):
+            first = True
+            for m, style in zip(shown, ("-", "--")):
+                v = m.validation[f"{mode}/{axis}"]
+                for tr in v.traces:
+                    if first:
+                        row.plot(tr["t"], tr["measured"], color="black", lw=1.6, label="measured (SIL)")
+                    row.plot(tr["t"], np.clip(tr[k], -1.0, 1.0), ls=style, lw=1.2,
+                             label=_model_label(m) if tr is v.traces[0] else None)
+                first = False
+            v0 = rec.validation[f"{mode}/{axis}"]
+            metric = getattr(v0, k)
+            extra = "" if k != "free_run" or v0.free_run_applies else f" ({INTEGRATING})"
+            row.set_title(f"{mode} {axis}, {title}{extra}: R2 {_fmt(metric.r2, '.4f')}, RMSE "
+                          f"{_rmse(metric.rmse)} rad ({_model_label(rec)})", fontsize=10)
+            row.set_ylabel(f"{axis} - trim (rad)")
+            row.grid(True, alpha=0.3)
+            row.legend(fontsize=8, loc="upper right")
+        axs[-1].set_xlabel("time (s, simulation)")
+        path = out / f"sysid_{mode}_{axis}.png"
+        try:
+            fig.savefig(path, format="png")
+        except OSError as exc:
+            raise SysidError(f"{path}: cannot write figure: {exc.strerror or exc}") from None
+        paths.append(path)
+    return paths
+
+
+def run(paths: Sequence[str | os.PathLike], out: str | os.PathLike, options: SysidOptions = SysidOptions(), *,
+        ranges: Sequence[Any] = (), figures: str | os.PathLike | None = None,
+        progress: Progress | None = None, meta: Mapping[str, Any] | None = None
+        ) -> tuple[SysidReport, Path, list[Path]]:
+    """Logs to model file (and figures): what ``qpsil sysid`` and
+    ``qpsil autotune`` call. Returns (report, model file, figure paths)."""
+    from sysid.dataset import load
+
+    ds = load(paths, ranges=ranges)
+    report = identify(ds, options, progress=progress)
+    path = report.save(out, meta)
+    figs = write_figures(report, figures) if figures is not None else []
+    return report, path, figs
+
+
+__all__ = ["SysidOptions", "Metric", "Validation", "FittedModel", "Recommendation", "SysidReport", "identify",
+           "validate", "closed_loop", "prediction_time_us", "table_rows", "markdown", "write_figures", "run",
+           "PAPER_TABLE4", "DEFAULT_ORDERS", "FREE_RUN_MODES", "INTEGRATING"]
