@@ -341,17 +341,15 @@ def _ct_pass_siso(st, theta, P, z, target, order, amin, amax, callback, step0, a
     # theta or a write into Pi needs no copying or reassembly, and the
     # covariance update is one in-place BLAS rank-1 update (dger on P's
     # Fortran view; P - v v^T / den is symmetric, so either view will do).
-    # Gaussians on a gate, local linear models (see sysid.rbf.forward for
-    # g = d o / d logit) and anchoring (the same terms at the trim point,
-    # subtracted) are branches of the same loop. Without a gate the trim
-    # point is the fixed z0; with one it is z0 but for the gate signals'
-    # coordinates, and since the Gaussians see only those, they are the
-    # same at both points (only the linear terms differ).
+    # Gaussians on a gate and local linear models (see sysid.rbf.forward for
+    # g = d o / d logit) are branches; an anchored model evaluates the
+    # sample and its trim point as the two rows of one array (without a
+    # gate the trim point is the fixed z0; with one, z0 but for the gate
+    # signals' coordinates) and takes the difference.
     n = st.n_params
     C, logw, W, b, L = unpack_theta(st, theta)
     w0 = W[0]
     l0 = L[0]
-    b0 = b[0:1]
     pi = np.zeros(n)
     piC, piw, piW, pib, piL = unpack_theta(st, pi)
     piW, piL = piW[0], piL[0]
@@ -360,10 +358,9 @@ def _ct_pass_siso(st, theta, P, z, target, order, amin, amax, callback, step0, a
     gate = st.gate_index if st.gate else None
     anchored = st.anchored
     if anchored:
-        z0 = anchor[0]
         o0 = float(anchor[1][0])
         keep = st.gate_signal_index
-        za = z0.copy()
+        zp = np.stack([anchor[0], anchor[0]])   # rows: the sample, its trim point
     diag = P.reshape(-1)[::n + 1]  # a view: P is C-contiguous (checked by ct_pass)
     PF = P.T
     span = amax - amin
@@ -372,41 +369,49 @@ def _ct_pass_siso(st, theta, P, z, target, order, amin, amax, callback, step0, a
     k = step0
     for t in order:
         zt = z[t]
-        d, r2, inv2, h = _gaussians(zt if gate is None else zt[gate], C, logw)
         if anchored:
-            if gate is None:
-                d0, r20, _, h0 = _gaussians(za, C, logw)
+            zp[0] = zt
+            if gate is not None:
+                zp[1, keep] = zt[keep]
+            d = (zp if gate is None else zp[:, gate])[:, None, :] - C     # (2, H, ng)
+            r2 = (d * d).sum(-1)                                          # (2, H)
+            inv2 = np.exp(-2.0 * logw)
+            h = np.exp(-0.5 * r2 * inv2)
+            if local:
+                total = h.sum(1, keepdims=True)
+                h = h / total if total.min() > 1e-200 else np.stack([_safe_normalised(r, inv2) for r in r2])
+                a = w0 + zp @ l0.T if linear else w0                      # (2, H)
+                oo = (h * a).sum(1)
+                g = h * (a - oo[:, None]) * inv2
+                if linear:
+                    np.multiply(h[0][:, None], zp[0], out=piL)
+                    piL -= h[1][:, None] * zp[1]
             else:
-                za[keep] = zt[keep]
-                d0, r20, h0 = d, r2, h
-        if local:
-            h, o, g = _local_terms(h, r2, inv2, w0, l0, zt, linear)
-            if linear:
-                np.multiply(h[:, None], zt, out=piL)
-            if anchored:
-                h0, oa, g0 = _local_terms(h0, r20, inv2, w0, l0, za, linear)
+                oo = h @ w0 + (zp @ l0 if linear else 0.0)
+                g = w0 * h * inv2
                 if linear:
-                    piL -= h0[:, None] * za
+                    np.subtract(zp[0], zp[1], out=piL)
+            o = oo[0] - oo[1] + o0
+            x = g[:, :, None] * d
+            np.subtract(x[0], x[1], out=piC)
+            x = g * r2
+            np.subtract(x[0], x[1], out=piw)
+            np.subtract(h[0], h[1], out=piW)
         else:
-            o = w0 @ h + b0[0]
-            if linear:
-                o += l0 @ zt
-            g = w0 * h * inv2
-            if anchored:
-                oa = w0 @ h0 + (l0 @ za if linear else 0.0)
-                g0 = w0 * h0 * inv2
+            d, r2, inv2, h = _gaussians(zt if gate is None else zt[gate], C, logw)
+            if local:
+                h, o, g = _local_terms(h, r2, inv2, w0, l0, zt, linear)
                 if linear:
-                    np.subtract(zt, za, out=piL)
-            elif linear:
-                piL[...] = zt
-        np.multiply(g[:, None], d, out=piC)
-        np.multiply(g, r2, out=piw)
-        piW[...] = h
-        if anchored:
-            o = o - oa + o0
-            piC -= g0[:, None] * d0
-            piw -= g0 * r20
-            piW -= h0
+                    np.multiply(h[:, None], zt, out=piL)
+            else:
+                o = w0 @ h + b[0]
+                if linear:
+                    o += l0 @ zt
+                    piL[...] = zt
+                g = w0 * h * inv2
+            np.multiply(g[:, None], d, out=piC)
+            np.multiply(g, r2, out=piw)
+            piW[...] = h
         # Eq. 25 with a scalar (1 + Pi^T P Pi): v = P Pi, K = v / den,
         # P' = P - v v^T / den, trace(P') = trace(P) - v.v / den, then the
         # constant-trace rescale P = span P' / trace(P') + alpha_min I.
