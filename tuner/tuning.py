@@ -129,7 +129,7 @@ class TuneOptions:
     weights: CostWeights = CostWeights()
     test: StepTest = StepTest()
     pid: PidOptions = field(default_factory=autopilot_pid_options)
-    airspeed: Mapping[str, float] = field(default_factory=lambda: dict(OPERATING_AIRSPEED))
+    airspeed: Mapping[str, float] = field(default_factory=dict)
     hold: str = "manual"
     prefer: str = "auto"
     zn_kp_max: float = 10.0
@@ -140,7 +140,7 @@ class TuneOptions:
         for name, cls in (("de", DESettings), ("weights", CostWeights), ("test", StepTest), ("pid", PidOptions)):
             if not isinstance(getattr(self, name), cls):
                 raise TunerError(f"TuneOptions.{name} must be a {cls.__name__}, got {type(getattr(self, name)).__name__}")
-        air = dict(OPERATING_AIRSPEED)
+        air = {}
         for mode, v in dict(self.airspeed).items():
             if mode not in TUNE_MODES:
                 raise TunerError(f"operating airspeed given for unknown mode {mode!r} (modes: {', '.join(TUNE_MODES)})")
@@ -324,12 +324,33 @@ def _training_value(entry: modelfile.ModelEntry | None, name: str, mode: str, ax
 
 
 def operating_airspeed(choice: ModelChoice, options: TuneOptions) -> float:
-    """Airspeed of the mode's tuning point, m/s (see the module doc)."""
-    if choice.scope == "per-mode":
-        v = _training_value(choice.entry, "airspeed_mps", choice.mode, choice.axis)
-        if v is not None:
-            return round(v, 2)  # a mean over the identification flight: cm/s is plenty
-    return float(options.airspeed[choice.mode])
+    """Airspeed of the mode's tuning point, m/s: ``options.airspeed`` if
+    given for the mode, else the model's training record (``airspeed_mps``:
+    a number for a per-mode model, by mode for a unified one), else
+    :data:`OPERATING_AIRSPEED`."""
+    if choice.mode in options.airspeed:
+        return float(options.airspeed[choice.mode])
+    v = _training_value(choice.entry, "airspeed_mps", choice.mode, choice.axis)
+    if v is not None and (choice.scope == "per-mode" or isinstance(choice.entry.training.get("airspeed_mps"), Mapping)):
+        return round(v, 2)  # a mean over the identification flight: cm/s is plenty
+    return float(OPERATING_AIRSPEED[choice.mode])
+
+
+def trim_command(entry: modelfile.ModelEntry | None, mode: str, axis: str) -> float:
+    """The trim command (normalised) of ``axis`` in ``mode`` in the model's
+    training record (``training.trim``: per segment, ``<axis>_cmd``; a
+    unified model's segments filtered by mode), 0 if not recorded.
+
+    The model works in deviation from trim, so the autopilot's output clip
+    (-1..1 absolute) sits at -1 - trim .. 1 - trim in the model's units.
+    """
+    trims = entry.training.get("trim") if entry is not None else None
+    if not isinstance(trims, Mapping):
+        return 0.0
+    vals = [t.get(f"{axis}{CMD_SUFFIX}") for label, t in trims.items()
+            if isinstance(t, Mapping) and str(label).split(" ", 1)[0] == mode]
+    vals = [float(v) for v in vals if isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)]
+    return float(np.mean(vals)) if vals else 0.0
 
 
 def plant_damper(choice: ModelChoice) -> tuple[float, str]:
@@ -341,12 +362,15 @@ def plant_damper(choice: ModelChoice) -> tuple[float, str]:
 
 
 def build_loop(model: Any, mode: str, axis: str, options: TuneOptions, *, airspeed: float,
-               hold: Mapping[str, Gains] | None = None) -> ClosedLoop:
+               hold: Mapping[str, Gains] | None = None, trim_cmd: float = 0.0) -> ClosedLoop:
     """The autopilot's PID closed around ``model`` for ``axis`` in ``mode``.
 
     Other loops of the model fly ``hold`` gains (default: ``options.hold``);
     a model input named ``airspeed`` is held at ``airspeed`` m/s. Any other
-    input without a PID is refused with its name.
+    input without a PID is refused with its name. ``trim_cmd``: the tuned
+    axis's trim command, which shifts the PID's output limits into the
+    model's deviation coordinates (one PID object serves every loop, so a
+    held loop shares the tuned axis's shift).
     """
     loops = tuple(n for n in model.output_names if n + CMD_SUFFIX in model.input_names)
     if axis not in loops:
@@ -358,7 +382,12 @@ def build_loop(model: Any, mode: str, axis: str, options: TuneOptions, *, airspe
         raise TunerError(f"the model has inputs {unknown} that the tuner cannot hold (only airspeed is "
                          f"a known scheduling input)")
     sched = {"airspeed": float(airspeed)} if exo else {}
-    return ClosedLoop(model, tuned=axis, hold=held, scheduling=sched, pid=options.pid,
+    pid = options.pid
+    if trim_cmd:
+        lo = -1.0 if pid.out_min is None else pid.out_min
+        hi = 1.0 if pid.out_max is None else pid.out_max
+        pid = PidOptions(out_min=lo - trim_cmd, out_max=hi - trim_cmd, i_max=pid.i_max, d_cutoff_hz=pid.d_cutoff_hz)
+    return ClosedLoop(model, tuned=axis, hold=held, scheduling=sched, pid=pid,
                       divergence_bound=options.divergence_bound)
 
 
@@ -456,6 +485,7 @@ class AxisTuning:
     damp: float
     damp_source: str
     airspeed_mps: float
+    trim_cmd: float
     hold: Mapping[str, Gains]
     methods: tuple[MethodResult, ...]
     de: DEResult
@@ -487,6 +517,7 @@ class AxisTuning:
             "model": {"key": self.model_key, "kind": self.model_kind, "scope": self.model_scope,
                       "reason": self.model_reason, "arx_key": self.arx_key, "dt": self.dt},
             "damp": self.damp, "damp_source": self.damp_source, "airspeed_mps": self.airspeed_mps,
+            "trim_cmd": self.trim_cmd,
             "hold": {k: {"kp": g.kp, "ki": g.ki, "kd": g.kd} for k, g in self.hold.items()},
             "methods": [m.to_json() for m in self.methods],
             "de": {"evaluations": self.de.evaluations, "generations": self.de.generations,
@@ -568,6 +599,7 @@ class TuningResult:
                 v = t.metric(name)
                 prov[f"{p}_pred_{short}"] = v if math.isfinite(v) else -1.0
             prov[f"{p}_damp_source"] = a.damp_source
+            prov[f"{p}_trim_cmd"] = a.trim_cmd
         return prov
 
     def gains_toml(self, gains_dir: Path | None = None) -> str:
@@ -604,7 +636,8 @@ def tune_axis(choice: ModelChoice, options: TuneOptions = TuneOptions(), *,
     """DE and the comparison designs for one mode/axis (see the module doc)."""
     mode, axis = choice.mode, choice.axis
     airspeed = operating_airspeed(choice, options)
-    loop = build_loop(choice.model, mode, axis, options, airspeed=airspeed)
+    trim = trim_command(choice.entry, mode, axis)
+    loop = build_loop(choice.model, mode, axis, options, airspeed=airspeed, trim_cmd=trim)
     objective = StepObjective(loop, options.test, options.weights)
 
     def score(method: str, gains: Gains | None, note: str) -> MethodResult:
@@ -641,7 +674,7 @@ def tune_axis(choice: ModelChoice, options: TuneOptions = TuneOptions(), *,
                                       + ("; stopped early" if de.stopped_early else "")))
     damp, damp_source = plant_damper(choice)
     return AxisTuning(mode, axis, choice.key, choice.kind, choice.scope, choice.reason, choice.arx_key,
-                      float(choice.model.dt), damp, damp_source, airspeed,
+                      float(choice.model.dt), damp, damp_source, airspeed, trim,
                       MappingProxyType(dict(loop.hold)), tuple(results), de)
 
 
@@ -650,7 +683,8 @@ def _arx(choice: ModelChoice, loop: ClosedLoop, options: TuneOptions, airspeed: 
     bounds = tuple(tuple(b) for b in options.de.bounds.tolist())
     design = baselines.ArxDesign(bounds=bounds)  # type: ignore[arg-type]
     if choice.arx_entry is not None:
-        arx_loop = build_loop(choice.arx_entry.model, choice.mode, choice.axis, options, airspeed=airspeed)
+        arx_loop = build_loop(choice.arx_entry.model, choice.mode, choice.axis, options, airspeed=airspeed,
+                              trim_cmd=trim_command(choice.arx_entry, choice.mode, choice.axis))
         where = f"on the ARX model {choice.arx_key}"
     else:
         arx_loop = loop

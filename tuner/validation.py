@@ -315,7 +315,9 @@ class FlownStep:
     (relative to the reference); ``u`` the plant command (normalised);
     ``t_onset`` simulation time of the onset, s; ``gains``/``damp`` as
     flown; ``metrics`` over the horizon; ``complete`` False if the test
-    ended before the horizon (the metrics then cover what there is).
+    ended before the horizon (the metrics then cover what there is);
+    ``trim_cmd`` the plant command just before the step (the trim the
+    PID's integrator held), normalised.
     """
 
     mode: str
@@ -333,6 +335,7 @@ class FlownStep:
     damp: float
     metrics: Mapping[str, float]
     complete: bool
+    trim_cmd: float = 0.0
 
     @property
     def label(self) -> str:
@@ -373,9 +376,10 @@ def extract_steps(t: np.ndarray, ctrl: np.ndarray, *, horizon_s: float = 3.0,
         tt = t[k:end] - t[k]
         m = step_metrics(tt, y, amplitude, u=u, saturated=np.abs(u) >= 1.0 - 1e-9, tail=tail).as_dict()
         gains = Gains(*(float(col(f"{axis}_{g}")[k]) for g in ("kp", "ki", "kd")))
+        trim = float(col(f"{axis}_cmd")[k - 1]) if k > 0 else 0.0
         out.append(FlownStep(mode, axis, ft.test_id, float(t[k]), amplitude, reference, float(y[0]), tt,
                              y, sp[k:end] - reference, u, gains, float(col(f"{axis}_damp")[k]),
-                             MappingProxyType(m), end - k >= n_want))
+                             MappingProxyType(m), end - k >= n_want, trim))
     return out
 
 
@@ -453,7 +457,7 @@ class AxisValidation:
 
     def to_json(self) -> dict[str, Any]:
         def step(s: FlownStep) -> dict[str, Any]:
-            return {"test_id": s.test_id, "t_onset_s": s.t_onset, "amplitude_rad": s.amplitude,
+            return {"test_id": s.test_id, "t_onset_s": s.t_onset, "amplitude_rad": s.amplitude, "trim_cmd": s.trim_cmd,
                     "reference_rad": s.reference, "initial_error_rad": s.initial_error, "complete": s.complete,
                     "gains": {"kp": s.gains.kp, "ki": s.gains.ki, "kd": s.gains.kd}, "damp": s.damp,
                     "metrics": {k: _num(s.metrics[k]) for k in COMPARED + ("itae", "effort", "saturation_time")},
@@ -611,7 +615,8 @@ class Predictor:
         t = self._tuning
         choice = self._choice(step.mode, step.axis)
         speed = airspeed if airspeed is not None else t.operating_airspeed(choice, self.options)
-        loop = t.build_loop(choice.model, step.mode, step.axis, self.options, airspeed=speed, hold=hold)
+        loop = t.build_loop(choice.model, step.mode, step.axis, self.options, airspeed=speed, hold=hold,
+                            trim_cmd=step.trim_cmd)
         test = StepTest(amplitude=step.amplitude, duration=float(step.t[-1] + (step.t[1] - step.t[0])))
         p = t.predict(loop, step.gains, test, CostWeights())
         n = min(len(p.y), len(step.y))

@@ -136,6 +136,29 @@ def test_unified_model_is_tuned_at_each_modes_airspeed(tmp_path):
     assert result.axes[0].tuned.prediction.cost != result.axes[1].tuned.prediction.cost
 
 
+def test_trim_and_airspeed_from_the_training_record(tmp_path):
+    trims = {"fw pitch sweep (test 11, s.mcap 390.0-450.0 s)": {"pitch_cmd": -0.07, "roll_cmd": 0.03},
+             "fw pitch doublet (test 12, s.mcap 455.0-461.0 s)": {"pitch_cmd": -0.09, "roll_cmd": 0.03},
+             "transition pitch sweep (test 7, s.mcap)": {"pitch_cmd": -0.5}}
+    path = write_model_file(tmp_path / "m.json", {"fw/pitch": "arx", "unified/pitch": "arx"},
+                            training={"fw/pitch": {"trim": trims, "airspeed_mps": 18.216},
+                                      "unified/pitch": {"airspeed_mps": {"quad": 0.02, "transition": 11.3,
+                                                                         "fw": 18.2}}})
+    mf, _ = tuning.load_model_file(path)
+    fw, tr = tuning.select_models(mf, modes=["fw", "transition"], axes=["pitch"])
+    assert tuning.trim_command(fw.entry, "fw", "pitch") == pytest.approx(-0.08)
+    assert tuning.trim_command(fw.entry, "quad", "pitch") == 0.0
+    assert tuning.operating_airspeed(fw, tuning.TuneOptions()) == 18.22
+    assert tr.scope == "unified" and tuning.operating_airspeed(tr, tuning.TuneOptions()) == 11.3
+    assert tuning.operating_airspeed(tr, tuning.TuneOptions(airspeed={"transition": 12.0})) == 12.0
+    result = tuning.tune_file(path, modes=["fw"], options=FAST)
+    (a,) = result.axes
+    assert a.trim_cmd == pytest.approx(-0.08) and a.airspeed_mps == 18.22
+    loop = tuning.build_loop(fw.model, "fw", "pitch", FAST, airspeed=18.22, trim_cmd=a.trim_cmd)
+    assert (loop.out_min, loop.out_max) == (pytest.approx(-0.92), pytest.approx(1.08))  # the absolute clip, shifted
+    assert result.provenance()["fw_pitch_trim_cmd"] == pytest.approx(-0.08)
+
+
 # -- tuning ----------------------------------------------------------------------------
 
 

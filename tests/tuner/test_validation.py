@@ -64,7 +64,7 @@ class Flight:
 
     def step(self, loop, gains: Gains, *, axis: str, mode: FlightMode, regime: Regime, amplitude: float = 0.2,
              n: int = 400, reference: float = 0.0, offset: float = 0.0, signal: Signal = Signal.STEP,
-             damp: float = 0.1) -> np.ndarray:
+             damp: float = 0.1, trim_cmd: float = 0.0) -> np.ndarray:
         """A test; returns the response y after the onset (the surrogate's own)."""
         self.test_id += 1
         sp = np.zeros(QUIET + n)
@@ -76,7 +76,7 @@ class Flight:
             c = {"mode": mode, "regime": regime, "test_id": self.test_id, "test_axis": Axis[axis.upper()],
                  "test_signal": signal, "test_injection": Injection.SETPOINT,
                  "test_value": sp[k], f"{axis}_sp": reference + sp[k], axis: reference + offset + y[k],
-                 f"{axis}_cmd": u[k], f"{axis}_kp": gains.kp, f"{axis}_ki": gains.ki, f"{axis}_kd": gains.kd,
+                 f"{axis}_cmd": trim_cmd + u[k], f"{axis}_kp": gains.kp, f"{axis}_ki": gains.ki, f"{axis}_kd": gains.kd,
                  f"{axis}_damp": damp}
             for name, v in c.items():
                 r[ctrl_index(name)] = v
@@ -119,7 +119,7 @@ def test_extracts_each_setpoint_step_in_reference_coordinates(tuned_files, tmp_p
                 reference=0.05, offset=0.0)
     f.step(roll, PAPER_MANUAL["roll"], axis="roll", mode=FlightMode.HOVER, regime=Regime.QUAD, signal=Signal.SWEEP)
     y3 = f.step(fw, Gains(2.0, 0.3, 0.1), axis="roll", mode=FlightMode.CRUISE, regime=Regime.FW, amplitude=-0.2,
-                reference=-0.02, offset=0.004, damp=0.05, n=150)  # ends 1.5 s after the step
+                reference=-0.02, offset=0.004, damp=0.05, n=150, trim_cmd=-0.08)  # ends 1.5 s after the step
     f.write(tmp_path / "s.mcap")
 
     steps = validation.steps_from_log(tmp_path / "s.mcap", horizon_s=3.0)
@@ -135,6 +135,7 @@ def test_extracts_each_setpoint_step_in_reference_coordinates(tuned_files, tmp_p
     assert np.float32(a.gains.as_array()).tolist() == np.float32([1.5, 0.08, 0.0]).tolist()  # as logged
     assert b.amplitude == pytest.approx(-0.2) and b.initial_error == pytest.approx(0.004, abs=1e-7)
     assert not b.complete and len(b.t) == 150 and b.damp == pytest.approx(0.05)
+    assert b.trim_cmd == pytest.approx(-0.08) and a.trim_cmd == 0.0
     np.testing.assert_allclose(b.y, 0.004 + y3[:150], atol=1e-7)
 
 
