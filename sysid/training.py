@@ -327,9 +327,10 @@ def _constant_trace(P: np.ndarray, diag: np.ndarray, span: float, alpha_min: flo
 
 
 def _gaussians(zt: np.ndarray, C: np.ndarray, logw: np.ndarray):
-    """d = z - c_j (H, nz), |d|^2 (H,), 1/s^2 (H,), h (H,) at one sample."""
+    """d = z - c_j (H, nz), |d|^2 (H,), 1/s^2 (H,), h (H,) at one sample
+    (or (..., 1, nz) samples: d (..., H, nz), |d|^2 and h (..., H))."""
     d = zt - C
-    r2 = (d * d).sum(1)
+    r2 = (d * d).sum(-1)
     inv2 = np.exp(-2.0 * logw)
     return d, r2, inv2, np.exp(-0.5 * r2 * inv2)
 
@@ -471,25 +472,32 @@ def _ct_pass_mimo(st, theta, P, z, target, order, amin, amax, callback, step0, a
     diag = P.reshape(-1)[::n + 1]
     span = amax - amin
     k = step0
+    if anchored:
+        zp = np.stack([z0, z0])          # rows: the sample, the trim point
     for t in order:
         zt = z[t]
-        d, r2, inv2, h = _gaussians(zt, C, logw)
-        o = W @ h + b
+        if anchored:
+            zp[0] = zt
+            d, r2, inv2, h = _gaussians(zp[:, None, :], C, logw)      # (2, H, nz), (2, H)
+            oo = h @ W.T + (zp @ L.T if st.linear else 0.0)             # (2, m)
+            o = oo[0] - oo[1] + o0
+            g = W * (h * inv2)[:, None, :]                              # (2, m, H)
+            x = g[..., None] * d[:, None]
+            dC = x[0] - x[1]
+            x = g * r2[:, None, :]
+            dw = x[0] - x[1]
+            h = h[0] - h[1]
+            lz = zt - z0
+        else:
+            d, r2, inv2, h = _gaussians(zt, C, logw)
+            o = W @ h + b + (L @ zt if st.linear else 0.0)
+            g = W * (h * inv2)                                          # (m, H)
+            dC = g[:, :, None] * d
+            dw = g * r2
+            lz = zt
         if st.linear:
-            o += L @ zt
-            lz = zt - z0 if anchored else zt
             for view in pi_l:
                 view[...] = lz
-        g = W * (h * inv2)                                 # (m, H)
-        dC = g[:, :, None] * d
-        dw = g * r2
-        if anchored:
-            d0, r20, _, h0 = _gaussians(z0, C, logw)
-            o = o - (W @ h0 + (L @ z0 if st.linear else 0.0)) + o0
-            g0 = W * (h0 * inv2)
-            dC -= g0[:, :, None] * d0
-            dw -= g0 * r20
-            h = h - h0
         for view in pi_w:
             view[...] = h
         piC[...] = dC.reshape(m, i0).T
