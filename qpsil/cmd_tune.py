@@ -120,7 +120,7 @@ def comparison_table(a: Any) -> Any:
 
     table = Table(title=f"{a.label}: {a.model_key} ({a.model_kind}, {a.model_scope}), "
                         f"damp {a.damp:g}" + (f", {a.airspeed_mps:g} m/s" if a.mode != "quad" else "")
-                        + (f", trim command {a.trim_cmd:+.3f}" if a.trim_cmd else ""),
+                        + (f", trim command {a.trim_cmd:+.3f}" if abs(a.trim_cmd) >= 5e-4 else ""),
                   title_justify="left")
     for col in ("method", "kp", "ki", "kd", "cost", "overshoot %", "rise s", "peak s", "settling s"):
         table.add_column(col, justify="left" if col == "method" else "right")
