@@ -285,6 +285,11 @@ def _info(args: argparse.Namespace) -> int:
                     f"drop_rate_comm {s['drop_rate_comm']}")
     for line in errs or ["link error counters: none logged"]:
         con.print(line)
+    drops = sum(d.get("socket_drops") or 0 for d in info["logger_links"].values())
+    if drops:
+        # A burst of more than 255 frames hides from sequence numbers: say so.
+        con.print(f"[red]the logger's tap sockets overflowed: {drops} datagrams dropped[/] "
+                  "(the loss table undercounts bursts longer than 255 frames)")
     return 0
 
 
@@ -459,7 +464,11 @@ def _plot(args: argparse.Namespace) -> int:
     axes[3].set_ylabel("rotors, pusher (0..1)")
     axes[4].set_ylabel("surfaces (-1..1)")
     for ax in axes[3:5]:
-        ax.legend(loc="upper right", fontsize=8, ncol=5)
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(loc="upper right", fontsize=8, ncol=5)
+        else:
+            ax.text(0.5, 0.5, "no HIL_ACTUATOR_CONTROLS logged", transform=ax.transAxes,
+                    ha="center", va="center", color="0.5")
         ax.grid(alpha=0.3)
     mode_names = [_mode_name(m.value) for m in modes]
     seen = []

@@ -87,6 +87,8 @@ class LoggerConfig:
     flush_interval_s: float = 0.5
     rcvbuf: int = 32 << 20
     vehicle_sysid: int = 1
+    batch_s: float = 0.005
+    nice: int = 0
 
     def __post_init__(self) -> None:
         if self.compression not in COMPRESSIONS:
@@ -96,6 +98,10 @@ class LoggerConfig:
             raise ConfigError(f"--chunk-size: expected 1 KiB..64 MiB, got {self.chunk_size}")
         if not 0.01 <= self.flush_interval_s <= 60:
             raise ConfigError(f"--flush-interval: expected 0.01..60 s, got {self.flush_interval_s}")
+        if not 0 <= self.batch_s <= 0.1:
+            raise ConfigError(f"--batch: expected 0..0.1 s, got {self.batch_s}")
+        if not 0 <= self.nice <= 19:
+            raise ConfigError(f"--nice: expected 0..19, got {self.nice}")
         if not 0 <= self.vehicle_sysid <= 255:
             raise ConfigError(f"--vehicle-sysid: expected 0..255, got {self.vehicle_sysid}")
 
@@ -202,8 +208,14 @@ class Logger:
                 ready, _, _ = select.select(socks, [], [], timeout)
             except InterruptedError:  # pragma: no cover - PEP 475 retries select
                 continue
-            for sock in ready:
-                self._drain(socks.index(sock))
+            if ready:
+                while sum(self._drain(k) for k in range(len(socks))):
+                    pass
+                if self.cfg.batch_s > 0 and not self.stop_reason:
+                    # Let datagrams pile up in the socket buffers for a few ms:
+                    # one wake-up per batch instead of one per datagram leaves
+                    # the CPUs to the lockstep pair (latency is no concern here).
+                    time.sleep(self.cfg.batch_s)
             now = time.monotonic()
             if now >= next_flush:
                 if self.writer.pending_messages:
@@ -402,6 +414,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--flush-interval", type=float, default=0.5,
                    help="close the open chunk at least this often (s): the most a crash loses")
     p.add_argument("--rcvbuf", type=int, default=32 << 20, help="tap socket receive buffer (bytes)")
+    p.add_argument("--batch", type=float, default=0.005, metavar="S",
+                   help="after a drain, let datagrams queue this long before the next (s); "
+                        "fewer wake-ups, less CPU taken from the session")
+    p.add_argument("--nice", type=int, default=0, help="lower the logger's CPU priority by this")
     p.add_argument("--vehicle-sysid", type=int, default=1,
                    help="MAVLink system whose time fields are simulation time")
     p.add_argument("--port-file", type=Path, help="write the tap addresses here (JSON) once bound")
@@ -429,8 +445,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             bind_gcs=parse_endpoint(args.bind_gcs, what="--bind-gcs"),
             metadata=args.metadata, compression=args.compression, chunk_size=args.chunk_size,
             flush_interval_s=args.flush_interval, rcvbuf=args.rcvbuf,
-            vehicle_sysid=args.vehicle_sysid)
+            vehicle_sysid=args.vehicle_sysid, batch_s=args.batch, nice=args.nice)
         logger = Logger(cfg)
+        if cfg.nice:
+            os.nice(cfg.nice)
         for sig, name in ((signal.SIGTERM, "SIGTERM"), (signal.SIGINT, "SIGINT")):
             signal.signal(sig, lambda *_a, _n=name: logger.stop(_n))  # type: ignore[union-attr]
         if args.port_file is not None:
@@ -456,9 +474,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     stats = logger.stats()
     _write_stats(args.stats, stats)
-    lost = stats["seq_lost"]
+    drops = sum(v["socket_drops"] or 0 for v in stats["links"].values())
     print(f"logger: {reason}: {stats['messages']} messages, {stats['sim_time_s']:.3f} s simulated, "
-          f"{lost} lost by sequence, {stats['file_bytes']} bytes in {out}", file=sys.stderr)
+          f"{stats['seq_lost']} lost by sequence, {drops} datagrams dropped by the kernel, "
+          f"{stats['file_bytes']} bytes in {out}", file=sys.stderr)
     return 0
 
 

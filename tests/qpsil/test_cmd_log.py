@@ -98,3 +98,42 @@ def test_recover_and_bad_files(log, tmp_path, capsys):
     assert "recovered file" in capsys.readouterr().out
     assert qpsil(["log", "info", str(tmp_path / "nope.mcap")]) == 2
     assert "no such file" in capsys.readouterr().err
+
+
+def test_modes_and_attitude_without_ctrl_records(tmp_path, capsys):
+    """A log from an autopilot that sends no ctrl record: modes from
+    HEARTBEAT custom_mode, attitude from the quaternions."""
+    import math
+
+    from sil.logfile import LogWriter, RecordEncoder, message_schema
+    from sil.mavlink import mavlink
+
+    path = tmp_path / "plain.mcap"
+    w = LogWriter(path)
+    enc = {"sil": RecordEncoder("sil"), "gcs": RecordEncoder("gcs")}
+    mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+    channels = {}
+    for k in range(400):
+        t = k * 10_000
+        msgs = [("sil", mavlink.MAVLink_hil_state_quaternion_message(
+                    t, [math.cos(0.001 * k), math.sin(0.001 * k), 0, 0], *[0] * 14)),
+                ("gcs", mavlink.MAVLink_attitude_target_message(t // 1000, 0, [1, 0, 0, 0],
+                                                                0, 0, 0, 0.5))]
+        if k % 100 == 0:
+            msgs.append(("gcs", mavlink.MAVLink_heartbeat_message(
+                22, 0, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 2 if k < 200 else 4, 4, 3)))
+        for link, m in msgs:
+            for rec in enc[link].datagram(m.pack(mav)):
+                c = channels.get(rec.codec.topic)
+                if c is None:
+                    c = channels[rec.codec.topic] = w.add_json_channel(
+                        rec.codec.topic, message_schema(rec.codec.cls))
+                w.add_message(c, rec.time_ns if rec.time_ns >= 0 else t * 1000, 0, rec.data)
+    w.finish()
+    assert qpsil(["log", "info", str(path), "--json"]) == 0
+    info = json.loads(capsys.readouterr().out)
+    assert info["mode_source"] == "HEARTBEAT custom_mode"
+    assert [m["mode"] for m in info["modes"]] == ["HOVER", "CRUISE"]
+    assert info["tests"] == [] and info["control_steps"] == 0
+    assert qpsil(["log", "plot", str(path)]) == 0
+    assert path.with_suffix(".png").read_bytes()[:4] == b"\x89PNG"
