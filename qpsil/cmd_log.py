@@ -186,11 +186,13 @@ def _info(args: argparse.Namespace) -> int:
         print(json.dumps(info, indent=1, default=str))
         return 0
     from rich.console import Console
+    from rich.markup import escape
     from rich.table import Table
 
     con = Console()
     rtf = info["real_time_factor"]
-    con.print(f"[bold]{info['file']}[/]  {info['bytes'] / 1e6:.2f} MB, {info['messages']} messages")
+    con.print(f"[bold]{escape(info['file'])}[/]  {info['bytes'] / 1e6:.2f} MB, "
+              f"{info['messages']} messages")
     con.print(f"simulated {info['sim_start_s']:.3f} .. {info['sim_end_s']:.3f} s "
               f"([bold]{info['sim_duration_s']:.3f} s[/]), recorded over "
               f"{info['wall_duration_s']:.3f} s wall"
@@ -213,21 +215,22 @@ def _info(args: argparse.Namespace) -> int:
             elif len(v) > 70 or "\n" in v:
                 first = v.strip().splitlines()[0] if v.strip() else ""
                 v = f"{first[:60]}... ({len(v)} chars)"
-            t.add_row(k, v)
+            t.add_row(escape(k), escape(v))
         con.print(t)
         if args.params and isinstance(params, dict):
             pt = Table(title="parameters at start", title_justify="left")
             pt.add_column("name", style="cyan")
             pt.add_column("value", justify="right")
             for k, v in sorted(params.items()):
-                pt.add_row(k, f"{v:g}" if isinstance(v, (int, float)) else str(v))
+                pt.add_row(escape(k), f"{v:g}" if isinstance(v, (int, float)) else escape(str(v)))
             con.print(pt)
     else:
         con.print("[yellow]no session metadata record[/] (recovered file without session.meta.json?)")
     if "recovery" in meta:
         r = meta["recovery"]
-        con.print(f"[yellow]recovered file[/]: {r.get('messages')} messages from {r.get('source')}, "
-                  f"{r.get('bad_chunks')} bad chunks, stopped: {r.get('stopped')}")
+        con.print(f"[yellow]recovered file[/]: {r.get('messages')} messages from "
+                  f"{escape(str(r.get('source')))}, {r.get('bad_chunks')} bad chunks, stopped: "
+                  f"{escape(str(r.get('stopped')))}")
 
     t = Table(title="topics", title_justify="left")
     for col, just in (("topic", "left"), ("messages", "right"), ("sil", "right"),
@@ -236,7 +239,7 @@ def _info(args: argparse.Namespace) -> int:
     dur = info["sim_duration_s"]
     for topic, d in info["topics"].items():
         links = d["links"]
-        t.add_row(topic, str(d["count"]), str(links.get("sil", "")), str(links.get("gcs", "")),
+        t.add_row(escape(topic), str(d["count"]), str(links.get("sil", "")), str(links.get("gcs", "")),
                   f"{d['count'] / dur:.1f}" if dur > 0 else "")
     con.print(t)
 
@@ -278,7 +281,7 @@ def _info(args: argparse.Namespace) -> int:
         errs.append(f"logger tap {link}: {d.get('rx_bad', 0)} bad frames, "
                     f"{d.get('rx_unknown', 0)} unknown ids, kernel drops "
                     f"{d.get('socket_drops') if d.get('socket_drops') is not None else 'n/a'}"
-                    + (f" (last error: {d['last_error']})" if d.get("last_error") else ""))
+                    + (f" (last error: {escape(d['last_error'])})" if d.get("last_error") else ""))
     if info["sys_status"]:
         s = info["sys_status"]
         errs.append(f"autopilot SYS_STATUS (last): errors_comm {s['errors_comm']}, "

@@ -424,6 +424,7 @@ class RecordEncoder:
             raise ValueError(f"link name must match [a-z0-9_]{{1,16}}, got {link!r}")
         self.link = link
         self.frames = 0
+        self.msgs = 0  # records produced
         self.bad = 0
         self.unknown = 0
         self.last_error = ""
@@ -494,6 +495,7 @@ class RecordEncoder:
             out.append(EncodedRecord(codec, codec.encode(t, sysid, compid, seq, self._strings),
                                      codec.time_ns(t), sysid, compid, seq))
             i += flen
+        self.msgs += len(out)
         return out
 
 

@@ -371,7 +371,8 @@ class Logger:
             links[link.name] = {
                 "address": format_endpoint(link.address),
                 "rx_datagrams": self.datagrams[k], "rx_bytes": self.rx_bytes[k],
-                "rx_frames": enc.frames, "rx_bad": enc.bad, "rx_unknown": enc.unknown,
+                "rx_frames": enc.frames, "rx_msgs": enc.msgs, "rx_bad": enc.bad,
+                "rx_unknown": enc.unknown,
                 "last_error": enc.last_error or link.stats.last_error,
                 "socket_drops": drops, "rcvbuf_bytes": self.rcvbuf[k],
             }
