@@ -1,0 +1,71 @@
+"""``qpsil autotune``: collect, identify, tune, push, validate, report."""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+
+def register(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--out", type=Path, default=Path("logs/autotune"), metavar="DIR",
+                   help="where everything goes (default logs/autotune); a rerun resumes there")
+    p.add_argument("--axes", default="roll,pitch", help="comma-separated: roll,pitch (default both)")
+    p.add_argument("--modes", default="quad,transition,fw",
+                   help="comma-separated: quad,transition,fw (default all three)")
+    p.add_argument("--seed", type=int, default=0, metavar="N", help="seed of everything random (default 0)")
+    p.add_argument("--sweep-s", type=float, default=None, metavar="S",
+                   help="sweep record time (default: the autopilot's SID_T_REC, 60 s)")
+    p.add_argument("--doublet-s", type=float, default=None, metavar="S",
+                   help="doublet window (default: the autopilot's SID_DBL_WIN, 6 s)")
+    p.add_argument("--force", nargs="?", const="all", default=None, metavar="STAGES",
+                   help="redo all stages, or the comma-separated ones (collect,sysid,tune,validate,report)")
+
+
+def _split(text: str) -> tuple[str, ...]:
+    return tuple(x.strip() for x in text.split(",") if x.strip())
+
+
+def run(args: argparse.Namespace) -> int:
+    from rich.console import Console
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from .autotune import STAGES, Autotune, AutotuneOptions
+    from .pipeline import StageRecord
+
+    force: bool | tuple[str, ...] = False
+    if args.force == "all":
+        force = True
+    elif args.force:
+        force = _split(args.force)
+    opts = AutotuneOptions(out_dir=args.out, axes=_split(args.axes), modes=_split(args.modes), seed=args.seed,
+                           sweep_s=args.sweep_s, doublet_s=args.doublet_s, force=force)
+    console = Console(stderr=True, soft_wrap=True)
+    console.print(f"qpsil autotune: modes {','.join(opts.modes)}, axes {','.join(opts.axes)}, seed {opts.seed} "
+                  f"-> {opts.out_dir}")
+    progress = Progress(TextColumn("  {task.description:<9}"), BarColumn(), TextColumn("{task.fields[label]}"),
+                        TimeElapsedColumn(), console=console, transient=True,
+                        disable=not console.is_terminal)
+    tasks: dict[str, int] = {}
+
+    def start(name: str) -> None:
+        tasks[name] = progress.add_task(name, total=1.0, label="")
+
+    def prog(stage: str, done: float, total: float, label: str) -> None:
+        if stage in tasks:
+            progress.update(tasks[stage], completed=done, total=max(total, 1e-9), label=label)
+
+    def done(rec: StageRecord) -> None:
+        if rec.name in tasks:
+            progress.remove_task(tasks.pop(rec.name))
+        mark = "skipped" if rec.skipped else f"{rec.seconds:6.1f} s"
+        note = " (inputs unchanged)" if rec.skipped else ""
+        console.print(f"  [bold]{rec.name:<9}[/] {mark:>9}  {rec.summary}{note}", highlight=False)
+
+    job = Autotune(opts, on_stage_start=start, on_stage_done=done, progress=prog)
+    t0 = time.perf_counter()
+    with progress:
+        job.run()
+    console.print(f"done in {time.perf_counter() - t0:.1f} s: {opts.out_dir / 'report.html'}, "
+                  f"{opts.out_dir / 'report.md'}")
+    return 0

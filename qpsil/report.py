@@ -1,0 +1,278 @@
+"""The autotune report: ``DIR/report.md`` and a self-contained
+``DIR/report.html`` (figures embedded as base64 PNG).
+
+Everything is read from the files the stages left in ``DIR``
+(``collect/summary.json``, ``sysid.md``/``sysid.json``, ``tune.json``,
+``gains.toml``, ``validate/validation.json``, the figures), never from
+memory, so the report can be rebuilt, and each number traced to the command
+that regenerates it (listed at the end).
+"""
+
+from __future__ import annotations
+
+import base64
+import html
+import json
+import math
+import re
+import time
+from pathlib import Path
+from typing import Any, Mapping
+
+from . import __version__
+
+PAPER_GAINS = {  # Table 7
+    ("manual", "roll"): (1.50, 0.08, 0.00), ("manual", "pitch"): (0.50, 0.08, 0.00),
+    ("DE", "roll"): (2.39, 0.32, 0.34), ("DE", "pitch"): (1.80, 0.22, 0.01),
+}
+PAPER_IMPROVEMENT = {"overshoot_pct": 58.5, "rise_time": 74.0, "peak_time": 65.0}
+METRIC_LABEL = {"overshoot_pct": "overshoot %", "rise_time": "rise time s", "peak_time": "peak time s",
+                "settling_time": "settling time s"}
+
+
+def _load(path: Path) -> Any:
+    try:
+        return json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError):
+        return None
+
+
+def _f(x: Any, spec: str = ".3g") -> str:
+    if x is None or (isinstance(x, float) and not math.isfinite(x)):
+        return "-"
+    if isinstance(x, (int, float)):
+        return format(x, spec)
+    return str(x)
+
+
+def _table(header: list[str], rows: list[list[str]]) -> str:
+    out = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    out += ["| " + " | ".join(r) + " |" for r in rows]
+    return "\n".join(out)
+
+
+def _fig(path: Path, out: Path, caption: str) -> str:
+    rel = path.relative_to(out) if path.is_relative_to(out) else path
+    return f"![{caption}]({rel.as_posix()})"
+
+
+def build_markdown(out: Path, opts: Any, records: Mapping[str, Any]) -> str:
+    seed = getattr(opts, "seed", 0)
+    modes = ",".join(getattr(opts, "modes", ()))
+    axes = ",".join(getattr(opts, "axes", ()))
+    lines: list[str] = [
+        "# qpsil autotune report", "",
+        f"qpsil {__version__}; modes {modes}; axes {axes}; seed {seed}; "
+        f"generated {time.strftime('%Y-%m-%d %H:%M:%S')}.", "",
+        "Reproduces the study of Pairan, Shamsudin and Yaakub (RBF-NNARX identification with "
+        "constant-trace training, DE tuning of the attitude PIDs, 0.2 rad step validation) on the "
+        "bundled JSBSim quadplane in qpsil's SIL.", "",
+        "## Stages", "",
+    ]
+    rows = []
+    for name, rec in records.items():
+        seconds = getattr(rec, "seconds", 0.0)
+        skipped = getattr(rec, "skipped", False)
+        rows.append([name, f"{seconds:.1f}" + (" (earlier run)" if skipped else ""), getattr(rec, "summary", "")])
+    if rows:
+        lines += [_table(["stage", "time s", "result"], rows), "",
+                  "Stage times of this run (a stage skipped because its inputs were unchanged shows the "
+                  "time of the run that made it); `timing.json` has the whole run including this report.", ""]
+
+    # 1. collection
+    summ = _load(out / "collect" / "summary.json") or {}
+    lines += ["## 1. Data collection", ""]
+    if summ:
+        lines += [f"`collect/collect.toml` flown in lockstep: {summ.get('sim_time_s', 0):.0f} s simulated in "
+                  f"{summ.get('wall_time_s', 0):.1f} s (real-time factor {summ.get('real_time_factor', 0):.1f}); "
+                  f"log `collect/session.mcap`. Frequency sweeps (Eq. 17-20, Table 2 amplitudes, on the "
+                  f"controller output) are the training data, doublets the validation data.", ""]
+        steps = [s for s in summ.get("steps", []) if s["step"].startswith("test")]
+        if steps:
+            lines += [_table(["test", "from s", "to s"],
+                             [[s["step"], f"{s['start_s']:.1f}", f"{s['end_s']:.1f}"] for s in steps]), ""]
+
+    # 2. identification
+    lines += ["## 2. System identification (Table 4)", ""]
+    sysid_md = out / "sysid.md"
+    if sysid_md.exists():
+        lines += [sysid_md.read_text().strip(), ""]
+    for p in sorted((out / "figures" / "sysid").glob("*.png")):
+        lines += [_fig(p, out, p.stem.replace("_", " ")), ""]
+
+    # 3. tuning
+    tune = _load(out / "tune.json") or {}
+    lines += ["## 3. Tuning (Tables 5-7)", ""]
+    prov = tune.get("provenance", {})
+    if prov:
+        lines += [f"DE ({prov.get('de_strategy')}, population {prov.get('de_population')}, "
+                  f"{prov.get('de_generations')} generations, F {prov.get('de_mutation')}, "
+                  f"CR {prov.get('de_recombination')}, bounds kp [{prov.get('de_kp_bounds')}], "
+                  f"ki [{prov.get('de_ki_bounds')}], kd [{prov.get('de_kd_bounds')}], seed {prov.get('seed')}) "
+                  f"on the identified models, cost: {prov.get('cost')} ({prov.get('cost_weights')}), "
+                  f"step {prov.get('step_amplitude_rad')} rad over {prov.get('step_duration_s')} s.", ""]
+    results = tune.get("results", [])
+    if results:
+        g_rows = []
+        for r in results:
+            by = {m["method"]: m for m in r["methods"]}
+            man = by.get("manual", {}).get("gains") or {}
+            de = by.get("de", {}).get("gains") or {}
+            paper = PAPER_GAINS.get(("DE", r["axis"]))
+            g_rows.append([f"{r['mode']}/{r['axis']}",
+                           f"{_f(man.get('kp'))} / {_f(man.get('ki'))} / {_f(man.get('kd'))}",
+                           f"{_f(de.get('kp'), '.3f')} / {_f(de.get('ki'), '.3f')} / {_f(de.get('kd'), '.3f')}",
+                           f"{paper[0]} / {paper[1]} / {paper[2]}" if paper else "-",
+                           r["model"]["key"]])
+        lines += ["Gains (kp / ki / kd; normalised command per rad, per rad s, per rad/s):", "",
+                  _table(["mode/axis", "manual (Table 7)", "DE (qpsil)", "DE (paper, Table 7)", "model"], g_rows),
+                  "", "The paper's gains act on X-Plane's control inputs; qpsil's on its own normalised "
+                  "commands (see the README's units), so the two DE rows compare in kind, not in value.", ""]
+        lines += ["Tuning methods compared on the same model and cost (predicted 0.2 rad step):", ""]
+        m_rows = []
+        for r in results:
+            for m in r["methods"]:
+                g = m.get("gains")
+                met = m.get("metrics") or {}
+                m_rows.append([f"{r['mode']}/{r['axis']}", m["method"],
+                               "-" if not g else f"{_f(g['kp'], '.3f')} / {_f(g['ki'], '.3f')} / {_f(g['kd'], '.3f')}",
+                               _f(m.get("cost"), ".3f"), _f(met.get("overshoot_pct"), ".1f"),
+                               _f(met.get("rise_time"), ".3f"), _f(met.get("peak_time"), ".3f"),
+                               _f(met.get("settling_time"), ".3f"), "" if g else (m.get("note") or "")[:90]])
+        lines += [_table(["mode/axis", "method", "kp / ki / kd", "cost", "overshoot %", "rise s", "peak s",
+                          "settling s", "note"], m_rows), ""]
+    for p in sorted((out / "figures" / "tune").glob("*.png")):
+        lines += [_fig(p, out, p.stem.replace("_", " ")), ""]
+
+    # 4-5. push and validation
+    val = _load(out / "validate" / "validation.json") or {}
+    lines += ["## 4. Push", ""]
+    for f in val.get("flights", []):
+        pushed = f.get("pushed", {})
+        lines += [f"- {f['name']} session: {len(pushed)} parameters written with PARAM_SET and verified by "
+                  f"the echoed PARAM_VALUE before release: "
+                  + ", ".join(f"{k} = {v:.6g}" for k, v in sorted(pushed.items()))]
+    lines += ["", "## 5. Validation in the SIL (0.2 rad steps)", ""]
+    if val:
+        v_rows = []
+        for r in val.get("results", []):
+            for m in ("overshoot_pct", "rise_time", "peak_time"):
+                b = r["baseline"]["metrics"].get(m)
+                t = r["tuned"]["metrics"].get(m)
+                pred = (r.get("predicted_tuned") or {}).get("metrics", {}).get(m)
+                v_rows.append([f"{r['mode']}/{r['axis']}", METRIC_LABEL[m], _f(b, ".3f"), _f(t, ".3f"),
+                               _f(r["improvement_pct"].get(m), "+.1f"), r["verdicts"].get(m, ""),
+                               _f(pred, ".3f")])
+        lines += [f"Baseline: {val.get('baseline')} gains; both flown in lockstep with the gains pushed over "
+                  f"MAVLink.", "",
+                  _table(["mode/axis", "metric", "baseline", "tuned", "improvement %", "verdict",
+                          "model predicted (tuned)"], v_rows), ""]
+        mean = val.get("mean_improvement_pct", {})
+        lines += [_table(["metric", "qpsil mean improvement %", "paper %"],
+                         [[METRIC_LABEL[m], _f(mean.get(m), "+.1f"), f"{PAPER_IMPROVEMENT[m]:.1f}"]
+                          for m in PAPER_IMPROVEMENT]), ""]
+        lines += [f"Tuned gains beat the baseline on all three metrics in every mode/axis: "
+                  f"{'yes' if val.get('beats_baseline') else 'no'}.", ""]
+    for p in sorted((out / "figures" / "validate").glob("*.png")):
+        lines += [_fig(p, out, p.stem.replace("_", " ")), ""]
+
+    # regeneration
+    lines += ["## Regenerating every number", "",
+              "From the files in this folder (seed as above):", "", "```sh",
+              f"qpsil run collect/collect.toml --seed {seed} --out collect        # the flight data (deterministic)",
+              f"qpsil log info collect/session.mcap                                 # what was flown",
+              f"qpsil sysid collect/session.mcap -o model.json --seed {seed} --figures figures/sysid   # Table 4",
+              f"qpsil tune model.json -o gains.toml --seed {seed} --plots figures/tune            # gains, methods",
+              f"qpsil validate gains.toml --out validate --reanalyse                 # the validation table, from its logs",
+              f"qpsil validate gains.toml --out validate --seed {seed}                           # or fly it again",
+              "```", "",
+              "Timing columns (training, prediction, stage times) are measurements of this machine and vary "
+              "from run to run; every other number is a deterministic function of the logs and the seed.", ""]
+    return "\n".join(lines)
+
+
+_IMG = re.compile(r"!\[([^\]]*)\]\(([^)]+)\)")
+
+
+def markdown_to_html(md: str, base: Path) -> str:
+    """A small Markdown-to-HTML converter for the report's own subset
+    (headings, paragraphs, lists, tables, code blocks, images embedded)."""
+    out: list[str] = []
+    lines = md.splitlines()
+    i = 0
+
+    def inline(text: str) -> str:
+        text = html.escape(text)
+        text = re.sub(r"`([^`]+)`", r"<code>\1</code>", text)
+        return text
+
+    while i < len(lines):
+        line = lines[i]
+        if line.startswith("```"):
+            j = i + 1
+            block = []
+            while j < len(lines) and not lines[j].startswith("```"):
+                block.append(lines[j])
+                j += 1
+            out.append("<pre>" + html.escape("\n".join(block)) + "</pre>")
+            i = j + 1
+            continue
+        m = re.match(r"^(#+) (.*)", line)
+        if m:
+            n = len(m.group(1))
+            out.append(f"<h{n}>{inline(m.group(2))}</h{n}>")
+            i += 1
+            continue
+        if line.startswith("|"):
+            rows = []
+            while i < len(lines) and lines[i].startswith("|"):
+                rows.append([c.strip() for c in lines[i].strip().strip("|").split("|")])
+                i += 1
+            head, body = rows[0], [r for r in rows[2:]]
+            out.append("<table><thead><tr>" + "".join(f"<th>{inline(c)}</th>" for c in head) + "</tr></thead><tbody>"
+                       + "".join("<tr>" + "".join(f"<td>{inline(c)}</td>" for c in r) + "</tr>" for r in body)
+                       + "</tbody></table>")
+            continue
+        m = _IMG.match(line)
+        if m:
+            path = base / m.group(2)
+            try:
+                data = base64.b64encode(path.read_bytes()).decode()
+                out.append(f'<figure><img alt="{html.escape(m.group(1))}" src="data:image/png;base64,{data}">'
+                           f"<figcaption>{html.escape(m.group(1))}</figcaption></figure>")
+            except OSError:
+                out.append(f"<p>(missing figure {html.escape(m.group(2))})</p>")
+            i += 1
+            continue
+        if line.startswith("- "):
+            items = []
+            while i < len(lines) and lines[i].startswith("- "):
+                items.append(f"<li>{inline(lines[i][2:])}</li>")
+                i += 1
+            out.append("<ul>" + "".join(items) + "</ul>")
+            continue
+        if not line.strip():
+            i += 1
+            continue
+        para = [line]
+        i += 1
+        while i < len(lines) and lines[i].strip() and not re.match(r"^(#|\||- |```|!\[)", lines[i]):
+            para.append(lines[i])
+            i += 1
+        out.append("<p>" + inline(" ".join(para)) + "</p>")
+    style = ("body{font-family:system-ui,sans-serif;max-width:1100px;margin:2em auto;padding:0 1em;color:#222}"
+             "table{border-collapse:collapse;margin:1em 0;font-size:90%}td,th{border:1px solid #ccc;"
+             "padding:3px 7px;text-align:right}th{background:#f2f2f2}td:first-child,th:first-child{text-align:left}"
+             "img{max-width:100%}figure{margin:1em 0}figcaption{color:#666;font-size:85%}"
+             "pre{background:#f6f6f6;padding:1em;overflow-x:auto}code{background:#f6f6f6}")
+    return ("<!DOCTYPE html><html><head><meta charset='utf-8'><title>qpsil autotune report</title>"
+            f"<style>{style}</style></head><body>" + "\n".join(out) + "</body></html>\n")
+
+
+def write_report(out: Path, opts: Any, records: Mapping[str, Any]) -> tuple[Path, Path]:
+    md = build_markdown(out, opts, records)
+    md_path = out / "report.md"
+    html_path = out / "report.html"
+    md_path.write_text(md)
+    html_path.write_text(markdown_to_html(md, out))
+    return md_path, html_path
