@@ -1,0 +1,155 @@
+"""`qpsil autotune` end to end on a reduced configuration (quad, roll, short
+signals): the report's numbers against the logs they came from, and resume."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import tomllib
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from qpsil.autotune import AutotuneOptions, collect_scenario
+from sil.errors import ConfigError
+from sil.logfile import LogReader
+from sil.scenario import parse_scenario
+from sil.telemetry import ctrl_index
+
+ARGS = ["--modes", "quad", "--axes", "roll", "--sweep-s", "15", "--doublet-s", "4", "--seed", "3"]
+
+
+def autotune(out: Path, *extra: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "qpsil.cli", "autotune", "--out", str(out), *ARGS, *extra],
+                          capture_output=True, text=True, timeout=900)
+
+
+def stage_lines(stderr: str) -> dict[str, str]:
+    out = {}
+    for line in stderr.splitlines():
+        parts = line.split()
+        if parts and parts[0] in ("collect", "sysid", "tune", "validate", "report"):
+            out[parts[0]] = line
+    return out
+
+
+@pytest.fixture(scope="module")
+def run_dir(tmp_path_factory):
+    out = tmp_path_factory.mktemp("autotune") / "at"
+    r = autotune(out)
+    assert r.returncode == 0, r.stderr
+    return out, r.stderr
+
+
+@pytest.mark.sil
+def test_every_stage_runs_and_reports(run_dir):
+    out, stderr = run_dir
+    lines = stage_lines(stderr)
+    assert set(lines) == {"collect", "sysid", "tune", "validate", "report"}
+    assert not any("skipped" in v for v in lines.values())
+    for name in ("report.md", "report.html", "gains.toml", "model.json", "sysid.json", "tune.json",
+                 "timing.json", "collect/session.mcap", "validate/validation.json"):
+        assert (out / name).exists(), name
+    html = (out / "report.html").read_text()
+    assert "data:image/png;base64," in html and "<table>" in html
+
+
+@pytest.mark.sil
+def test_report_numbers_come_from_the_logs(run_dir):
+    from qpsil import sysid_report as sr
+    from tuner import validation
+
+    out, _ = run_dir
+    md = (out / "report.md").read_text()
+    # identification: refitting from the collected log gives the same table
+    report = sr.identify(__import__("sysid.dataset", fromlist=["load"]).load([out / "collect" / "session.mcap"]),
+                         sr.SysidOptions(modes=("quad",), axes=("roll",), seed=3))
+    saved = json.loads((out / "sysid.json").read_text())["rows"]
+    again = sr.table_rows(report)
+    timing = {"train", "predict/step"}
+    assert [{k: v for k, v in r.items() if k not in timing} for r in again] == \
+           [{k: v for k, v in r.items() if k not in timing} for r in saved]
+    for row in saved:
+        assert row["closed-loop R2"] in md
+    # gains: the report shows gains.toml, and the tuned flight flew them
+    gains = tomllib.loads((out / "gains.toml").read_text())["gains"][0]
+    assert f"{gains['kp']:.3f} / {gains['ki']:.3f} / {gains['kd']:.3f}" in md
+    t, ctrl = LogReader(out / "validate" / "tuned" / "session.mcap").ctrl()
+    flown = ctrl[:, ctrl_index("roll_kp")]
+    assert np.any(np.isclose(flown, gains["kp"], rtol=1e-6))
+    # validation: re-analysing the flight logs gives the numbers in the report
+    res = validation.validate(out / "gains.toml", out / "validate",
+                              validation.ValidationOptions(modes=("quad",), axes=("roll",), seed=3),
+                              reanalyse=True)
+    saved_v = json.loads((out / "validate" / "validation.json").read_text())
+    assert res.to_json()["results"] == saved_v["results"]
+    a = res.axis("quad", "roll")
+    for m in ("overshoot_pct", "rise_time", "peak_time"):
+        assert f"{a.tuned.metrics[m]:.3f}" in md
+        assert f"{a.baseline.metrics[m]:.3f}" in md
+
+
+@pytest.mark.sil
+def test_rerun_resumes_and_same_seed_gives_same_gains(run_dir):
+    out, _ = run_dir
+    gains_before = (out / "gains.toml").read_bytes()
+    r = autotune(out)
+    assert r.returncode == 0, r.stderr
+    lines = stage_lines(r.stderr)
+    assert all("skipped" in lines[s] for s in ("collect", "sysid", "tune", "validate")), r.stderr
+    # a lost gains file is re-made, identical (determinism), so validation stays valid
+    (out / "gains.toml").unlink()
+    r = autotune(out)
+    assert r.returncode == 0, r.stderr
+    lines = stage_lines(r.stderr)
+    assert "skipped" not in lines["tune"] and "skipped" in lines["validate"], r.stderr
+    assert (out / "gains.toml").read_bytes() == gains_before
+    r = autotune(out, "--force", "tune")
+    lines = stage_lines(r.stderr)
+    assert "skipped" not in lines["tune"] and "skipped" in lines["sysid"]
+
+
+@pytest.mark.sil
+def test_a_failing_stage_says_which_and_what_was_kept(run_dir, tmp_path):
+    out, _ = run_dir
+    broken = tmp_path / "broken"
+    broken.mkdir()
+    for name in ("collect",):
+        (broken / name).mkdir()
+    # a collected log cut short: sysid must fail, naming itself, keeping collect
+    data = (out / "collect" / "session.mcap").read_bytes()
+    (broken / "collect" / "session.mcap").write_bytes(data[: len(data) // 2])
+    state = json.loads((out / "autotune.state.json").read_text())
+    state["stages"] = {"collect": {**state["stages"]["collect"],
+                                   "outputs": [str(broken / "collect" / "session.mcap")]}}
+    (broken / "autotune.state.json").write_text(json.dumps(state))
+    r = autotune(broken)
+    assert r.returncode == 2
+    err = [line for line in r.stderr.splitlines() if "error" in line]
+    assert len(err) == 1 and "stage sysid failed" in err[0] and "kept: collect" in err[0], r.stderr
+    assert "truncated" in err[0] or "recover" in err[0]
+
+
+def test_collect_scenario_follows_the_options(tmp_path):
+    text = collect_scenario(AutotuneOptions(out_dir=tmp_path, modes=("transition", "fw"), axes=("pitch",),
+                                            sweep_s=30))
+    sc = parse_scenario(text, "collect.toml")
+    tests = [(s.axis, s.signal) for s in sc.steps if s.action == "test"]
+    assert tests == [("pitch", "sweep"), ("pitch", "doublet")] * 2
+    actions = [s.action for s in sc.steps]
+    assert actions.count("transition") == 2 and "back_transition" in actions
+    assert sc.params == {"SID_T_REC": 30.0}
+
+
+@pytest.mark.parametrize("kw, words", [
+    ({"modes": ("hover",)}, "--modes: 'hover'"),
+    ({"axes": ()}, "--axes: 'nothing'"),
+    ({"seed": -1}, "--seed"),
+    ({"sweep_s": 1.0}, "--sweep-s"),
+    ({"force": ("tuning",)}, "unknown stage 'tuning'"),
+])
+def test_bad_options(tmp_path, kw, words):
+    with pytest.raises(ConfigError, match=words):
+        AutotuneOptions(out_dir=tmp_path, **kw)
