@@ -24,7 +24,9 @@ Layout (version 1)::
     }
 
 Keys are ``MODE/AXIS``: MODE one of :data:`MODES`, AXIS one of :data:`AXES`
-(``roll+pitch`` for a joint model). Parameters must be finite; in
+(``roll+pitch`` for a joint model), optionally ``MODE/AXIS/VARIANT`` (a
+lowercase name, e.g. ``fw/roll/arx``) for a further model of the same mode
+and axis, such as the ARX baseline beside the RBF model. Parameters must be finite; in
 ``training`` and ``scores`` a non-finite number (a diverged free run) is
 written as null. :func:`load` checks everything and raises
 :class:`sysid.errors.ModelFileError` with one line naming the file and what
@@ -37,6 +39,7 @@ import hashlib
 import json
 import math
 import os
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterator, Mapping, Union
@@ -121,12 +124,17 @@ def sha256_file(path: str | os.PathLike) -> str:
 
 
 def check_key(key: str) -> tuple[str, str]:
-    """Split and check a ``MODE/AXIS`` key (SysidError if malformed)."""
+    """Split and check a ``MODE/AXIS[/VARIANT]`` key; returns (MODE, AXIS)
+    (SysidError if malformed)."""
     parts = key.split("/") if isinstance(key, str) else []
-    if len(parts) != 2 or parts[0] not in MODES or parts[1] not in AXES:
-        raise SysidError(f"model key {key!r} is not MODE/AXIS with MODE in {'|'.join(MODES)} "
-                         f"and AXIS in {'|'.join(AXES)}")
+    if (len(parts) not in (2, 3) or parts[0] not in MODES or parts[1] not in AXES
+            or (len(parts) == 3 and not _VARIANT.fullmatch(parts[2]))):
+        raise SysidError(f"model key {key!r} is not MODE/AXIS[/VARIANT] with MODE in {'|'.join(MODES)}, "
+                         f"AXIS in {'|'.join(AXES)} and VARIANT a lowercase name")
     return parts[0], parts[1]
+
+
+_VARIANT = re.compile(r"[a-z][a-z0-9_-]{0,15}")
 
 
 def _json_safe(x: Any, where: str) -> Any:
