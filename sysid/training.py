@@ -41,8 +41,9 @@ What :func:`train_rbf` does, in order:
 5. optionally (``refit_output``, default on) a final least-squares refit of
    the output layer with the trained Gaussians: the CT gain never goes
    below alpha_min, so the last updates leave the weights jittering around
-   their optimum; the refit puts the linear-in-parameters part exactly at
-   the one-step least-squares optimum for the learnt hidden layer;
+   their optimum; the refit settles the linear-in-parameters part (staged
+   by default: the linear term is then the least-squares ARX model and the
+   Gaussians fit what it leaves, see :func:`fit_output`);
 6. optionally (``sim_horizon`` > 0) a fine-tuning of every parameter on
    the simulation error (:func:`refine_simulation`). Off by default: on
    noise-free data the one-step fit already simulates well, and it costs
