@@ -13,12 +13,16 @@ slow-down of a lockstep-like pair of processes (run by hand; prints figures).
    compression.
 2. Crash loss: SIGKILL while recording 4,000 steps/s, then recover; how
    many messages and how much simulated time were lost.
-3. Lockstep overhead: two processes ping-pong one state / one reply per
+3. Lockstep-like overhead: two processes ping-pong one state / one reply per
    step over UDP (a fake flight and a fake autopilot that decodes the state
    with pymavlink and sends reply + telemetry, pre-encoded, through Links
    with taps), with the taps off, taps to an unread socket, and taps to the
    logger. The real SIL does more work per step (JSBSim, the PID), so its
    relative overhead is smaller than this proxy's.
+4. The real thing: ``qpsil run hover`` in lockstep (supervisor, flight,
+   autopilot, logger), alternating the real logger with a null logger that
+   binds the taps and never reads them (so the autopilot's tap sends cost
+   the same); the real-time factor of each, and the slow-down.
 """
 
 from __future__ import annotations
@@ -259,22 +263,89 @@ def bench_lockstep(steps: int, repeats: int) -> None:
     unread.close()
 
 
+def role_null_logger(args) -> None:
+    """Stands in for sil.logger: binds two taps, never reads, exits on SIGTERM."""
+    socks = [socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(2)]
+    for sk in socks:
+        sk.bind(("127.0.0.1", 0))
+    ports = {f"tap_{n}": f"udp:127.0.0.1:{sk.getsockname()[1]}" for n, sk in zip(("sil", "gcs"), socks)}
+    tmp = Path(args.port_file + ".tmp")
+    tmp.write_text(json.dumps(ports))
+    os.replace(tmp, args.port_file)
+    signal.signal(signal.SIGTERM, lambda *_: None)
+    signal.pause()
+    Path(args.stats).write_text(json.dumps({"exit_reason": "SIGTERM"}))
+
+
+def bench_session(rounds: int, scenario: str = "hover") -> None:
+    from sil.scenario import load_scenario
+    from sil.supervisor import SessionConfig, run_session
+
+    variants = {"null logger": None, "logger": "", "logger --nice 10": "--nice 10"}
+    print(f"\n4. qpsil run {scenario} (lockstep): real logger vs a null logger, {rounds} rounds "
+          "interleaved (median, min..max)", flush=True)
+    rtf: dict[str, list[float]] = {k: [] for k in variants}
+    drops: dict[str, list[int]] = {k: [] for k in variants}
+    with tempfile.TemporaryDirectory() as d:
+        wrapper = Path(d) / "python"
+        wrapper.write_text(
+            "#!/bin/sh\n"
+            'if [ "$2" = "sil.logger" ]; then\n'
+            '  if [ -n "$QPSIL_NULL_LOGGER" ]; then shift 2; '
+            f'exec {sys.executable} {__file__} --role null-logger "$@"; fi\n'
+            f'  exec {sys.executable} "$@" $QPSIL_LOGGER_ARGS\n'
+            "fi\n"
+            f'exec {sys.executable} "$@"\n')
+        wrapper.chmod(0o755)
+        for r in range(rounds):
+            for label, extra in variants.items():
+                os.environ.pop("QPSIL_NULL_LOGGER", None)
+                os.environ["QPSIL_LOGGER_ARGS"] = extra or ""
+                if extra is None:
+                    os.environ["QPSIL_NULL_LOGGER"] = "1"
+                out = Path(d) / f"{label}{r}".replace(" ", "_")
+                cfg = SessionConfig(scenario=load_scenario(scenario), out_dir=out,
+                                    python=str(wrapper), live=False, gcs_targets=())
+                res = run_session(cfg)
+                if not res.ok:
+                    raise SystemExit(f"session failed: {res.reason}")
+                rtf[label].append(res.sim_time_s / res.wall_time_s)
+                if extra is not None:
+                    st = json.loads((out / "logger.stats.json").read_text())
+                    drops[label].append(st["seq_lost"] + sum(
+                        v["socket_drops"] or 0 for v in st["links"].values()))
+    for k in ("QPSIL_NULL_LOGGER", "QPSIL_LOGGER_ARGS"):
+        os.environ.pop(k, None)
+    med = {k: sorted(v)[len(v) // 2] for k, v in rtf.items()}
+    for k, v in rtf.items():
+        loss = f", lost+dropped per run {drops[k]}" if drops[k] else ""
+        print(f"   {k:18s} real-time factor {med[k]:5.1f} ({min(v):.1f}..{max(v):.1f}){loss}",
+              flush=True)
+    for k in list(variants)[1:]:
+        print(f"   slow-down, {k} (median): {100 * (1 - med[k] / med['null logger']):.1f} %")
+
+
 def main() -> None:
     p = argparse.ArgumentParser()
     p.add_argument("--quick", action="store_true")
-    p.add_argument("--role", choices=("flight", "autopilot"))
+    p.add_argument("--role", choices=("flight", "autopilot", "null-logger"))
+    p.add_argument("--stats")
+    p.add_argument("--out")
+    p.add_argument("--metadata")
     p.add_argument("--steps", type=int, default=20000)
     p.add_argument("--warmup", type=int, default=1000)
     p.add_argument("--port-file")
     p.add_argument("--flight-port", type=int)
     p.add_argument("--taps", default="")
-    p.add_argument("--part", choices=("1", "2", "3"), action="append")
+    p.add_argument("--part", choices=("1", "2", "3", "4"), action="append")
     args = p.parse_args()
     if args.role == "flight":
         return role_flight(args)
     if args.role == "autopilot":
         return role_autopilot(args)
-    parts = args.part or ["1", "2", "3"]
+    if args.role == "null-logger":
+        return role_null_logger(args)
+    parts = args.part or ["1", "2", "3", "4"]
     print(f"logger benchmark on {os.cpu_count()} cores, Python {sys.version.split()[0]}")
     steps_all = traffic(40000 if not args.quick else 12000) if {"1", "2"} & set(parts) else []
     if "1" in parts:
@@ -285,6 +356,8 @@ def main() -> None:
         bench_crash(steps_all)
     if "3" in parts:
         bench_lockstep(args.steps if not args.quick else 8000, 7 if not args.quick else 2)
+    if "4" in parts:
+        bench_session(5 if not args.quick else 2)
 
 
 if __name__ == "__main__":

@@ -395,6 +395,11 @@ class EncodedRecord(NamedTuple):
     seq: int
 
 
+def _record(fields: tuple) -> EncodedRecord:
+    # tuple.__new__ builds the named tuple at C speed (its __new__ is Python).
+    return tuple.__new__(EncodedRecord, fields)
+
+
 _LINK_NAME = re.compile(r"[a-z0-9_]{1,16}")
 
 
@@ -477,8 +482,8 @@ class RecordEncoder:
             if codec is None:
                 self.unknown += 1
                 u = self._unknown
-                out.append(EncodedRecord(u, u.encode_frame(data[i:i + flen], msgid, sysid,
-                                                           compid, seq), -1, sysid, compid, seq))
+                out.append(_record((u, u.encode_frame(bytes(data[i:i + flen]), msgid, sysid,
+                                                      compid, seq), -1, sysid, compid, seq)))
                 i += flen
                 continue
             end = i + head + plen
@@ -492,8 +497,8 @@ class RecordEncoder:
             elif plen > codec.size:  # extension fields this dialect lacks
                 payload = payload[:codec.size]
             t = codec.unpack(payload)
-            out.append(EncodedRecord(codec, codec.encode(t, sysid, compid, seq, self._strings),
-                                     codec.time_ns(t), sysid, compid, seq))
+            out.append(_record((codec, codec.encode(t, sysid, compid, seq, self._strings),
+                                codec.time_ns(t), sysid, compid, seq)))
             i += flen
         self.msgs += len(out)
         return out

@@ -65,7 +65,7 @@ from .logfile import (
 LINK_NAMES = ("sil", "gcs")
 LOGGER_SYSTEM = 1
 LOGGER_COMPONENT = 26
-_DRAIN_BATCH = 512  # datagrams read from one socket before looking at the other
+_DRAIN_BATCH = 8192  # datagrams read from one socket before looking at the other
 _METADATA_POLL_S = 1.0
 _FINAL_DRAIN_S = 2.0
 
@@ -87,7 +87,7 @@ class LoggerConfig:
     flush_interval_s: float = 0.5
     rcvbuf: int = 32 << 20
     vehicle_sysid: int = 1
-    batch_s: float = 0.005
+    batch_s: float = 0.02
     nice: int = 0
 
     def __post_init__(self) -> None:
@@ -163,6 +163,8 @@ class Logger:
                 link.close()
             raise
         self.rcvbuf = [_grow_rcvbuf(link.sock, cfg.rcvbuf) for link in self.links]
+        self._buf = bytearray(65536)  # one receive buffer: no 64 KiB allocation per datagram
+        self._view = memoryview(self._buf)
         self.encoders = [RecordEncoder(link.name) for link in self.links]
         self.tracker = SequenceTracker()
         self.path.parent.mkdir(parents=True, exist_ok=True)
@@ -209,8 +211,8 @@ class Logger:
             except InterruptedError:  # pragma: no cover - PEP 475 retries select
                 continue
             if ready:
-                while sum(self._drain(k) for k in range(len(socks))):
-                    pass
+                for k in range(len(socks)):
+                    self._drain(k)
                 if self.cfg.batch_s > 0 and not self.stop_reason:
                     # Let datagrams pile up in the socket buffers for a few ms:
                     # one wake-up per batch instead of one per datagram leaves
@@ -237,7 +239,9 @@ class Logger:
     def _drain(self, k: int) -> int:
         """Read and record what is queued on tap ``k`` (at most a batch)."""
         link = self.links[k]
-        recv = link.sock.recv
+        recv_into = link.sock.recv_into
+        buf = self._buf
+        view = self._view
         encode = self.encoders[k].datagram
         name = link.name
         writer = self.writer
@@ -252,7 +256,7 @@ class Logger:
         try:
             while n < _DRAIN_BATCH:
                 try:
-                    data = recv(65536)
+                    size = recv_into(buf)
                 except BlockingIOError:
                     break
                 except OSError as exc:
@@ -262,21 +266,19 @@ class Logger:
                     link.stats.last_error = f"receive failed: {exc}"
                     break
                 n += 1
-                nbytes += len(data)
+                nbytes += size
                 now = time_ns()
-                for rec in encode(data):
-                    t = rec.time_ns
-                    if t >= 0 and rec.sysid == vehicle:
+                for codec, data, t, sysid, compid, seq in encode(bytes(view[:size])):
+                    if t >= 0 and sysid == vehicle:
                         sim_ns = t
                     else:
                         t = sim_ns
-                    codec = rec.codec
                     c = codec.channel
                     if c < 0:
                         c = codec.channel = self._channel(codec)
-                    add(c, t, now, rec.data, records)
+                    add(c, t, now, data, records)
                     records += 1
-                    track(name, rec.sysid, rec.compid, rec.seq)
+                    track(name, sysid, compid, seq)
         finally:
             self.records = records
             self.sim_ns = sim_ns
@@ -415,7 +417,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--flush-interval", type=float, default=0.5,
                    help="close the open chunk at least this often (s): the most a crash loses")
     p.add_argument("--rcvbuf", type=int, default=32 << 20, help="tap socket receive buffer (bytes)")
-    p.add_argument("--batch", type=float, default=0.005, metavar="S",
+    p.add_argument("--batch", type=float, default=0.02, metavar="S",
                    help="after a drain, let datagrams queue this long before the next (s); "
                         "fewer wake-ups, less CPU taken from the session")
     p.add_argument("--nice", type=int, default=0, help="lower the logger's CPU priority by this")
