@@ -7,14 +7,17 @@ For every flight mode and axis with a sweep (training) and a doublet
 
 * the per-mode RBF-NNARX model of one axis (``MODE/AXIS``: roll from
   roll_cmd), 5 Gaussian neurons by default. Unless ``ny``/``nu`` are given,
-  the lags are chosen among :data:`DEFAULT_ORDERS` by the closed-loop
-  simulation error on the *training* sweep (the validation doublets stay
-  unseen until scoring), as the paper chose its regressors by trial;
+  the lags are chosen among :data:`DEFAULT_ORDERS` by the simulation
+  error on the *training* sweep (:func:`training_score`: closed loop, and
+  free run where it applies; the validation doublets stay unseen until
+  scoring), as the paper chose its regressors by trial and error;
 * the joint roll+pitch RBF model of the mode (``MODE/roll+pitch``, Table 3's
   six regressors with ny = 2, nu = 1), trained on both axes' sweeps;
 * the unified RBF model of each axis across the three modes
   (``unified/AXIS``: the command and airspeed in, Gaussians gated on
-  airspeed blending local linear models, :meth:`sysid.rbf.RbfStructure.scheduled`);
+  airspeed blending local linear models, :meth:`sysid.rbf.RbfStructure.scheduled`
+  with its default neurons, one per regime), its lags chosen the same way
+  among those the per-mode models chose;
 * the ARX baseline with the per-mode model's lags, by least squares
   (``MODE/AXIS/arx``, stored where the model file accepts a variant key).
 
@@ -60,7 +63,7 @@ from sysid.arx import fit_arx
 from sysid.dataset import AXES, MODES, Dataset, Segment
 from sysid.errors import DataError, SysidError
 from sysid.metrics import persistence_r2, r2, rmse
-from sysid.narx import RegressorLayout, free_run, layout_of, simulate_generic
+from sysid.narx import RegressorLayout, free_run, layout_of
 from sysid.rbf import RbfStructure
 from sysid.training import CtSettings, train_rbf
 
@@ -70,6 +73,12 @@ DEFAULT_ORDERS: tuple[tuple[int, int], ...] = ((2, 1), (2, 2), (3, 2))
 PAPER_ORDER = (2, 1)
 #: Modes whose attitude dynamics are stable on their own: a free run applies.
 FREE_RUN_MODES = ("fw",)
+#: Window of the training free runs in the lag selection, s (a doublet's length).
+SELECT_WINDOW_S = 6.0
+#: A trim that moves by more than this fraction of the command's spread, or
+#: by more than this airspeed (m/s), during a test gets a note.
+DRIFT_NOTE = 0.02
+DRIFT_NOTE_AIRSPEED = 0.3
 INTEGRATING = "n/a: integrating"
 #: The paper's Table 4 (one step ahead): (R2, RMSE rad, mean computing time s).
 PAPER_TABLE4: Mapping[tuple[str, str], tuple[float, float, float]] = MappingProxyType({
@@ -225,8 +234,8 @@ class FittedModel:
 
     ``key``: its model-file key; ``scope``: "per-mode", "joint", "unified"
     or "arx"; ``mode``: a flight mode or "unified"; ``train_s``: wall time
-    of the training call, s; ``predict_us``: wall time per simulated step
-    (one lane, sequential), us; ``selection``: the lag orders tried and
+    of the training call, s; ``predict_us``: wall time of one prediction
+    (one regression vector per call), us; ``selection``: the lag orders tried and
     their training closed-loop R2; ``validation``: by ``MODE/AXIS``.
     """
 
@@ -248,7 +257,9 @@ class FittedModel:
 
     def training_record(self, options: SysidOptions, ct: CtSettings | None) -> dict[str, Any]:
         """The model file's ``training`` of this model (read back by the tuner:
-        ``damp`` and ``airspeed_mps``)."""
+        ``damp`` and ``airspeed_mps``). No wall times: they measure the
+        machine, not the model, and the same logs and seed must give the
+        same file byte for byte (the gains file records its hash)."""
         segs = self.training_segments
         damp: Any
         airspeed: Any
@@ -263,8 +274,7 @@ class FittedModel:
             airspeed = float(np.mean([s.trim.airspeed for s in segs]))
         rec: dict[str, Any] = {
             "method": "least squares (Eq. 21)" if self.kind == "arx" else "CT recursive prediction error (Eq. 25)",
-            "scope": self.scope, "seed": options.seed, "train_s": self.train_s, "predict_us": self.predict_us,
-            "n_samples": self.n_train, "segments": [s.label for s in segs],
+            "scope": self.scope, "seed": options.seed, "n_samples": self.n_train, "segments": [s.label for s in segs],
             "trim": {s.label: {"roll": s.trim.y[0], "pitch": s.trim.y[1], "roll_cmd": s.trim.u[0],
                                "pitch_cmd": s.trim.u[1], "airspeed": s.trim.airspeed,
                                "window_s": [s.trim.start_s, s.trim.end_s]} for s in segs},
@@ -275,12 +285,11 @@ class FittedModel:
         if ct is not None:
             rec["settings"] = ct.to_dict()
         if self.selection:
-            rec["selection"] = [dict(s) for s in self.selection]
+            rec["selection"] = [{k: v for k, v in s.items() if k != "train_s"} for s in self.selection]
         return rec
 
     def scores_record(self, warnings: Sequence[str]) -> dict[str, Any]:
         return {"validation": {k: v.to_dict() for k, v in self.validation.items()},
-                "train_s": self.train_s, "predict_us": self.predict_us,
                 "warnings": [w for w in warnings if w.startswith(self.key + " ")]}
 
 
@@ -445,19 +454,20 @@ def validate(model: Any, segments: Sequence[Segment], mode: str, axis: str) -> V
 
 
 def prediction_time_us(model: Any, seg: Segment, steps: int) -> float:
-    """Wall time per step of a sequential one-lane simulation, us (median of 3)."""
+    """Wall time of one prediction step, us: ``model.predict`` on one
+    regression vector at a time, over up to ``steps`` regressors of ``seg``
+    (median of 3 passes; what a sequential simulation pays per step)."""
     lay = layout_of(model)
-    y, u = seg.data(model.output_names, model.input_names)
-    reps = max(1, math.ceil(steps / len(u)))
-    u_long = np.tile(u, (reps, 1))[:max(steps, lay.lag + 1)]
-    y0 = y[:lay.lag]
+    phi, _ = lay.build(*seg.data(model.output_names, model.input_names))
+    rows = [phi[i] for i in range(min(steps, len(phi)))]
+    predict = model.predict
     times = []
     for _ in range(3):
         t0 = time.perf_counter()
-        with np.errstate(over="ignore", invalid="ignore"):
-            simulate_generic(model, y0, u_long)
+        for row in rows:
+            predict(row)
         times.append(time.perf_counter() - t0)
-    return float(np.median(times)) / (len(u_long) - lay.lag) * 1e6
+    return float(np.median(times)) / len(rows) * 1e6
 
 
 # -- fitting --------------------------------------------------------------------------
@@ -485,22 +495,47 @@ def _train(kind: str, layout: RegressorLayout, segs: Sequence[Segment], options:
     return model, time.perf_counter() - t0, n
 
 
-def _training_closed_loop_r2(model: Any, segs: Sequence[Segment]) -> float:
-    """Closed-loop simulation R2 on the training segments (the selection criterion)."""
+def _windows_free_run_r2(model: Any, seg: Segment, window: int) -> float:
+    """Free-run R2 of the test axis over consecutive windows of ``seg``, each
+    started from the measured state (pooled over the windows)."""
+    p = layout_of(model).lag
+    j = model.output_names.index(seg.axis)
+    y, u = seg.data(model.output_names, model.input_names)
+    meas, sim = [], []
+    for a in range(0, len(y) - window + 1, window):
+        with np.errstate(over="ignore", invalid="ignore"):
+            f = free_run(model, y[a:a + window], u[a:a + window])[p:, j]
+        meas.append(y[a + p:a + window, j])
+        sim.append(f)
+    if not meas:
+        return -math.inf
+    v = float(r2(np.concatenate(meas), np.concatenate(sim)))
+    return v if math.isfinite(v) else -math.inf
+
+
+def training_score(model: Any, segs: Sequence[Segment]) -> float:
+    """The lag-selection criterion: the worst simulation R2 on the training
+    segments. Each segment's closed-loop simulation (what tuning relies
+    on) and, in :data:`FREE_RUN_MODES`, its free run over
+    :data:`SELECT_WINDOW_S` windows from measured states (the doublet's
+    length; the whole sweep would only measure the drift of an almost
+    integrating roll)."""
     vals = []
+    window = int(round(SELECT_WINDOW_S / segs[0].dt)) if segs else 0
     for seg in segs:
         if seg.axis not in model.output_names:
             continue
         p = layout_of(model).lag
         j = model.output_names.index(seg.axis)
-        y = seg.signal_array(seg.axis)[p:]
         try:
             sim, div = closed_loop(model, seg)
         except SysidError:
             return -math.inf
-        v = float(r2(y, sim[:, j])) if not div else -math.inf
+        v = float(r2(seg.signal_array(seg.axis)[p:], sim[:, j])) if not div else -math.inf
         vals.append(v if math.isfinite(v) else -math.inf)
-    return float(np.mean(vals)) if vals else -math.inf
+        if seg.mode in FREE_RUN_MODES:
+            vals.append(_windows_free_run_r2(model, seg, window))
+    return float(min(vals)) if vals else -math.inf
 
 
 def _fit_selected(kind: str, outputs: tuple[str, ...], inputs: tuple[str, ...], segs: Sequence[Segment],
@@ -513,8 +548,8 @@ def _fit_selected(kind: str, outputs: tuple[str, ...], inputs: tuple[str, ...], 
     for ny, nu in orders:
         lay = RegressorLayout(outputs, inputs, ny, nu, dt)
         model, secs, n = _train(kind, lay, segs, options, structure)
-        crit = _training_closed_loop_r2(model, segs) if len(orders) > 1 else math.nan
-        tried.append({"ny": ny, "nu": nu, "training_closed_loop_r2": crit if math.isfinite(crit) else None,
+        crit = training_score(model, segs) if len(orders) > 1 else math.nan
+        tried.append({"ny": ny, "nu": nu, "training_score": crit if math.isfinite(crit) else None,
                       "train_s": secs})
         if best is None or (math.isfinite(crit) and crit > best[3] + 1e-12):
             best = (model, secs, n, crit if math.isfinite(crit) else -math.inf)
@@ -593,10 +628,16 @@ def identify(dataset: Dataset, options: SysidOptions = SysidOptions(), *,
             covers = [(m, axis) for m in modes if (m, axis) in pairs]
 
             def structure(lay: RegressorLayout) -> RbfStructure:
-                return RbfStructure.scheduled(lay, ("airspeed",), options.n_hidden)
+                # The core's default neuron count for a scheduled model (one
+                # local model per regime), not the per-mode count.
+                return RbfStructure.scheduled(lay, ("airspeed",))
 
+            # Candidates: the lags the modes chose for themselves (the unified
+            # model must do each mode's job), in the candidates' order.
+            chosen = {fitted[_key(m, a)].order for m, a in covers}
+            orders = tuple(o for o in options.candidate_orders() if o in chosen) or options.candidate_orders()
             model, secs, n, sel = _fit_selected("rbf", (axis,), (axis + "_cmd", "airspeed"), segs,
-                                                options.candidate_orders(), options, dt, structure)
+                                                orders, options, dt, structure)
             return FittedModel(_key("unified", axis), "rbf", "unified", "unified", model, secs,
                                timing(model, covers), n, segs, sel, val_of(model, covers))
         return run
@@ -609,7 +650,7 @@ def identify(dataset: Dataset, options: SysidOptions = SysidOptions(), *,
         for mode in modes:
             if all(dataset.select(mode, a, "train") for a in AXES) and any((mode, a) in pairs for a in AXES):
                 jobs.append((f"{mode}/roll+pitch RBF", joint(mode)))
-    notes: list[str] = []
+    notes: list[str] = [n for m, a in pairs for seg in dataset.select(m, a) for n in _drift_note(seg)]
     if options.unified:
         for axis in axes:
             if len([m for m in modes if (m, axis) in pairs]) >= 2:
@@ -632,6 +673,21 @@ def identify(dataset: Dataset, options: SysidOptions = SysidOptions(), *,
     recs = tuple(_recommend(models, mode, axis, stored) for mode, axis in pairs)
     warnings = tuple(w for m in models for w in _warnings(m, options.warn_r2))
     return SysidReport(dataset, options, pairs, models, recs, warnings, stored, tuple(notes))
+
+
+def _drift_note(seg: Segment) -> list[str]:
+    """A note when the trim moved noticeably during a test (an unsettled
+    vehicle: the data hold a ramp the linear trim removal takes out)."""
+    d = seg.trim.drift(seg.axis_index)
+    if d is None:
+        return []
+    dy, du, dv = d
+    spread = float(np.ptp(seg.u[:, seg.axis_index]))
+    if abs(du) <= DRIFT_NOTE * spread and abs(dv) <= DRIFT_NOTE_AIRSPEED:
+        return []
+    return [f"{seg.label}: the trim moved during the test ({seg.axis}_cmd {du:+.4f}, {seg.axis} {dy:+.4f} rad, "
+            f"airspeed {dv:+.2f} m/s from before to after it): the vehicle had not settled; the linear trim "
+            f"removal takes the ramp out, a longer settle before the test avoids it"]
 
 
 def _recommend(models: Sequence[FittedModel], mode: str, axis: str, stored: Sequence[str]) -> Recommendation:

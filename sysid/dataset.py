@@ -27,7 +27,12 @@ just before it: up to ``pre_s`` (default 1 s) of consecutive steps in the
 same flight regime with no test running, at least ``min_pre_s``. The
 segment starts with that window, so a simulation of it starts at trim; the
 PID's integrator holds the trim command, so in deviation coordinates it
-starts near zero (:attr:`Segment.integrator` estimates its residue). A user
+starts near zero (:attr:`Segment.integrator` estimates its residue). When
+there is a quiet window after the test as well (from ``settle_s`` after its
+end), the trim is taken to move linearly from the one to the other
+(``drift``, default on): in fixed-wing flight the airspeed, and with it the
+trim command, still creeps after a transition, and a constant trim would
+leave that ramp in the data for the model to explain as dynamics. A user
 time range takes the ``pre_s`` before it when they are in the same regime
 (quiet or not), else its own first ``pre_s``.
 
@@ -144,7 +149,10 @@ class Trim:
     """Trim of a segment: means over ``start_s``..``end_s`` (the pre-test window).
 
     ``y`` (roll, pitch) rad; ``u`` (roll_cmd, pitch_cmd) normalised;
-    ``airspeed`` m/s.
+    ``airspeed`` m/s. ``y_end``, ``u_end``, ``airspeed_end``: the same over
+    ``end_window_s`` after the test (None without drift removal or without
+    a quiet window there): the trim is taken to move linearly between the
+    two window centres.
     """
 
     y: tuple[float, float]
@@ -152,6 +160,18 @@ class Trim:
     airspeed: float
     start_s: float
     end_s: float
+    y_end: tuple[float, float] | None = None
+    u_end: tuple[float, float] | None = None
+    end_window_s: tuple[float, float] | None = None
+    airspeed_end: float | None = None
+
+    def drift(self, axis: int) -> tuple[float, float, float] | None:
+        """(output, command, airspeed) change of ``axis`` (0 roll, 1 pitch)
+        from the window before the test to the one after, or None."""
+        if self.y_end is None or self.u_end is None or self.airspeed_end is None:
+            return None
+        return (self.y_end[axis] - self.y[axis], self.u_end[axis] - self.u[axis],
+                self.airspeed_end - self.airspeed)
 
 
 @dataclass(frozen=True, eq=False)
@@ -391,9 +411,29 @@ def _pre_window(log: _Log, a: int, pre_n: int, quiet: bool) -> int:
     return k
 
 
+def _post_window(log: _Log, b: int, settle_n: int, n: int, min_n: int) -> slice | None:
+    """The quiet window after a test ending at sample ``b`` (exclusive):
+    from ``settle_n`` samples after it, up to ``n`` samples, same regime,
+    no test, no gap, finite; None if shorter than ``min_n``."""
+    c, t = log.c, log.t
+    if b < 1:
+        return None
+    regime = c["regime"][b - 1]
+    k = b
+    stop = min(len(t), b + settle_n + n)
+    while k < stop:
+        if c["regime"][k] != regime or c["test_signal"][k] != 0 or t[k] - t[k - 1] > 1.5 * log.dt:
+            break
+        if not all(math.isfinite(c[x][k]) for x in ("roll", "pitch", "roll_cmd", "pitch_cmd")):
+            break
+        k += 1
+    start = b + settle_n
+    return slice(start, k) if k - start >= min_n else None
+
+
 def _segment(log: _Log, a: int, b: int, *, test_id: int, axis: str, signal: str, injection: str,
              role: str, what: str, pre_s: float, min_pre_s: float, min_duration_s: float,
-             is_range: bool) -> Segment:
+             is_range: bool, drift: bool = True, settle_s: float = 1.0) -> Segment:
     """Segment of samples a..b-1 (the test) plus its pre-test window."""
     c, t, dt = log.c, log.t, log.dt
     duration = t[b - 1] - t[a] + dt
@@ -425,9 +465,21 @@ def _segment(log: _Log, a: int, b: int, *, test_id: int, axis: str, signal: str,
     u_abs = np.stack([c["roll_cmd"][sl], c["pitch_cmd"][sl]], axis=1)
     y_trim = np.array([c["roll"][trim_sl].mean(), c["pitch"][trim_sl].mean()])
     u_trim = np.array([c["roll_cmd"][trim_sl].mean(), c["pitch_cmd"][trim_sl].mean()])
-    y = y_abs - y_trim
-    u = u_abs - u_trim
-    sp = np.stack([c["roll_sp"][sl], c["pitch_sp"][sl]], axis=1) - y_trim
+    post = _post_window(log, b, int(round(settle_s / dt)), pre_n, min_pre_n) if drift else None
+    if post is not None:
+        # Trim moves linearly from the window before to the window after.
+        y_end = np.array([c["roll"][post].mean(), c["pitch"][post].mean()])
+        u_end = np.array([c["roll_cmd"][post].mean(), c["pitch_cmd"][post].mean()])
+        t0, t1 = float(t[trim_sl].mean()), float(t[post].mean())
+        w = ((t[sl] - t0) / (t1 - t0))[:, None]
+        y_ref = y_trim + w * (y_end - y_trim)
+        u_ref = u_trim + w * (u_end - u_trim)
+    else:
+        y_end = u_end = None
+        y_ref, u_ref = y_trim, u_trim
+    y = y_abs - y_ref
+    u = u_abs - u_ref
+    sp = np.stack([c["roll_sp"][sl], c["pitch_sp"][sl]], axis=1) - y_ref
     ai = OUTPUTS.index(axis)
     inj = np.zeros_like(u)
     value = c["test_value"][sl]
@@ -451,8 +503,11 @@ def _segment(log: _Log, a: int, b: int, *, test_id: int, axis: str, signal: str,
     if not np.all(np.isfinite(rate0)):
         rate0 = np.zeros(2)
     integ = pid0 - g0[:, 0] * e0 + g0[:, 2] * rate0 - u_trim
-    trim = Trim((float(y_trim[0]), float(y_trim[1])), (float(u_trim[0]), float(u_trim[1])),
-                float(c["airspeed"][trim_sl].mean()), float(t[trim_sl.start]), float(t[trim_sl.stop - 1]))
+    pair = lambda v: None if v is None else (float(v[0]), float(v[1]))  # noqa: E731
+    trim = Trim(pair(y_trim), pair(u_trim), float(c["airspeed"][trim_sl].mean()),
+                float(t[trim_sl.start]), float(t[trim_sl.stop - 1]), pair(y_end), pair(u_end),
+                None if post is None else (float(t[post.start]), float(t[post.stop - 1])),
+                None if post is None else float(c["airspeed"][post].mean()))
     amp = float(np.max(np.abs(value[a - p:]))) if signal != "range" else 0.0
     return Segment(log.name, log.path, test_id, mode, axis, signal, injection, role,
                    float(t[a]), float(t[b - 1]), dt, a - p, _frozen(t[sl]), _frozen(y), _frozen(u),
@@ -461,8 +516,8 @@ def _segment(log: _Log, a: int, b: int, *, test_id: int, axis: str, signal: str,
 
 
 def read_log(path: str | os.PathLike, *, name: str | None = None, ranges: Sequence[TimeRange] = (),
-             pre_s: float = 1.0, min_pre_s: float = 0.25, min_duration_s: float = 2.0
-             ) -> tuple[list[Segment], list[str], float]:
+             pre_s: float = 1.0, min_pre_s: float = 0.25, min_duration_s: float = 2.0,
+             drift: bool = True, settle_s: float = 1.0) -> tuple[list[Segment], list[str], float]:
     """Segments of one log: its roll and pitch sweeps and doublets, then the
     ``ranges`` that lie inside it. Returns (segments, skipped, dt); ``name``
     labels the log in messages (default: the file name)."""
@@ -493,7 +548,8 @@ def read_log(path: str | os.PathLike, *, name: str | None = None, ranges: Sequen
         inj = "output" if ft.injection == Injection.OUTPUT else "setpoint"
         segments.append(_segment(log, a, b, test_id=ft.test_id, axis=axis, signal=sig.name.lower(),
                                  injection=inj, role=role, what=what, pre_s=pre_s, min_pre_s=min_pre_s,
-                                 min_duration_s=min_duration_s, is_range=False))
+                                 min_duration_s=min_duration_s, is_range=False, drift=drift,
+                                 settle_s=settle_s))
     for r in ranges:
         a = int(np.searchsorted(log.t, r.start_s - 1e-9))
         b = int(np.searchsorted(log.t, r.end_s + 1e-9))
@@ -506,7 +562,8 @@ def read_log(path: str | os.PathLike, *, name: str | None = None, ranges: Sequen
             raise DataError(f"{name}: {what} was flown in {_mode_name(flown[0])}, not {r.mode}")
         segments.append(_segment(log, a, b, test_id=0, axis=r.axis, signal="range", injection="output",
                                  role=r.role, what=what, pre_s=pre_s, min_pre_s=min_pre_s,
-                                 min_duration_s=min_duration_s, is_range=True))
+                                 min_duration_s=min_duration_s, is_range=True, drift=drift,
+                                 settle_s=settle_s))
     return segments, skipped, log.dt
 
 
@@ -517,7 +574,8 @@ def _log_names(paths: Sequence[Path]) -> list[str]:
 
 
 def load(paths: Sequence[str | os.PathLike], *, ranges: Sequence[TimeRange] = (), pre_s: float = 1.0,
-         min_pre_s: float = 0.25, min_duration_s: float = 2.0) -> Dataset:
+         min_pre_s: float = 0.25, min_duration_s: float = 2.0, drift: bool = True,
+         settle_s: float = 1.0) -> Dataset:
     """The dataset of one or more session logs (see the module doc).
 
     ``ranges`` apply to every log whose time span holds them; a range no
@@ -529,7 +587,8 @@ def load(paths: Sequence[str | os.PathLike], *, ranges: Sequence[TimeRange] = ()
     ps = [Path(p) for p in paths]
     if not ps:
         raise DataError("no log files given")
-    for name, v in (("pre_s", pre_s), ("min_pre_s", min_pre_s), ("min_duration_s", min_duration_s)):
+    for name, v in (("pre_s", pre_s), ("min_pre_s", min_pre_s), ("min_duration_s", min_duration_s),
+                    ("settle_s", settle_s)):
         if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
             raise DataError(f"dataset {name} must be a positive time in s, got {v!r}")
     if min_pre_s > pre_s:
@@ -548,7 +607,7 @@ def load(paths: Sequence[str | os.PathLike], *, ranges: Sequence[TimeRange] = ()
                 mine.append(r)
                 used[i] = True
         segs, skip, log_dt = read_log(path, name=name, ranges=mine, pre_s=pre_s, min_pre_s=min_pre_s,
-                                      min_duration_s=min_duration_s)
+                                      min_duration_s=min_duration_s, drift=drift, settle_s=settle_s)
         if dt is None:
             dt = log_dt
         elif abs(log_dt - dt) > 1e-9:
