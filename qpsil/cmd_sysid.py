@@ -106,7 +106,9 @@ def run(args: argparse.Namespace) -> int:
     from sysid.dataset import TimeRange, load
 
     console = Console(highlight=False)
-    err = Console(stderr=True, highlight=False)
+    if not console.is_terminal:  # a file or pipe: the whole table, not squeezed into 80 columns
+        console = Console(highlight=False, width=200)
+    err = Console(stderr=True, highlight=False, width=None if console.is_terminal else 200)
     options = options_from(args)
     ranges = [TimeRange.parse(r) for r in args.ranges]
     dataset = load(args.logs, ranges=ranges)

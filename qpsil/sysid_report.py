@@ -78,7 +78,7 @@ SELECT_WINDOW_S = 6.0
 #: A trim that moves by more than this fraction of the command's spread, or
 #: by more than this airspeed (m/s), during a test gets a note.
 DRIFT_NOTE = 0.02
-DRIFT_NOTE_AIRSPEED = 0.3
+DRIFT_NOTE_AIRSPEED = 0.5
 INTEGRATING = "n/a: integrating"
 #: The paper's Table 4 (one step ahead): (R2, RMSE rad, mean computing time s).
 PAPER_TABLE4: Mapping[tuple[str, str], tuple[float, float, float]] = MappingProxyType({
@@ -716,10 +716,11 @@ def _warnings(m: FittedModel, limit: float) -> list[str]:
         if v.free_run_applies:
             checks.append(("free-run", v.free_run))
         for what, metric in checks:
+            where = f"{m.key} ({_model_label(m)}) on the {label} doublets"
             if metric.r2 is None:
-                out.append(f"{m.key} {label}: validation {what} simulation diverged")
+                out.append(f"{where}: the {what} simulation diverged")
             elif metric.r2 < limit:
-                out.append(f"{m.key} {label}: validation {what} R2 {metric.r2:.3f} is below {limit:g}")
+                out.append(f"{where}: {what} R2 {metric.r2:.3f} is below {limit:g}")
     return out
 
 
@@ -819,7 +820,8 @@ def markdown(report: SysidReport) -> str:
 def write_figures(report: SysidReport, out_dir: str | os.PathLike) -> list[Path]:
     """One PNG per mode/axis like the paper's Figs. 14-16: the validation
     doublet measured against the recommended model and the ARX baseline,
-    one step ahead, in closed-loop simulation and in free run."""
+    one step ahead, in closed-loop simulation and in free run (and the
+    per-mode RBF model when another model is recommended)."""
     try:
         from matplotlib.figure import Figure
     except ImportError:  # pragma: no cover - matplotlib is a dependency
@@ -833,13 +835,13 @@ def write_figures(report: SysidReport, out_dir: str | os.PathLike) -> list[Path]
     kinds = (("one_step", "one step ahead"), ("closed_loop", "closed-loop simulation"), ("free_run", "free run"))
     for mode, axis in report.pairs:
         rec = report.model(report.recommendation(mode, axis).key)
-        shown = [rec] + [m for m in report.models if m.scope == "arx" and m.mode == mode
+        shown = [rec] + [m for m in report.models if m.scope in ("per-mode", "arx") and m.mode == mode
                          and f"{mode}/{axis}" in m.validation and m is not rec]
         fig = Figure(figsize=(11, 7.5), dpi=110, layout="constrained")
         axs = fig.subplots(3, 1, sharex=True, squeeze=False)[:, 0]
         for row, (k, title) in zip(axs, kinds):
             first = True
-            for m, style in zip(shown, ("-", "--")):
+            for m, style in zip(shown, ("-", "--", ":")):
                 v = m.validation[f"{mode}/{axis}"]
                 for tr in v.traces:
                     if first:

@@ -161,7 +161,8 @@ def test_a_low_validation_r2_is_a_warning_never_silent(collect_log):
     rep = sr.identify(dataset.load([collect_log]), sr.SysidOptions(modes=("fw",), axes=("roll",), joint=False,
                                                                   unified=False, warn_r2=1.1))
     assert {w.split(" ")[0] for w in rep.warnings} == {"fw/roll", "fw/roll/arx"}
-    assert any("validation closed-loop R2" in w and "is below 1.1" in w for w in rep.warnings)
+    assert any(w.startswith("fw/roll (RBF ") and " on the fw/roll doublets: closed-loop R2 " in w
+               and w.endswith(" is below 1.1") for w in rep.warnings)
     assert any("free-run" in w for w in rep.warnings)  # fixed wing: the free run counts
     md = sr.markdown(rep)
     assert "Warnings:" in md and rep.warnings[0] in md
