@@ -62,7 +62,7 @@ from sysid import modelfile
 from sysid.arx import fit_arx
 from sysid.dataset import AXES, MODES, Dataset, Segment
 from sysid.errors import DataError, SysidError
-from sysid.metrics import persistence_r2, r2, rmse
+from sysid.metrics import r2, rmse
 from sysid.narx import RegressorLayout, free_run, layout_of
 from sysid.rbf import RbfStructure
 from sysid.training import CtSettings, train_rbf
@@ -73,6 +73,8 @@ DEFAULT_ORDERS: tuple[tuple[int, int], ...] = ((2, 1), (2, 2), (3, 2))
 PAPER_ORDER = (2, 1)
 #: Modes whose attitude dynamics are stable on their own: a free run applies.
 FREE_RUN_MODES = ("fw",)
+#: A simulated attitude beyond this (rad) has diverged (the closed loop's own bound).
+DIVERGED_RAD = 3.0
 #: Window of the training free runs in the lag selection, s (a doublet's length).
 SELECT_WINDOW_S = 6.0
 #: A trim that moves by more than this fraction of the command's spread, or
@@ -417,8 +419,7 @@ def validate(model: Any, segments: Sequence[Segment], mode: str, axis: str) -> V
     lay = layout_of(model)
     p = lay.lag
     j = model.output_names.index(axis)
-    meas, osa, cl, fr, traces = [], [], [], [], []
-    pers_y = []
+    meas, osa, cl, fr, pers, traces = [], [], [], [], [], []
     notes: list[str] = []
     cl_div = fr_div = False
     for seg in segments:
@@ -429,13 +430,13 @@ def validate(model: Any, segments: Sequence[Segment], mode: str, axis: str) -> V
             sim_cl, div = closed_loop(model, seg)
             sim_fr = free_run(model, y, u)[p:, j]
         cl_div |= div
-        if not np.all(np.isfinite(sim_fr)) or np.max(np.abs(sim_fr)) > 3.0:
+        if not np.all(np.abs(sim_fr) <= DIVERGED_RAD):  # also NaN
             fr_div = True
         meas.append(target[:, j])
         osa.append(pred)
         cl.append(sim_cl[:, j])
         fr.append(sim_fr)
-        pers_y.append(y[:, j])
+        pers.append(y[p - 1:-1, j])
         if not seg.gains_constant:
             notes.append(f"{seg.label}: the gains changed during the test; the closed loop flies those at its start")
         traces.append(MappingProxyType({"t": seg.t[p:], "measured": target[:, j], "one_step": pred,
@@ -443,13 +444,14 @@ def validate(model: Any, segments: Sequence[Segment], mode: str, axis: str) -> V
     y_all = np.concatenate(meas)
     applies = mode in FREE_RUN_MODES
     fr_note = "" if applies else INTEGRATING
-    cl_m = Metric.of(y_all, np.concatenate(cl), "diverged" if cl_div else "")
-    fr_m = Metric.of(y_all, np.concatenate(fr), "; ".join(x for x in (fr_note, "diverged" if fr_div else "") if x))
-    if cl_div:
-        cl_m = Metric(None, None, "diverged")
-    pers = float(np.mean([persistence_r2(yy, p) for yy in pers_y])) if len(pers_y) > 1 else \
-        float(persistence_r2(pers_y[0], p))
-    return Validation(mode, axis, Metric.of(y_all, np.concatenate(osa)), cl_m, fr_m, applies, pers,
+    cl_m = Metric(None, None, "diverged") if cl_div else Metric.of(y_all, np.concatenate(cl))
+    if fr_div:
+        fr_m = Metric(None, None, "; ".join(x for x in (fr_note, "diverged") if x))
+    else:
+        fr_m = Metric.of(y_all, np.concatenate(fr), fr_note)
+    # Persistence y(t) = y(t-1) on the same samples t >= lag, pooled.
+    pers_r2 = float(r2(y_all, np.concatenate(pers)))
+    return Validation(mode, axis, Metric.of(y_all, np.concatenate(osa)), cl_m, fr_m, applies, pers_r2,
                       len(y_all), tuple(s.label for s in segments), tuple(notes), tuple(traces))
 
 
@@ -651,6 +653,13 @@ def identify(dataset: Dataset, options: SysidOptions = SysidOptions(), *,
             if all(dataset.select(mode, a, "train") for a in AXES) and any((mode, a) in pairs for a in AXES):
                 jobs.append((f"{mode}/roll+pitch RBF", joint(mode)))
     notes: list[str] = [n for m, a in pairs for seg in dataset.select(m, a) for n in _drift_note(seg)]
+    for m in MODES:
+        for a in AXES:
+            have = {s.role for s in dataset.select(m, a)}
+            if have and (m, a) not in pairs and (options.modes is None or m in options.modes) \
+                    and (options.axes is None or a in options.axes):
+                missing = "validation doublet" if "train" in have else "training sweep"
+                notes.append(f"{m}/{a} not identified: the logs have no {missing} of it")
     if options.unified:
         for axis in axes:
             if len([m for m in modes if (m, axis) in pairs]) >= 2:

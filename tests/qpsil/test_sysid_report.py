@@ -236,3 +236,14 @@ def test_candidate_orders():
     assert sr.SysidOptions(ny=4).candidate_orders() == ((4, 1), (4, 2))
     assert sr.SysidOptions(ny=2, nu=2).candidate_orders() == ((2, 2),)
     assert sr.SysidOptions(nu=3).joint_order() == (2, 3)
+
+
+def test_a_mode_axis_without_validation_data_is_noted_not_dropped_silently(tmp_path):
+    s = Session()
+    s.test("quad", "roll", "sweep", 10.0)
+    s.test("quad", "roll", "doublet")
+    s.test("quad", "pitch", "sweep", 10.0)
+    s.quiet("quad", 2.0)
+    rep = sr.identify(dataset.load([s.write(tmp_path / "s.mcap")]), sr.SysidOptions(joint=False, orders=((2, 1),)))
+    assert rep.pairs == (("quad", "roll"),)
+    assert "quad/pitch not identified: the logs have no validation doublet of it" in rep.notes
