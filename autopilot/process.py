@@ -42,9 +42,7 @@ Exit codes: 0 on SIGTERM / SIGINT (stats written), 1 a start-up error
 from __future__ import annotations
 
 import argparse
-import json
 import math
-import os
 import select
 import signal
 import sys
@@ -53,6 +51,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Sequence
 
+from sil.files import write_json_atomic
 from sil.channels import N_CHANNELS
 from sil.errors import ConfigError, QpsilError
 from sil.link import Address, Link, format_endpoint, parse_endpoint
@@ -616,13 +615,6 @@ def _quaternion(roll: float, pitch: float, yaw: float) -> tuple[float, float, fl
     cy, sy = math.cos(yaw * 0.5), math.sin(yaw * 0.5)
     return (cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy,
             cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy)
-
-
-def write_json_atomic(path: Path, obj: Any) -> None:
-    path = Path(path)
-    tmp = path.with_name(path.name + f".tmp{os.getpid()}")
-    tmp.write_text(json.dumps(obj, indent=1) + "\n")
-    os.replace(tmp, path)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -72,9 +72,7 @@ summary on stderr and writes ``--stats`` (JSON: counters, ``exit_reason``).
 from __future__ import annotations
 
 import argparse
-import json
 import math
-import os
 import signal
 import socket
 import sys
@@ -86,6 +84,7 @@ from typing import Any, Protocol, Sequence
 import numpy as np
 
 from . import channels
+from .files import write_json_atomic
 from .errors import ConfigError, LinkError, LinkTimeout, ModelError, PhysicsDiverged, QpsilError
 from .fdm import InitialCondition, Wind
 from .link import Address, Link, format_endpoint, parse_endpoint
@@ -775,14 +774,6 @@ def describe_state(s: VehicleState | None) -> str:
     return (f"height {s.alt_agl_m:.2f} m, NED ({s.north_m:.1f}, {s.east_m:.1f}, {s.down_m:.1f}) m, "
             f"roll {s.roll:.3f} pitch {s.pitch:.3f} yaw {s.yaw:.3f} rad, "
             f"p {s.p:.3f} q {s.q:.3f} r {s.r:.3f} rad/s, airspeed {s.airspeed_mps:.2f} m/s")
-
-
-def write_json_atomic(path: Path, obj: Any) -> None:
-    """Write JSON to ``path`` via a temporary file and ``os.replace``."""
-    path = Path(path)
-    tmp = path.with_name(path.name + f".tmp{os.getpid()}")
-    tmp.write_text(json.dumps(obj, indent=1) + "\n")
-    os.replace(tmp, path)
 
 
 # -- the process ---------------------------------------------------------------

@@ -34,6 +34,7 @@ from typing import Any, Callable
 
 from . import __version__
 from .errors import ConfigError, SilError
+from .files import write_json_atomic
 from .link import Link, format_endpoint, parse_endpoint
 from .mavlink import Message, mavlink
 from .mission import MissionItem, scenario_items
@@ -476,9 +477,7 @@ class Session:
             "params": json.dumps(params, sort_keys=True),
             "qpsil_version": __version__,
         }
-        tmp = self.out / "metadata.json.tmp"
-        tmp.write_text(json.dumps(meta, indent=1))
-        os.replace(tmp, self.out / "metadata.json")
+        write_json_atomic(self.out / "metadata.json", meta)
 
     # -- the session -------------------------------------------------------------
     async def run(self) -> SessionResult:
