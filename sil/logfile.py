@@ -24,9 +24,9 @@ read as infinity); -0.0 keeps its sign.
 Writing is on the hot path of a lockstep session (thousands of messages per
 second), so :class:`RecordEncoder` formats each message type with a cached
 ``%``-template straight from the payload's ``struct`` tuple, and
-:class:`LogWriter` builds MCAP chunks itself (mcap's ``Writer`` costs about
-7 us per message in Python; this one about 1 us), with mcap's record classes
-for everything but the per-message record. Small chunks (64 KiB) keep a
+:class:`LogWriter` builds MCAP chunks itself (measured here: mcap's
+``Writer`` 7.3 us per message, this one about 2 us, zstd included), with
+mcap's record classes for everything but the per-message record. Small chunks (64 KiB) keep a
 crash's loss small; :func:`recover` rebuilds a complete file from a cut one.
 """
 

@@ -22,6 +22,11 @@ supervisor may write after the logger started) is polled, mirrored beside
 the log as ``session.meta.json`` for recovery, and written into the MCAP as
 the ``session`` record at the end, with the software versions.
 
+It wakes at most every ``--batch`` s (20 ms): one drain of both sockets,
+then a sleep while datagrams queue in the (large) socket buffers, so it
+takes a few percent of a lockstep session's speed rather than a context
+switch per datagram.
+
 SIGTERM or SIGINT: drain what is queued, finish the file, write ``--stats``,
 exit 0. Loss is counted, never hidden: MAVLink sequence gaps per sender and
 link, malformed frames, and the kernel's drop counter of each tap socket.
