@@ -123,14 +123,6 @@ def software_versions() -> dict[str, str]:
     return out
 
 
-def write_json_atomic(path: str | os.PathLike[str], data: Any) -> None:
-    """Write JSON to ``path`` via a temporary file and ``os.replace``."""
-    p = Path(path)
-    tmp = p.with_name(p.name + ".tmp")
-    tmp.write_text(json.dumps(data, indent=1, sort_keys=True) + "\n")
-    os.replace(tmp, p)
-
-
 # ---------------------------------------------------------------------------
 # Message layout and JSON schema
 # ---------------------------------------------------------------------------

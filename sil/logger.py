@@ -49,6 +49,7 @@ from pathlib import Path
 from typing import Any, Sequence
 
 from .errors import ConfigError, QpsilError
+from .files import write_json_atomic
 from .link import Address, Link, format_endpoint, parse_endpoint
 from .logfile import (
     CHUNK_SIZE,
@@ -64,7 +65,6 @@ from .logfile import (
     message_schema,
     meta_path,
     software_versions,
-    write_json_atomic,
 )
 
 LINK_NAMES = ("sil", "gcs")
