@@ -19,7 +19,7 @@ For every flight mode and axis with a sweep (training) and a doublet
   with its default neurons, one per regime), its lags chosen the same way
   among those the per-mode models chose;
 * the ARX baseline with the per-mode model's lags, by least squares
-  (``MODE/AXIS/arx``, stored where the model file accepts a variant key).
+  (``MODE/AXIS/arx``).
 
 Each is scored on the validation doublets of every mode and axis it covers:
 
@@ -36,14 +36,17 @@ Each is scored on the validation doublets of every mode and axis it covers:
   command (no aerodynamic restoring moment to speak of), so any error in
   the model's gain becomes a drift: those cells read
   :data:`INTEGRATING` and the figure is kept for information only;
-* training time and prediction time per simulated step, measured here (the
-  numeric cores read no clock).
+* training time (one fit) and prediction time per step (one regression
+  vector per call), measured here (the numeric cores read no clock); they
+  go into the report, not into the model file, which the same logs and
+  seed reproduce byte for byte.
 
 The recommendation for the tuner (per mode and axis, the model with the
 best validation closed-loop R2, simpler forms first on a tie) is written to
 the model file's ``meta.tune_models`` (:data:`tuner.tuning.MARKER_KEY`).
 Any validation R2 below ``warn_r2`` (0.9) is a warning in the report and
-in the file.
+in the file; a test during which the trim moved (an unsettled vehicle) is
+a note.
 """
 
 from __future__ import annotations
@@ -51,7 +54,7 @@ from __future__ import annotations
 import math
 import os
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from types import MappingProxyType
 from typing import Any, Callable, Mapping, Sequence
