@@ -268,15 +268,19 @@ class FittedModel:
         segs = self.training_segments
         damp: Any
         airspeed: Any
+        # Airspeed: the mean over every training sample (of the mode).
+        def mean_airspeed(ss: Sequence[Segment]) -> float:
+            return float(np.concatenate([x.airspeed for x in ss]).mean())
+
         if self.scope == "unified":
             damp = {f"{s.mode}/{s.axis}": float(s.damp[s.axis_index]) for s in segs}
-            airspeed = {s.mode: float(np.mean([x.trim.airspeed for x in segs if x.mode == s.mode])) for s in segs}
+            airspeed = {s.mode: mean_airspeed([x for x in segs if x.mode == s.mode]) for s in segs}
         else:
             outs = self.model.output_names
             damp = {a: float(segs[0].damp[AXES.index(a)]) for a in outs}
             if len(outs) == 1:
                 damp = damp[outs[0]]
-            airspeed = float(np.mean([s.trim.airspeed for s in segs]))
+            airspeed = mean_airspeed(segs)
         rec: dict[str, Any] = {
             "method": "least squares (Eq. 21)" if self.kind == "arx" else "CT recursive prediction error (Eq. 25)",
             "scope": self.scope, "seed": options.seed, "n_samples": self.n_train, "segments": [s.label for s in segs],
