@@ -10,7 +10,6 @@ udp:127.0.0.1:14550, where QGroundControl and MAVProxy listen). See
 from __future__ import annotations
 
 import argparse
-import sys
 from pathlib import Path
 
 
@@ -33,14 +32,14 @@ def register(p: argparse.ArgumentParser) -> None:
     p.add_argument("--check", action="store_true",
                    help="feed the recorded states to a fresh autopilot in lockstep and report "
                         "the largest difference from the recorded actuator commands")
+    p.add_argument("--tolerance", type=float, default=0.0, metavar="X",
+                   help="with --check: largest difference that still passes (default 0: exact)")
     p.add_argument("--quiet", action="store_true", help="no progress line")
 
 
 def run(args: argparse.Namespace) -> int:
     if args.check:
-        print("qpsil replay --check: not available yet (the lockstep re-run check is still "
-              "being wired; sil.replay.lockstep_steps() is its input)", file=sys.stderr)
-        return 2
+        return _check(args)
     from rich.console import Console
 
     from sil.link import parse_endpoint
@@ -76,3 +75,38 @@ def run(args: argparse.Namespace) -> int:
               f"({stats.sim_start_s:.3f} .. {stats.sim_end_s:.3f} s simulated, "
               f"{stats.wall_s:.2f} s wall){extra}{errors}; skipped {stats.skipped}")
     return 0 if stats.send_errors == 0 else 1
+
+
+def _check(args: argparse.Namespace) -> int:
+    """``--check``: re-run a fresh autopilot on the recorded states."""
+    from rich.console import Console
+
+    from sil.channels import NAMES
+    from .replay_check import check
+
+    con = Console(stderr=True, soft_wrap=True)
+    con.print(f"checking {args.file}: a fresh autopilot in lockstep on the recorded states")
+    status = con.status("starting") if not args.quiet and con.is_terminal else None
+
+    def progress(steps: int, sim_s: float) -> None:
+        if status is not None:
+            status.update(f"t = {sim_s:8.2f} s   {steps} steps compared")
+
+    if status is not None:
+        status.start()
+    try:
+        res = check(args.file, progress=progress)
+    finally:
+        if status is not None:
+            status.stop()
+    where = ""
+    if res.max_diff > 0:
+        ch = NAMES[res.worst_channel] if 0 <= res.worst_channel < len(NAMES) else f"channel {res.worst_channel}"
+        where = f" (at t = {res.worst_time_s:.2f} s, {ch}; {res.differing_steps} steps differ)"
+    con.print(f"{res.steps} control steps compared, {res.gcs_messages} ground-station messages replayed"
+              + (f", {res.missing} steps without a recorded reply" if res.missing else "")
+              + f"; largest difference from the recorded actuator commands: {res.max_diff:.3g}{where}",
+              highlight=False)
+    ok = res.max_diff <= args.tolerance and res.steps > 0
+    con.print("replays exactly" if res.max_diff == 0 else ("within tolerance" if ok else "DIFFERS"))
+    return 0 if ok else 1

@@ -24,6 +24,8 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
+
 from sil.errors import LogError, SilError
 from sil.link import Link, parse_endpoint
 from sil.logfile import LogReader
@@ -193,7 +195,10 @@ def check(path: str | os.PathLike[str], *, python: str = sys.executable,
                     missing += 1
                     continue
                 steps += 1
-                diffs = [abs(a - b) for a, b in zip(fresh.controls, step.reply.controls)]
+                # The log keeps float32 fields as 9 significant digits (exact
+                # once packed back to float32): compare as the wire does.
+                diffs = [abs(float(np.float32(a)) - float(np.float32(b)))
+                         for a, b in zip(fresh.controls, step.reply.controls)]
                 d = max(diffs)
                 if d > 0.0:
                     differing += 1

@@ -576,16 +576,25 @@ class SeqStats:
 
 
 class SequenceTracker:
-    """Counts MAVLink sequence gaps per (link, sysid, compid)."""
+    """Counts MAVLink sequence gaps per (link, sysid, compid).
+
+    UDP may reorder, and a frame relayed by another process (the supervisor
+    forwards the flight's answers to it) arrives after frames sent later: a
+    frame that fills a recent gap is counted as reordered, not lost.
+    """
+
+    _WINDOW = 128  # how far back a late frame may fill a gap
 
     def __init__(self) -> None:
         # key -> [last seq, received, lost, repeated, reordered]
         self._s: dict[tuple[str, int, int], list[int]] = {}
+        self._missing: dict[tuple[str, int, int], set[int]] = {}
 
     def add(self, link: str, sysid: int, compid: int, seq: int) -> None:
-        st = self._s.get((link, sysid, compid))
+        key = (link, sysid, compid)
+        st = self._s.get(key)
         if st is None:
-            self._s[(link, sysid, compid)] = [seq, 1, 0, 0, 0]
+            self._s[key] = [seq, 1, 0, 0, 0]
             return
         st[1] += 1
         d = (seq - st[0]) & 0xFF
@@ -593,11 +602,21 @@ class SequenceTracker:
             st[0] = seq
         elif d == 0:
             st[3] += 1
-        elif d < 128:
+        elif d < self._WINDOW:
             st[2] += d - 1
+            missing = self._missing.setdefault(key, set())
+            missing.update((st[0] + i) & 0xFF for i in range(1, d))
+            # forget gaps that fell out of the window
+            missing.difference_update({m for m in missing if (seq - m) & 0xFF >= self._WINDOW})
             st[0] = seq
         else:
-            st[4] += 1
+            missing = self._missing.get(key)
+            if missing and seq in missing:
+                missing.discard(seq)
+                st[2] -= 1
+                st[4] += 1
+            else:
+                st[3] += 1  # an old frame again
 
     def stats(self) -> dict[tuple[str, int, int], SeqStats]:
         return {k: SeqStats(v[1], v[2], v[3], v[4]) for k, v in sorted(self._s.items())}

@@ -12,7 +12,10 @@ Each frame becomes one JSON message on topic ``mavlink/<NAME>`` (format in
 :mod:`sil.logfile`), stamped with simulation time. Time fields are trusted
 only from the vehicle's own components (system ``--vehicle-sysid``, 1:
 autopilot and flight), so a ground station's clock never moves the log's
-time axis; everything else gets the latest simulation time seen.
+time axis; everything else gets the simulation time of the latest
+time-carrying message that arrived before it. The two taps are merged in
+kernel arrival order (SO_TIMESTAMPNS), and ``publish_time`` is the arrival
+time, so the log keeps the order in which the autopilot saw things.
 
 Crash safety: chunks are small (64 KiB) and the open chunk is closed and
 handed to the OS every ``--flush-interval`` s (0.5), so a SIGKILL loses at
@@ -42,6 +45,7 @@ import os
 import select
 import signal
 import socket
+import struct
 import sys
 import time
 from dataclasses import dataclass
@@ -70,6 +74,10 @@ from .logfile import (
 LINK_NAMES = ("sil", "gcs")
 LOGGER_SYSTEM = 1
 LOGGER_COMPONENT = 26
+_SO_TIMESTAMPNS = getattr(socket, "SO_TIMESTAMPNS", 35)  # Linux value where Python lacks it
+_SCM_TIMESTAMPNS = _SO_TIMESTAMPNS
+_TS = struct.Struct("@qq")  # struct timespec
+_ANC_SIZE = socket.CMSG_SPACE(_TS.size)
 _DRAIN_BATCH = 8192  # datagrams read from one socket before looking at the other
 _METADATA_POLL_S = 1.0
 _FINAL_DRAIN_S = 2.0
@@ -168,8 +176,10 @@ class Logger:
                 link.close()
             raise
         self.rcvbuf = [_grow_rcvbuf(link.sock, cfg.rcvbuf) for link in self.links]
-        self._buf = bytearray(65536)  # one receive buffer: no 64 KiB allocation per datagram
-        self._view = memoryview(self._buf)
+        for link in self.links:
+            # kernel arrival times, to merge the two taps in the order things happened
+            link.sock.setsockopt(socket.SOL_SOCKET, _SO_TIMESTAMPNS, 1)
+        self._held: list[tuple[int, int, bytes]] = []
         self.encoders = [RecordEncoder(link.name) for link in self.links]
         self.tracker = SequenceTracker()
         self.path.parent.mkdir(parents=True, exist_ok=True)
@@ -211,13 +221,14 @@ class Logger:
         while not self.stop_reason:
             now = time.monotonic()
             timeout = max(0.0, min(next_flush, next_poll) - now)
+            if self._held:
+                timeout = min(timeout, 0.005)
             try:
                 ready, _, _ = select.select(socks, [], [], timeout)
             except InterruptedError:  # pragma: no cover - PEP 475 retries select
                 continue
-            if ready:
-                for k in range(len(socks)):
-                    self._drain(k)
+            if ready or self._held:
+                self._drain_all()
                 if self.cfg.batch_s > 0 and not self.stop_reason:
                     # Let datagrams pile up in the socket buffers for a few ms:
                     # one wake-up per batch instead of one per datagram leaves
@@ -238,42 +249,89 @@ class Logger:
     def _final_drain(self) -> None:
         deadline = time.monotonic() + _FINAL_DRAIN_S
         while time.monotonic() < deadline:
-            if not sum(self._drain(k) for k in range(len(self.links))):
+            if not self._drain_all(final=True):
                 break
+        self._drain_all(final=True)  # whatever was held back for ordering
 
-    def _drain(self, k: int) -> int:
-        """Read and record what is queued on tap ``k`` (at most a batch)."""
-        link = self.links[k]
-        recv_into = link.sock.recv_into
-        buf = self._buf
-        view = self._view
-        encode = self.encoders[k].datagram
-        name = link.name
-        writer = self.writer
-        add = writer.add_message
+    def _drain(self, k: int) -> int:  # kept for callers that drain one tap
+        return self._drain_all()
+
+    def _read(self, k: int, limit: int) -> tuple[list[tuple[int, int, bytes]], bool]:
+        """Datagrams queued on tap ``k`` with their kernel arrival times (ns,
+        CLOCK_REALTIME); True if ``limit`` stopped the read."""
+        sock = self.links[k].sock
+        recvmsg = sock.recvmsg
+        out: list[tuple[int, int, bytes]] = []
+        anc_size = _ANC_SIZE
+        unpack = _TS.unpack_from
+        while len(out) < limit:
+            try:
+                data, anc, _flags, _addr = recvmsg(65536, anc_size)
+            except BlockingIOError:
+                return out, False
+            except OSError as exc:
+                if exc.errno in (errno.ECONNREFUSED, errno.ECONNRESET):
+                    continue
+                self.rx_errors += 1
+                self.links[k].stats.last_error = f"receive failed: {exc}"
+                return out, False
+            ts = 0
+            for level, kind, cdata in anc:
+                if level == socket.SOL_SOCKET and kind == _SCM_TIMESTAMPNS and len(cdata) >= 16:
+                    sec, nsec = unpack(cdata)
+                    ts = sec * 1_000_000_000 + nsec
+            out.append((ts or time.time_ns(), k, data))
+        return out, True
+
+    def _drain_all(self, final: bool = False) -> int:
+        """Read both taps and record their datagrams in arrival order.
+
+        The two taps are two sockets, so reading one and then the other
+        loses the order in which the autopilot sent and received things;
+        a message without a time field (a mission item, a parameter write)
+        takes its simulation time from the latest time-carrying message that
+        ARRIVED before it, so order matters. Every datagram carries the
+        kernel's arrival time (SO_TIMESTAMPNS): both taps are merged by it.
+        A datagram that arrived after this drain began may still have
+        earlier-arrived partners queued on the other tap, so it waits for the
+        next drain (unless this is the final one).
+        """
+        t_cut = time.time_ns()
+        batch = self._held
+        self._held = []
+        n_read = 0
+        for k in range(len(self.links)):
+            got, limited = self._read(k, _DRAIN_BATCH)
+            n_read += len(got)
+            self.datagrams[k] += len(got)
+            if limited and got:
+                t_cut = min(t_cut, got[-1][0])
+            batch.extend(got)
+        if not batch:
+            return 0
+        batch.sort(key=lambda item: item[0])
+        if not final:
+            cut = len(batch)
+            while cut and batch[cut - 1][0] > t_cut:
+                cut -= 1
+            self._held = batch[cut:]
+            batch = batch[:cut]
+        self._record(batch)
+        return n_read
+
+    def _record(self, batch: list[tuple[int, int, bytes]]) -> None:
+        encoders = self.encoders
+        names = [link.name for link in self.links]
+        add = self.writer.add_message
         track = self.tracker.add
         vehicle = self.cfg.vehicle_sysid
-        time_ns = time.time_ns
-        n = 0
-        nbytes = 0
         records = self.records
         sim_ns = self.sim_ns
         try:
-            while n < _DRAIN_BATCH:
-                try:
-                    size = recv_into(buf)
-                except BlockingIOError:
-                    break
-                except OSError as exc:
-                    if exc.errno in (errno.ECONNREFUSED, errno.ECONNRESET):
-                        continue
-                    self.rx_errors += 1
-                    link.stats.last_error = f"receive failed: {exc}"
-                    break
-                n += 1
-                nbytes += size
-                now = time_ns()
-                for codec, data, t, sysid, compid, seq in encode(bytes(view[:size])):
+            for arrival, k, data in batch:
+                self.rx_bytes[k] += len(data)
+                name = names[k]
+                for codec, payload, t, sysid, compid, seq in encoders[k].datagram(data):
                     if t >= 0 and sysid == vehicle:
                         sim_ns = t
                     else:
@@ -281,15 +339,12 @@ class Logger:
                     c = codec.channel
                     if c < 0:
                         c = codec.channel = self._channel(codec)
-                    add(c, t, now, data, records)
+                    add(c, t, arrival, payload, records)
                     records += 1
                     track(name, sysid, compid, seq)
         finally:
             self.records = records
             self.sim_ns = sim_ns
-            self.datagrams[k] += n
-            self.rx_bytes[k] += nbytes
-        return n
 
     def _channel(self, codec: Any) -> int:
         """The channel of a topic, registered with its schema on first use

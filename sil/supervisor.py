@@ -240,6 +240,7 @@ class Session:
         self.event_cb = event
         self.children = {n: _Child(n, self.out) for n in ("logger", "flight", "autopilot")}
         self.link: Link | None = None
+        self.ctl: Link | None = None
         self.ap_addr: tuple[str, int] | None = None
         self.flight_addr: tuple[str, int] | None = None
         # Replies the set-up waits for are queued, so a burst (a parameter
@@ -264,10 +265,11 @@ class Session:
         self.t_end = 0.0
 
     # -- message plumbing ----------------------------------------------------
-    def _on_readable(self) -> None:
-        assert self.link is not None
+    def _on_readable(self, link: Link | None = None) -> None:
+        link = link or self.link
+        assert link is not None
         try:
-            batch = self.link.recv_from(0.0)
+            batch = link.recv_from(0.0)
         except SilError:
             return
         for msg, addr in batch:
@@ -433,11 +435,12 @@ class Session:
         return {name: value for _, (name, value) in sorted(got.items())}
 
     async def _command(self, addr: tuple[str, int], command: int, *params: float,
-                       component: int = AP_COMPONENT, tries: int = 5) -> int:
+                       component: int = AP_COMPONENT, tries: int = 5, link: Link | None = None) -> int:
         p = list(params) + [0.0] * (7 - len(params))
-        assert self.link is not None
+        link = link or self.link
+        assert link is not None
         for attempt in range(tries):
-            self.link.send(mavlink.MAVLink_command_long_message(
+            link.send(mavlink.MAVLink_command_long_message(
                 AP_SYSTEM, component, command, attempt, *p), to=addr)
             ack = await self._expect(lambda m: m.get_type() == "COMMAND_ACK" and m.command == command
                                      and m.get_srcComponent() == component, 1.0)
@@ -496,6 +499,13 @@ class Session:
                                ["--out", str(self.out / "session.mcap"),
                                 "--metadata", str(self.out / "metadata.json")])
             logger_ports = await logger.ports(self.cfg.startup_timeout_s)
+            # The flight answers the supervisor directly, so no autopilot tap
+            # sees that exchange: a control link of its own, tapped to the
+            # logger's sil tap, keeps the log (and the flight's sequence) whole.
+            self.ctl = Link("control", system_id=GCS_SYSTEM, component_id=GCS_COMPONENT,
+                            tap=parse_endpoint(logger_ports["tap_sil"], what="logger port file"),
+                            tap_rx=True, accept_ids={mavlink.MAVLINK_MSG_ID_COMMAND_ACK})
+            loop.add_reader(self.ctl.fileno(), self._on_readable, self.ctl)
             await flight.start(self.cfg.python, "sil.flight", self._flight_args(logger_ports))
             flight_ports = await flight.ports(self.cfg.startup_timeout_s)
             self.flight_addr = parse_endpoint(flight_ports["sil"], what="flight port file")
@@ -529,7 +539,7 @@ class Session:
             if result != mavlink.MAV_RESULT_ACCEPTED:
                 raise SessionFailed(f"autopilot refused to start the mission (MAV_RESULT {result})")
             result = await self._command(self.flight_addr, mavlink.MAV_CMD_DO_PAUSE_CONTINUE, 1,
-                                         component=FLIGHT_COMPONENT)
+                                         component=FLIGHT_COMPONENT, link=self.ctl)
             if result != mavlink.MAV_RESULT_ACCEPTED:
                 raise SessionFailed(f"flight process refused to start (MAV_RESULT {result})")
             self.t_release = time.monotonic()
@@ -550,10 +560,14 @@ class Session:
             for w in watchers:
                 w.cancel()
             loop.remove_reader(self.link.fileno())
+            if self.ctl is not None:
+                loop.remove_reader(self.ctl.fileno())
             await asyncio.gather(self.children["flight"].stop(5.0), self.children["autopilot"].stop(5.0))
             await asyncio.sleep(0.2)  # let the logger drain the last datagrams
             await self.children["logger"].stop(15.0)
             self.link.close()
+            if self.ctl is not None:
+                self.ctl.close()
         wall = (self.t_end or time.monotonic()) - (self.t_release or t0)
         res = SessionResult(ok=ok, reason=reason, out_dir=self.out, log_path=self.out / "session.mcap",
                             sim_time_s=self.sim_time, wall_time_s=wall,

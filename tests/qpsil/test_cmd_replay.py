@@ -26,8 +26,6 @@ def test_cli_replay(recorded, capsys):
         st.close()
     assert rc == 0 and frames
     assert "sent" in capsys.readouterr().err
-    assert qpsil(["replay", str(path), "--check"]) == 2
-    assert "not available yet" in capsys.readouterr().err
     assert qpsil(["replay", str(path.with_name("missing.mcap"))]) == 2
     err = capsys.readouterr().err.strip()
     assert err.count("\n") == 0 and "no such file" in err

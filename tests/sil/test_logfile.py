@@ -196,15 +196,15 @@ def test_time_fields():
 
 def test_sequence_tracker():
     tr = SequenceTracker()
-    for seq in [250, 251, 252, 255, 0, 1, 1, 0, 2]:  # 2 lost, wraps, 1 repeat, 1 late
+    for seq in [250, 251, 254, 255, 0, 1, 1, 0, 2, 253]:  # 252 lost, wraps, 2 repeats, 253 late
         tr.add("sil", 1, 25, seq)
     for _ in range(5):
         tr.add("gcs", 1, 1, 9)  # never numbered
     s = tr.stats()
-    assert s[("sil", 1, 25)].lost == 2 and s[("sil", 1, 25)].repeated == 1
+    assert s[("sil", 1, 25)].lost == 1 and s[("sil", 1, 25)].repeated == 2
     assert s[("sil", 1, 25)].reordered == 1 and s[("sil", 1, 25)].numbered
     assert not s[("gcs", 1, 1)].numbered
-    assert tr.lost == 2 and tr.as_dict()["sil 1/25"]["received"] == 9
+    assert tr.lost == 1 and tr.as_dict()["sil 1/25"]["received"] == 10
 
 
 # -- writer and reader ----------------------------------------------------------
@@ -435,3 +435,17 @@ def test_recover_errors(tmp_path):
     (tmp_path / "x.mcap").write_text("not mcap")
     with pytest.raises(LogError, match="not an MCAP file"):
         recover(tmp_path / "x.mcap")
+
+
+def test_sequence_tracker_counts_a_late_frame_as_reordered_not_lost():
+    from sil.logfile import SequenceTracker
+
+    t = SequenceTracker()
+    for seq in (10, 11, 13, 14, 12, 15):
+        t.add("sil", 1, 25, seq)
+    st = t.stats()[("sil", 1, 25)]
+    assert (st.received, st.lost, st.repeated, st.reordered) == (6, 0, 0, 1)
+    t.add("sil", 1, 25, 12)  # the same late frame again: a repeat
+    t.add("sil", 1, 25, 18)  # two really lost
+    st = t.stats()[("sil", 1, 25)]
+    assert (st.lost, st.repeated) == (2, 1)
