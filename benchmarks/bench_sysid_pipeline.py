@@ -77,7 +77,7 @@ def main() -> None:
     r = args.repeat
     print(f"per-mode RBF (5 neurons, CT 3 epochs): training time and prediction time per step, best of {r} "
           f"(median); targets <= {TRAIN_MAX_S:g} s, <= {PREDICT_MAX_US:g} us")
-    print(f"{'mode/axis':18s} {'lags':>5s} {'samples':>8s} {'train s':>15s} {'paper 2/1 s':>15s} "
+    print(f"{'mode/axis':22s} {'lags':>5s} {'samples':>8s} {'train s':>15s} {'lags 2/1 s':>15s} "
           f"{'predict us':>15s} {'batch us/sample':>16s}  targets (1-step, closed, free, train, predict)")
     missed = []
     for mode, axis in report.pairs:
@@ -106,12 +106,12 @@ def main() -> None:
         names = ("one-step", "closed-loop", "free-run", "training", "prediction")
         missed += [f"{mode}/{axis} {n}" for n, ok in zip(names, checks) if not ok]
         n = sum(len(y) - lay.lag for y, _ in data)
-        print(f"{mode + '/' + axis:18s} {lay.ny}/{lay.nu:<3d} {n:8d} {tb:7.3f} ({tm:5.3f}) {pb:7.3f} ({pm:5.3f}) "
+        print(f"{mode + '/' + axis:22s} {lay.ny}/{lay.nu:<3d} {n:8d} {tb:7.3f} ({tm:5.3f}) {pb:7.3f} ({pm:5.3f}) "
               f"{qb / len(rows) * 1e6:7.1f} ({qm / len(rows) * 1e6:5.1f}) {bb / len(rows) * 1e6:8.2f} "
               f"({bm / len(rows) * 1e6:5.2f})  {' '.join('ok' if c else 'MISS' for c in checks)}")
     others = [m for m in report.models if m.scope in ("joint", "unified")]
     for m in others:
-        print(f"{m.key:18s} {m.order[0]}/{m.order[1]:<3d} {m.n_train:8d} {m.train_s:7.3f} (one run)"
+        print(f"{m.key:22s} {m.order[0]}/{m.order[1]:<3d} {m.n_train:8d} {m.train_s:7.3f} (one run)"
               f"{'':23s}{m.predict_us:7.1f} (median of 3)")
     print("\ntargets missed: " + (", ".join(missed) if missed else "none"))
     if tmp is not None:
