@@ -392,7 +392,7 @@ def _check_window(log: _Log, a: int, b: int, what: str) -> None:
         bad = ~np.isfinite(col)
         if bad.any():
             k = a + int(np.argmax(bad))
-            raise DataError(f"{log.name}: {what}: {name} is {log.c[name][k]} (not a number) at t={t[k]:.2f} s")
+            raise DataError(f"{log.name}: {what}: {name} is {log.c[name][k]} (not finite) at t={t[k]:.2f} s")
 
 
 def _pre_window(log: _Log, a: int, pre_n: int, quiet: bool) -> int:

@@ -201,7 +201,7 @@ def _gap():
 
 BAD_LOGS = {
     "too short": (_short, r"test 1 \(quad roll doublet\) is too short: 1.50 s, identification needs at least 2 s"),
-    "nan": (_nan, r"test 1 \(quad roll sweep\): roll is nan \(not a number\) at t=5.00 s"),
+    "nan": (_nan, r"test 1 \(quad roll sweep\): roll is nan \(not finite\) at t=5.00 s"),
     "no excitation": (lambda: _sweep(amplitude=0.0), r"test 1 \(quad roll sweep\): roll_cmd has no excitation"),
     "gap": (_gap, r"test 1 \(quad roll sweep\) has a gap of 0.060 s in the control records at t=5.99 s"),
     "regime change": (lambda: _sweep(regime_after="transition"),
