@@ -54,6 +54,7 @@ _VTOL_TRANSITION = mavlink.MAV_CMD_DO_VTOL_TRANSITION
 _TEST = mavlink.MAV_CMD_USER_1
 _HOLD = mavlink.MAV_CMD_USER_2
 _CHANGE_SPEED = mavlink.MAV_CMD_DO_CHANGE_SPEED
+_CHANGE_ALT = mavlink.MAV_CMD_DO_CHANGE_ALTITUDE
 _QUAD_MODES = (FlightMode.TAKEOFF, FlightMode.HOVER, FlightMode.LAND)
 
 
@@ -152,6 +153,10 @@ class Autopilot:
             if p[0] not in (0.0, 1.0):
                 return Outcome(DENIED, f"speed type {p[0]!r}: only 0 (airspeed) is flown")
             return modes.change_speed(p[1])
+        if command == _CHANGE_ALT:
+            if p[1] not in (float(mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT), float(mavlink.MAV_FRAME_LOCAL_NED)):
+                return Outcome(DENIED, f"altitude frame {p[1]!r}: only MAV_FRAME_GLOBAL_RELATIVE_ALT (3)")
+            return modes.change_altitude(nav, p[0])
         return Outcome(UNSUPPORTED, f"command {command} not supported")
 
     def start_test(self, axis: float, signal: float, injection: float, amplitude: float,

@@ -4,7 +4,8 @@ A mission is how a scenario runs deterministically: every item starts at a
 simulated instant decided here, never when a command happened to cross the
 loopback. Items are the flight commands of :meth:`autopilot.control.Autopilot.command`
 plus ``MAV_CMD_NAV_LOITER_TIME`` (param1 s: hold whatever the mode holds,
-for that long) and ``MAV_CMD_DO_CHANGE_SPEED``.
+for that long), ``MAV_CMD_DO_CHANGE_SPEED`` and ``MAV_CMD_DO_CHANGE_ALTITUDE``
+(param1 m above home, param2 frame 3; reached when held within 1 m).
 
 Upload (MAVLink mission protocol, mission type MISSION only):
 ``MISSION_COUNT`` -> ``MISSION_REQUEST_INT`` (seq 0..n-1, each answered by
@@ -51,13 +52,15 @@ MAX_ITEMS = 1000
 _NAN = float("nan")
 _M = mavlink
 LOITER_TIME = _M.MAV_CMD_NAV_LOITER_TIME
+CLIMB_TOL_M = 1.0  # a DO_CHANGE_ALTITUDE item is reached within this, m
+CLIMB_RATE_TOL = 0.5  # and at a vertical speed below this, m/s
 
 #: Commands a mission item may carry.
 SUPPORTED_COMMANDS = frozenset({
     _M.MAV_CMD_COMPONENT_ARM_DISARM, _M.MAV_CMD_NAV_TAKEOFF, _M.MAV_CMD_NAV_VTOL_TAKEOFF,
     _M.MAV_CMD_NAV_LAND, _M.MAV_CMD_NAV_VTOL_LAND, _M.MAV_CMD_DO_SET_MODE,
     _M.MAV_CMD_DO_VTOL_TRANSITION, _M.MAV_CMD_USER_1, _M.MAV_CMD_USER_2,
-    _M.MAV_CMD_NAV_LOITER_TIME, _M.MAV_CMD_DO_CHANGE_SPEED,
+    _M.MAV_CMD_NAV_LOITER_TIME, _M.MAV_CMD_DO_CHANGE_SPEED, _M.MAV_CMD_DO_CHANGE_ALTITUDE,
 })
 
 _GLOBAL_FRAMES = frozenset({_M.MAV_FRAME_GLOBAL, _M.MAV_FRAME_GLOBAL_INT,
@@ -431,6 +434,12 @@ class MissionRunner:
             if mode == FlightMode.BACK_TRANSITION:
                 return 0, ""
             return (1, "") if mode in (FlightMode.HOVER, FlightMode.LAND) else (-1, f"ended in {mode.name}")
+        if cmd == _M.MAV_CMD_DO_CHANGE_ALTITUDE:
+            # done when the altitude is held: within 1 m and nearly level
+            nav = ap.nav
+            if abs(nav.alt - p[0]) <= CLIMB_TOL_M and abs(nav.climb) <= CLIMB_RATE_TOL:
+                return 1, ""
+            return 0, ""
         return 1, ""  # DO_SET_MODE, DO_CHANGE_SPEED: done once accepted
 
     def _transition_status(self, target: FlightMode) -> tuple[int, str]:

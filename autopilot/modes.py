@@ -335,6 +335,19 @@ class ModeMachine:
         self.tg.airspeed_sp = float(airspeed)
         return _OK
 
+    def change_altitude(self, nav: Nav, alt: float) -> Outcome:
+        """MAV_CMD_DO_CHANGE_ALTITUDE: a new height above home (m) for the
+        altitude hold of hover, a held transition or cruise."""
+        if not self.armed or self.landed:
+            return _denied("not flying")
+        if self.mode not in (FlightMode.HOVER, FlightMode.TRANSITION, FlightMode.CRUISE):
+            return _denied(f"no altitude hold to change in {self.mode.name}")
+        if not (math.isfinite(alt) and 1.0 <= alt <= 500.0):
+            return _denied(f"altitude {alt!r} m outside 1..500 m above home")
+        self.tg.alt_sp = float(alt)
+        self.event(INFO, f"altitude setpoint {alt:g} m")
+        return _OK
+
     def set_mode(self, nav: Nav, custom_mode: float) -> Outcome:
         try:
             want = FlightMode(int(custom_mode))

@@ -108,11 +108,15 @@ def collect_scenario(opts: AutotuneOptions) -> str:
     if "quad" in opts.modes:
         body += tests("hover")
     forward = "transition" in opts.modes or "fw" in opts.modes
+    if forward:
+        # forward-flight tests 30 m up: margin for a stall or a gust in a pitch test
+        body += step("climb", height_m=30.0)
     if "transition" in opts.modes:
         body += step("transition", hold_airspeed_mps=float(opts.hold_airspeed_mps)) + step("cruise", duration_s=5.0)
         body += tests("cruise")
     if "fw" in opts.modes:
-        body += step("transition") + step("cruise", duration_s=5.0)
+        # 20 s after the transition, so airspeed and trim settle before the tests
+        body += step("transition") + step("cruise", duration_s=20.0)
         body += tests("cruise")
     if forward:
         body += step("back_transition") + step("hover", duration_s=5.0)

@@ -13,6 +13,8 @@ step              command                      parameters
 ================  ===========================  ===================================
 arm / disarm      COMPONENT_ARM_DISARM (400)   p1 = 1 / 0
 takeoff           NAV_VTOL_TAKEOFF (84)        z = height m (x = y = 0: here)
+climb             DO_CHANGE_ALTITUDE (186)     p1 = height m above home, p2 = 3
+                                               (MAV_FRAME_GLOBAL_RELATIVE_ALT)
 hover             NAV_LOITER_TIME (19)         p1 = s (x = y = 0, z = NaN: here)
 test              USER_1 (31010)               p1 axis, p2 signal, p3 injection
                                                (NaN = default), p4 amplitude
@@ -87,6 +89,9 @@ def step_items(step: Step, index: int) -> list[MissionItem]:
     if a == "takeoff":
         return [MissionItem(mavlink.MAV_CMD_NAV_VTOL_TAKEOFF, rel, z=float(step.height_m or 0.0),
                             step_index=index)]
+    if a == "climb":
+        return [MissionItem(mavlink.MAV_CMD_DO_CHANGE_ALTITUDE, mission, param1=float(step.height_m or 0.0),
+                            param2=float(mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT), step_index=index)]
     if a == "hover":
         return [MissionItem(mavlink.MAV_CMD_NAV_LOITER_TIME, rel, param1=float(step.duration_s or 0.0),
                             z=_NAN, step_index=index)]

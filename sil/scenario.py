@@ -36,6 +36,8 @@ action             keys (and when the step ends)
 =================  ==============================================================
 arm, disarm        (when the autopilot reports it)
 takeoff            height_m (when the height is reached)
+climb              height_m: a new height above home for the altitude hold
+                   (hover, held transition, cruise); ends when it is held
 hover              duration_s (after that long, holding position and altitude)
 test               axis roll|pitch|yaw, signal step|doublet|sweep, injection
                    setpoint|output, amplitude, duration_s (when the test ends)
@@ -73,6 +75,7 @@ _STEP_KEYS: dict[str, frozenset[str]] = {
     "arm": frozenset(),
     "disarm": frozenset(),
     "takeoff": frozenset({"height_m"}),
+    "climb": frozenset({"height_m"}),
     "hover": frozenset({"duration_s"}),
     "test": frozenset({"axis", "signal", "injection", "amplitude", "duration_s"}),
     "transition": frozenset({"hold_airspeed_mps"}),
@@ -88,6 +91,7 @@ _DEFAULT_TIMEOUT = {
     "arm": 5.0,
     "disarm": 5.0,
     "takeoff": 60.0,  # the paper: 10 m within one minute
+    "climb": 90.0,
     "hover": 30.0,
     "test": 200.0,  # a sweep runs its record time plus fades
     "transition": 60.0,
@@ -133,8 +137,8 @@ class Step:
         """A short human label, e.g. ``test roll sweep`` or ``takeoff 10 m``."""
         if self.action == "test":
             return f"test {self.axis} {self.signal}"
-        if self.action == "takeoff":
-            return f"takeoff {self.height_m:g} m"
+        if self.action in ("takeoff", "climb"):
+            return f"{self.action} {self.height_m:g} m"
         if self.action in ("hover", "cruise") and self.duration_s is not None:
             return f"{self.action} {self.duration_s:g} s"
         if self.action == "transition" and self.hold_airspeed_mps is not None:
@@ -245,8 +249,8 @@ def _parse_step(loc: _Locator, i: int, raw: Any) -> Step:
                               positive=key != "amplitude")
     if "amplitude" in kw and kw["amplitude"] == 0.0:
         raise loc.error(loc.key_line(table, "amplitude", i), "amplitude must not be 0")
-    if action == "takeoff" and "height_m" not in kw:
-        raise loc.error(line, "takeoff needs height_m")
+    if action in ("takeoff", "climb") and "height_m" not in kw:
+        raise loc.error(line, f"{action} needs height_m")
     if action == "test":
         for key, choices in (("axis", AXES), ("signal", SIGNALS)):
             if key not in raw:

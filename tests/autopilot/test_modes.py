@@ -237,3 +237,13 @@ def test_wind_over_a_parked_vehicle_is_still_on_the_ground():
     assert m.arm(nav(airspeed=6.0)).ok  # 6 m/s of wind, no motion over the ground
     assert m.landed and m.mode == FlightMode.HOVER
     assert m.takeoff(nav(airspeed=6.0), 10.0).ok
+
+
+def test_change_altitude_only_while_holding_one():
+    m = machine()
+    assert m.change_altitude(nav(), 30.0).result == DENIED  # on the ground
+    m = flying()
+    assert m.change_altitude(nav(alt=10.0), 30.0).ok and m.tg.alt_sp == 30.0
+    for bad in (0.5, 600.0, math.nan):
+        out = m.change_altitude(nav(alt=10.0), bad)
+        assert out.result == DENIED and m.tg.alt_sp == 30.0, bad

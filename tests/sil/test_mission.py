@@ -45,3 +45,10 @@ def test_items_survive_the_wire():
             a.send(item.to_mavlink(seq), to=b.address)
             (msg,) = b.recv(timeout=1.0)
             assert msg.seq == seq and item_matches(item, msg)
+
+
+def test_climb_is_a_change_altitude_item():
+    sc = parse_scenario('[[step]]\naction="climb"\nheight_m=30\n', "t.toml")
+    (item,) = scenario_items(sc)
+    assert item.command == mavlink.MAV_CMD_DO_CHANGE_ALTITUDE
+    assert item.param1 == 30.0 and item.param2 == mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT
