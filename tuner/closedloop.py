@@ -32,6 +32,13 @@ A lane whose output leaves ``|y| <= divergence_bound`` or stops being finite
 is *frozen*: its outputs are held at the last sane value and it is flagged,
 so one unstable candidate never NaN-poisons the others (and never slows
 them down).
+
+Robustness. :class:`PlantSet` shows one model as several plants at once
+(:class:`PlantVariant`: the loop commands scaled by a control-effectiveness
+factor and delayed by whole control periods), one block of lanes each, so
+a cost can fly every candidate on every plant in a single run
+(:meth:`ClosedLoop.around` closes the same loops around it); setpoints and
+injections may then differ per lane.
 """
 
 from __future__ import annotations
@@ -107,6 +114,85 @@ class Gains:
 
 
 @dataclass(frozen=True)
+class PlantVariant:
+    """One plant of a robustness set: the identified model with every loop
+    command (``<output>_cmd`` input) multiplied by ``gain`` (control
+    effectiveness, 1 = as identified) and delayed by ``delay`` whole control
+    periods (transport delay the model does not have). Scheduling inputs
+    are left alone."""
+
+    gain: float = 1.0
+    delay: int = 0
+
+    def __post_init__(self) -> None:
+        g = self.gain
+        if isinstance(g, bool) or not isinstance(g, (int, float)) or not math.isfinite(g) or g <= 0:
+            raise TunerError(f"plant variant gain must be a finite number > 0, got {g!r}")
+        d = self.delay
+        if isinstance(d, bool) or not isinstance(d, (int, np.integer)) or not 0 <= d <= 50:
+            raise TunerError(f"plant variant delay must be a whole number of control periods 0..50, got {d!r}")
+        object.__setattr__(self, "gain", float(g))
+        object.__setattr__(self, "delay", int(d))
+
+    def __str__(self) -> str:
+        return f"gain x{self.gain:g}, +{self.delay} periods"
+
+
+class PlantSet:
+    """A NarxModel that is ``model`` seen through several :class:`PlantVariant` s.
+
+    Lanes come in equal blocks, one per variant, in order: of ``n`` lanes,
+    lane ``i`` is flown on ``variants[i // (n // len(variants))]``. The
+    regressor has ``model.nu + max(delay)`` input lags, so a delayed variant
+    reads its commands that many periods further back; each prediction is
+    one gather, one product and one call of ``model.predict``.
+    """
+
+    def __init__(self, model: NarxModel, variants: Sequence[PlantVariant]) -> None:
+        self.model = model
+        self.variants = tuple(variants)
+        if not self.variants or not all(isinstance(v, PlantVariant) for v in self.variants):
+            raise TunerError("a plant set needs at least one PlantVariant")
+        ny, nu = _positive_int(model, "ny"), _positive_int(model, "nu")
+        extra = max(v.delay for v in self.variants)
+        self.ny, self.nu, self.dt = ny, nu + extra, model.dt
+        self.output_names = tuple(model.output_names)
+        self.input_names = tuple(model.input_names)
+        m = len(self.output_names)
+        cols, scales = [], []
+        for v in self.variants:
+            c, sc = list(range(m * ny)), [1.0] * (m * ny)
+            for i, name in enumerate(self.input_names):
+                command = name.endswith(CMD_SUFFIX) and name[:-len(CMD_SUFFIX)] in self.output_names
+                for lag in range(nu):
+                    c.append(m * ny + i * self.nu + (v.delay if command else 0) + lag)
+                    sc.append(v.gain if command else 1.0)
+            cols.append(c)
+            scales.append(sc)
+        self._cols = np.asarray(cols, dtype=np.intp)      # (P, n_reg of model)
+        self._scales = np.asarray(scales, dtype=float)
+        self._n_reg = m * ny + len(self.input_names) * self.nu
+        self._cache: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+
+    def _index(self, n: int) -> tuple[np.ndarray, np.ndarray]:
+        got = self._cache.get(n)
+        if got is None:
+            P = len(self.variants)
+            if n % P:
+                raise TunerError(f"plant set of {P} variants flown on {n} lanes: not whole blocks")
+            v = np.repeat(np.arange(P), n // P)
+            flat = (np.arange(n)[:, None] * self._n_reg + self._cols[v]).ravel()
+            got = self._cache[n] = (flat, self._scales[v])
+        return got
+
+    def predict(self, phi: np.ndarray) -> np.ndarray:
+        """y (n, m) from regressors phi (n, n_reg) of n lanes in variant blocks."""
+        phi = np.asarray(phi, dtype=float)
+        flat, scale = self._index(phi.shape[0])
+        return self.model.predict(phi.reshape(-1).take(flat).reshape(scale.shape) * scale)
+
+
+@dataclass(frozen=True)
 class PidOptions:
     """The autopilot PID's settings other than gains.
 
@@ -137,7 +223,8 @@ class Trajectory:
 
     Sample k is at ``t[k] = k * dt``. Arrays (lane first):
 
-    * ``setpoint`` (N, L) rad, per loop; ``injection`` (N, L) normalised or None;
+    * ``setpoint`` (N, L) rad, per loop, or (N, S, L) per lane;
+      ``injection`` likewise (normalised) or None;
     * ``y`` (S, N, n_out) model outputs, rad (deviation from trim);
     * ``u`` (S, N, L) plant commands of the loops (PID output + injection,
       clipped), normalised;
@@ -181,6 +268,15 @@ class Trajectory:
     def saturation(self, loop: str) -> np.ndarray:
         """(S, N) bool saturation flags of ``loop``'s command."""
         return self.saturated[:, :, _index(self.loop_names, loop, "loop")]
+
+    def lanes_of(self, sel: slice) -> "Trajectory":
+        """The trajectory of the lanes ``sel`` alone (e.g. one block of a plant set)."""
+        def lanewise(a: np.ndarray | None) -> np.ndarray | None:
+            return a[:, sel] if a is not None and a.ndim == 3 else a
+
+        return Trajectory(self.t, self.dt, self.output_names, self.loop_names, lanewise(self.setpoint),
+                          lanewise(self.injection), self.y[sel], self.u[sel], self.saturated[sel],
+                          self.diverged[sel], self.divergence_time[sel], self.out_min, self.out_max)
 
 
 def _index(names: tuple[str, ...], name: str, kind: str) -> int:
@@ -303,6 +399,12 @@ class ClosedLoop:
     def n_reg(self) -> int:
         return len(self._base)
 
+    def around(self, model: NarxModel) -> "ClosedLoop":
+        """The same loops (tuned axis, held gains, scheduling, PID, bound)
+        closed around another model, e.g. a :class:`PlantSet` of this one."""
+        return ClosedLoop(model, tuned=self.tuned, hold=self.hold, scheduling=self.scheduling, pid=self.pid,
+                          divergence_bound=self.divergence_bound)
+
     # -- public entry points -----------------------------------------------
     def step(self, gains: Gains | Sequence[float] | np.ndarray, amplitude: float = 0.2,
              duration: float = 3.0) -> Trajectory:
@@ -352,9 +454,11 @@ class ClosedLoop:
             :attr:`loop_names` order (constant over the run).
         setpoint:
             (N, L) attitude setpoints per loop, rad (as flown, test signal
-            included when it was injected at the setpoint); (N,) if L == 1.
+            included when it was injected at the setpoint); (N,) if L == 1;
+            (N, S, L) for a setpoint per lane.
         injection:
-            (N, L) signal added to the PID outputs, normalised; (N,) if L == 1.
+            (N, L) signal added to the PID outputs, normalised; (N,) if L == 1;
+            (N, S, L) per lane.
         exogenous:
             Values or (N,) sequences of held inputs, overriding ``scheduling``.
         y_past, u_past:
@@ -372,9 +476,9 @@ class ClosedLoop:
             raise TunerError(f"gains must have shape (S, {L}, 3) for loops {self.loop_names}, got {np.shape(gains)}")
         if not np.isfinite(g).all():
             raise TunerError("gains contain NaN or inf")
-        sp = self._per_loop(setpoint, "setpoint", None)
+        sp = self._per_loop(setpoint, "setpoint", None, g.shape[0])
         n = sp.shape[0]
-        inj = None if injection is None else self._per_loop(injection, "injection", n)
+        inj = None if injection is None else self._per_loop(injection, "injection", n, g.shape[0])
         exo = self._exogenous(exogenous, n)
         hist = self._history(y_past, u_past, exo)
         i0 = None
@@ -390,18 +494,19 @@ class ClosedLoop:
             raise TunerError(f"duration {duration!r} s is shorter than two control periods of {self.dt} s")
         return n
 
-    def _per_loop(self, x: np.ndarray, what: str, n: int | None) -> np.ndarray:
+    def _per_loop(self, x: np.ndarray, what: str, n: int | None, lanes: int) -> np.ndarray:
         L = len(self.loop_names)
         a = np.asarray(x, dtype=float)
         if a.ndim == 1 and L == 1:
             a = a[:, None]
-        if a.ndim != 2 or a.shape[1] != L or (n is not None and a.shape[0] != n):
-            want = f"({n if n is not None else 'N'}, {L})"
+        per_lane = a.ndim == 3 and a.shape[1:] == (lanes, L)
+        if not (per_lane or (a.ndim == 2 and a.shape[1] == L)) or (n is not None and a.shape[0] != n):
+            want = f"({n if n is not None else 'N'}, {L}) or (N, {lanes}, {L})"
             raise TunerError(f"{what} must have shape {want} for loops {self.loop_names}, got {a.shape}")
         if len(a) < 2:
             raise TunerError(f"{what} needs at least 2 samples, got {len(a)}")
         if not np.isfinite(a).all():
-            k = int(np.nonzero(~np.isfinite(a).all(axis=1))[0][0])
+            k = int(np.nonzero(~np.isfinite(a.reshape(len(a), -1)).all(axis=1))[0][0])
             raise TunerError(f"{what} is not finite at sample {k}")
         return a
 

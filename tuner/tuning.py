@@ -53,7 +53,7 @@ from sysid.narx import layout_of, outside_ranges
 
 from . import baselines, gainsfile
 from .closedloop import CMD_SUFFIX, ClosedLoop, Gains, PidOptions
-from .cost import CostWeights, StepObjective, StepTest
+from .cost import CostWeights, Robustness, StepObjective, StepTest
 from .de import DEResult, DESettings, tune as de_tune
 from .errors import TunerError
 
@@ -115,7 +115,10 @@ class TuneOptions:
     """Everything a tuning run depends on besides the model (validated once).
 
     ``de``: DE settings (Tables 5-6 by default, seed included); ``weights``
-    and ``test``: the cost and the step it scores (0.2 rad, 3 s); ``pid``:
+    and ``test``: the cost and the step it scores (0.2 rad, 3 s);
+    ``robustness``: the plants and the load the step is also flown with
+    (:class:`tuner.cost.Robustness`; ``tuner.cost.NOMINAL`` = the model
+    alone); ``pid``:
     the PID's limits (the autopilot's); ``airspeed``: operating airspeed per
     mode for unified models, m/s; ``hold``: gains of the axis not tuned in a
     joint model ("manual" = Table 7, "current" = autopilot defaults);
@@ -128,6 +131,7 @@ class TuneOptions:
     de: DESettings = DESettings()
     weights: CostWeights = CostWeights()
     test: StepTest = StepTest()
+    robustness: Robustness = Robustness()
     pid: PidOptions = field(default_factory=autopilot_pid_options)
     airspeed: Mapping[str, float] = field(default_factory=dict)
     hold: str = "manual"
@@ -137,7 +141,8 @@ class TuneOptions:
     divergence_bound: float = 3.0
 
     def __post_init__(self) -> None:
-        for name, cls in (("de", DESettings), ("weights", CostWeights), ("test", StepTest), ("pid", PidOptions)):
+        for name, cls in (("de", DESettings), ("weights", CostWeights), ("test", StepTest),
+                          ("robustness", Robustness), ("pid", PidOptions)):
             if not isinstance(getattr(self, name), cls):
                 raise TunerError(f"TuneOptions.{name} must be a {cls.__name__}, got {type(getattr(self, name)).__name__}")
         air = {}
@@ -399,7 +404,9 @@ class Prediction:
     ``outside``: signal -> fraction of the step's samples outside the range
     the model was identified in (only the signals that leave it; empty if
     the model records no ranges). There the model extrapolates, and its
-    prediction deserves less trust.
+    prediction deserves less trust. ``worst_overshoot_pct`` and
+    ``load_overshoot_pct``: the overshoots the robust cost scored (the
+    worst plant of the set; with the load), % (0 where not flown).
     """
 
     gains: Gains
@@ -409,17 +416,21 @@ class Prediction:
     y: np.ndarray
     u: np.ndarray
     outside: Mapping[str, float] = field(default_factory=lambda: MappingProxyType({}))
+    worst_overshoot_pct: float = 0.0
+    load_overshoot_pct: float = 0.0
 
 
 def predict(loop: ClosedLoop, gains: Gains, test: StepTest = StepTest(),
-            weights: CostWeights = CostWeights()) -> Prediction:
-    """The model's predicted step response of ``gains`` (the cost DE minimised)."""
-    ev = StepObjective(loop, test, weights).evaluate(gains)
+            weights: CostWeights = CostWeights(), robustness: Robustness = Robustness()) -> Prediction:
+    """The model's predicted step response of ``gains`` (metrics and
+    trajectory on the model itself; the cost is the one DE minimised)."""
+    ev = StepObjective(loop, test, weights, robustness).evaluate(gains)
     m = ev.metrics.lane(0).as_dict()
     tr = ev.trajectory
     return Prediction(gains, float(ev.costs[0]), MappingProxyType(m), tr.t.copy(),
                       tr.output(loop.tuned)[0].copy(), tr.command(loop.tuned)[0].copy(),
-                      MappingProxyType(_outside(loop, tr)))
+                      MappingProxyType(_outside(loop, tr)), float(ev.worst_overshoot[0]),
+                      float(ev.load_overshoot[0]))
 
 
 def _outside(loop: ClosedLoop, tr: Any) -> dict[str, float]:
@@ -465,6 +476,8 @@ class MethodResult:
             "metrics": None if p is None else {k: _finite_or_none(p.metrics[k]) for k in REPORT_METRICS},
             "unstable": None if p is None else bool(p.metrics["unstable"]),
             "outside_identified_range": None if p is None else dict(p.outside),
+            "robust_overshoot_pct": None if p is None else {
+                "worst_plant": _finite_or_none(p.worst_overshoot_pct), "with_load": _finite_or_none(p.load_overshoot_pct)},
             "diverged": None if p is None else bool(p.metrics["diverged"]),
         }
 
@@ -581,8 +594,9 @@ class TuningResult:
             "de_kp_bounds": f"{de.kp_bounds[0]:g}, {de.kp_bounds[1]:g}",
             "de_ki_bounds": f"{de.ki_bounds[0]:g}, {de.ki_bounds[1]:g}",
             "de_kd_bounds": f"{de.kd_bounds[0]:g}, {de.kd_bounds[1]:g}",
-            "cost": "tuner.cost default step cost",
+            "cost": "tuner.cost robust step cost",
             "cost_weights": w,
+            "cost_robustness": str(o.robustness),
             "step_amplitude_rad": o.test.amplitude,
             "step_duration_s": o.test.duration,
             "hold": o.hold,
@@ -638,12 +652,13 @@ def tune_axis(choice: ModelChoice, options: TuneOptions = TuneOptions(), *,
     airspeed = operating_airspeed(choice, options)
     trim = trim_command(choice.entry, mode, axis)
     loop = build_loop(choice.model, mode, axis, options, airspeed=airspeed, trim_cmd=trim)
-    objective = StepObjective(loop, options.test, options.weights)
+    objective = StepObjective(loop, options.test, options.weights, options.robustness)
 
     def score(method: str, gains: Gains | None, note: str) -> MethodResult:
         if gains is None:
             return MethodResult(method, None, note)
-        return MethodResult(method, gains, note, predict(loop, gains, options.test, options.weights))
+        return MethodResult(method, gains, note,
+                            predict(loop, gains, options.test, options.weights, options.robustness))
 
     results: list[MethodResult] = []
     for method in options.compare:

@@ -72,6 +72,16 @@ PAPER_METRICS = ("overshoot_pct", "rise_time", "peak_time")
 DEFAULT_TRANSITION_MPS = 11.0
 DEFAULT_CRUISE_MPS = 18.0  # the autopilot's F_ASPD
 _TEST_DELAY_S = 1.0  # the step test's quiet second before the step (sysid.signals)
+#: Steady hover or cruise before each step, s. After a 0.2 rad step the
+#: outer loops take 6-8 s to bring the vehicle back to steady flight (a quad
+#: slides sideways and the position hold brings it back; in cruise the
+#: heading hold turns back through about -0.35 rad of bank, and the
+#: phugoid at 18 m/s has a period of about 8 s): with 4 s, the next step
+#: started from that transient (measured in the SIL: |roll| 0.03-0.06 rad
+#: and the airspeed still moving), differently in each flight.
+SETTLE_S = 10.0
+#: Cruise after the full transition before the first fixed-wing step, s.
+POST_TRANSITION_S = 20.0
 
 
 class ValidationError(TunerError):
@@ -89,7 +99,7 @@ class ValidationOptions:
     holds, roll and pitch); ``against``: "manual", "current" or a gains
     file path; ``amplitude``: step size, rad; ``horizon_s``: metrics window
     after the step, s (default: the provenance's step duration, else 3 s);
-    ``settle_s``: hover/cruise between tests, s; ``seed``: the sessions'
+    ``settle_s``: steady hover/cruise before each test, s (:data:`SETTLE_S`); ``seed``: the sessions'
     seed; ``parallel``: fly both sessions at once; ``model``: the model
     file for predictions (default: the provenance's, beside the gains file
     or in the working directory, checked by hash); ``predict``: False skips
@@ -101,7 +111,7 @@ class ValidationOptions:
     against: str = "manual"
     amplitude: float = 0.2
     horizon_s: float | None = None
-    settle_s: float = 4.0
+    settle_s: float = SETTLE_S
     seed: int = 0
     parallel: bool = True
     model: Path | None = None
@@ -230,7 +240,7 @@ def damper_params(entries: Mapping[tuple[str, str], gainsfile.Gains]) -> dict[st
 
 
 def validation_scenario(steps: Sequence[tuple[str, str]], *, amplitude: float = 0.2, horizon_s: float = 3.0,
-                        settle_s: float = 4.0, transition_mps: float = DEFAULT_TRANSITION_MPS,
+                        settle_s: float = SETTLE_S, transition_mps: float = DEFAULT_TRANSITION_MPS,
                         cruise_mps: float = DEFAULT_CRUISE_MPS, seed: int = 0) -> str:
     """Scenario TOML flying a step on each (mode, axis) of ``steps`` (see the module doc).
 
@@ -250,28 +260,38 @@ def validation_scenario(steps: Sequence[tuple[str, str]], *, amplitude: float = 
             lines.append(f'{k} = "{v}"' if isinstance(v, str) else f"{k} = {v!r}")
         lines.append("")
 
-    def tests(mode: str, settle: str) -> None:
+    def tests(mode: str, hold: str) -> None:
+        # Every step starts after settle_s of steady hover or cruise: the one
+        # before it (or the transition) leaves the vehicle moving (a quad
+        # sliding sideways, an aircraft turning back to its heading), and a
+        # step flown from a transient is neither the tuned plant nor the
+        # same start in both flights.
         for m, axis in steps:
             if m == mode:
                 step("test", axis=axis, signal="step", injection="setpoint", amplitude=float(amplitude),
                      duration_s=float(window))
-                step(settle, duration_s=float(settle_s))
+                step(hold, duration_s=float(settle_s))
 
+    settle = float(settle_s)
     step("arm")
     step("takeoff", height_m=10.0)
-    step("hover", duration_s=5.0)
+    step("hover", duration_s=settle)
     tests("quad", "hover")
     if "transition" in modes or "fw" in modes:
         if "transition" in modes:
             step("transition", hold_airspeed_mps=float(transition_mps))
-            step("cruise", duration_s=5.0)
+            step("cruise", duration_s=settle)
             tests("transition", "cruise")
         if "fw" in modes:
             step("transition")
+            # the transition ends at T_ASPD with the pusher at T_THR: airspeed and
+            # trim still creep for ~20 s (measured: 18.5 -> 18.1 m/s in the 4 s
+            # before a step flown 10 s after it)
+            hold = max(settle, POST_TRANSITION_S)
             if abs(cruise_mps - DEFAULT_CRUISE_MPS) > 1e-6:
-                step("cruise", duration_s=10.0, airspeed_mps=float(cruise_mps))
+                step("cruise", duration_s=hold, airspeed_mps=float(cruise_mps))
             else:
-                step("cruise", duration_s=5.0)
+                step("cruise", duration_s=hold)
             tests("fw", "cruise")
     return "\n".join(lines)
 

@@ -3,7 +3,7 @@ import pytest
 
 from autopilot.pid import PID
 from tests.tuner.plants import JointPlant, LinearNarx, lagged_plant, rate_integrator_plant, roll_plant
-from tuner.closedloop import ClosedLoop, Gains, PidOptions
+from tuner.closedloop import ClosedLoop, Gains, PidOptions, PlantSet, PlantVariant
 from tuner.errors import TunerError
 
 HOLD = {"pitch": Gains(0.5, 0.08, 0.0)}
@@ -234,3 +234,69 @@ def test_gains_value_type():
     assert (g.kp, g.ki, g.kd) == (1.0, 2.0, 3.0) and g.as_array().tolist() == [1.0, 2.0, 3.0]
     with pytest.raises(TunerError, match="gains must be"):
         Gains.of([1, 2])
+
+
+# -- plant sets (robustness lanes) -------------------------------------------------
+
+
+def _scaled_delayed(model, gain, periods):
+    b = np.concatenate([np.zeros((periods, 1)), gain * model.theta[model.ny:]])
+    theta = np.concatenate([model.theta[:model.ny], b])
+    return LinearNarx(theta, model.ny, model.nu + periods, model.dt, model.output_names, model.input_names)
+
+
+def test_a_plant_set_flies_each_block_on_its_variant():
+    plant = lagged_plant()
+    variants = (PlantVariant(), PlantVariant(1.3), PlantVariant(1.0, 2), PlantVariant(0.7, 1))
+    loop = ClosedLoop(plant)
+    robust = loop.around(PlantSet(plant, variants))
+    g = np.array([[3.0, 0.4, 0.2], [1.5, 0.08, 0.0]])
+    S = len(g)
+    tr = robust.simulate(np.tile(robust.full_gains(g), (len(variants), 1, 1)), np.full((300, 1), 0.2))
+    for i, v in enumerate(variants):
+        alone = ClosedLoop(_scaled_delayed(plant, v.gain, v.delay)).step(g, 0.2, 3.0)
+        np.testing.assert_allclose(tr.lanes_of(slice(i * S, (i + 1) * S)).y, alone.y, rtol=1e-9, atol=1e-12)
+    assert robust.ny == plant.ny and robust.model.nu == plant.nu + 2
+
+
+def test_a_plant_set_leaves_scheduling_inputs_and_held_loops_alone():
+    plant = JointPlant()
+    hold = {"pitch": Gains(0.5, 0.08, 0.0)}
+    loop = ClosedLoop(plant, tuned="roll", hold=hold, scheduling={"airspeed": 18.0})
+    same = loop.around(PlantSet(plant, (PlantVariant(),)))
+    g = np.array([[2.0, 0.3, 0.2]])
+    np.testing.assert_array_equal(same.step(g).y, loop.step(g).y)
+    assert same.hold == loop.hold and same.scheduling == loop.scheduling and same.tuned == "roll"
+
+
+def test_setpoint_and_injection_may_differ_per_lane():
+    loop = ClosedLoop(roll_plant())
+    g = loop.full_gains(np.array([[2.0, 0.2, 0.2], [2.0, 0.2, 0.2]]))
+    sp = np.zeros((200, 2, 1))
+    sp[:, 0, 0] = 0.2
+    inj = np.zeros((200, 2, 1))
+    inj[:, 1, 0] = 0.05
+    tr = loop.simulate(g, sp, injection=inj)
+    np.testing.assert_allclose(tr.y[0], loop.step(g[0, 0], 0.2, 2.0).y[0])
+    alone = loop.simulate(g[1:], np.zeros(200), injection=np.full(200, 0.05))
+    np.testing.assert_allclose(tr.y[1], alone.y[0])
+    assert tr.lanes_of(slice(1, 2)).injection.shape == (200, 1, 1)
+    with pytest.raises(TunerError, match=r"setpoint must have shape"):
+        loop.simulate(g, np.zeros((200, 3, 1)))
+
+
+@pytest.mark.parametrize("kwargs, message", [
+    (dict(gain=0.0), "gain"), (dict(gain=float("inf")), "gain"), (dict(delay=-1), "delay"),
+    (dict(delay=2.0), "delay"),
+])
+def test_plant_variants_are_validated(kwargs, message):
+    with pytest.raises(TunerError, match=message):
+        PlantVariant(**kwargs)
+
+
+def test_a_plant_set_needs_whole_blocks():
+    ps = PlantSet(roll_plant(), (PlantVariant(), PlantVariant(1.2)))
+    with pytest.raises(TunerError, match="whole blocks"):
+        ps.predict(np.zeros((3, ps.ny + ps.nu)))
+    with pytest.raises(TunerError, match="at least one"):
+        PlantSet(roll_plant(), ())

@@ -5,7 +5,7 @@ import pytest
 
 from tests.tuner.plants import lagged_plant, roll_plant
 from tuner.closedloop import ClosedLoop, PidOptions
-from tuner.cost import CAPS, CostWeights, StepObjective, StepTest, cost_cap, step_cost
+from tuner.cost import CAPS, NOMINAL, CostWeights, Robustness, StepObjective, StepTest, cost_cap, step_cost
 from tuner.errors import TunerError
 from tuner.stepmetrics import StepMetrics
 
@@ -51,8 +51,9 @@ def test_a_chattering_controller_costs_more_than_a_smooth_one():
 def test_stable_costs_are_bounded_and_failures_rank_below_them():
     w = CostWeights()
     cap = cost_cap(w, T)
-    worst = step_cost(worst_stable())[0]
+    worst = step_cost(worst_stable(), load_overshoot=np.array([np.inf]))[0]
     assert worst == pytest.approx(cap)
+    assert step_cost(worst_stable())[0] == pytest.approx(cap - w.load_overshoot * CAPS["load_overshoot"])
     unstable = step_cost(metrics(unstable=True))[0]
     unstable_worst = step_cost(dataclasses.replace(worst_stable(), unstable=np.array([True])))[0]
     late = step_cost(metrics(diverged=True), divergence_time=np.array([2.9]))[0]
@@ -83,7 +84,7 @@ def test_cap_table_matches_the_weights():
     (dict(itae=np.nan), "itae"),
     (dict(effort=True), "effort"),
     (dict(overshoot=0, rise_time=0, peak_time=0, settling_time=0, steady_state_error=0, itae=0, effort=0,
-          variation=0, saturation=0), "all zero"),
+          variation=0, saturation=0, load_overshoot=0), "all zero"),
 ])
 def test_weights_are_validated(kwargs, message):
     with pytest.raises(TunerError, match=message):
@@ -118,11 +119,13 @@ def test_unstable_and_diverging_candidates_rank_below_stable_ones_in_closed_loop
     plant = lagged_plant(8.0, 40.0, 0.15)  # ultimate gain near 2.7
     stable = np.array([[0.0, 0.0, 0.0], [0.2, 0.0, 0.0], [1.0, 0.05, 0.05], [2.0, 1.0, 0.0]])
     bad = np.array([[3.5, 0.0, 0.0], [5.0, 1.0, 0.0]])
-    limited = StepObjective(ClosedLoop(plant), StepTest(duration=5.0))  # saturation: limit cycles
+    # the model alone: kp = 0 has no load to drift under, kp = 2 no extra delay to lose its margin to
+    limited = StepObjective(ClosedLoop(plant), StepTest(duration=5.0), robustness=NOMINAL)  # limit cycles
     ev = limited.evaluate(np.vstack([stable, bad]))
     assert ev.metrics.unstable[4:].all() and not ev.metrics.diverged.any()
     assert ev.costs[4:].min() > ev.costs[:4].max()
-    wide = StepObjective(ClosedLoop(plant, pid=PidOptions(out_min=-50, out_max=50)), StepTest(duration=5.0))
+    wide = StepObjective(ClosedLoop(plant, pid=PidOptions(out_min=-50, out_max=50)), StepTest(duration=5.0),
+                         robustness=NOMINAL)
     ev = wide.evaluate(np.vstack([stable, bad]))
     assert ev.metrics.diverged[5] and ev.metrics.unstable[4]  # kp = 3.5 grows slowly: not out yet
     assert ev.costs[4:].min() > ev.costs[:4].max()
@@ -132,3 +135,89 @@ def test_unstable_and_diverging_candidates_rank_below_stable_ones_in_closed_loop
 def test_objective_needs_a_closed_loop():
     with pytest.raises(TunerError, match="needs a ClosedLoop"):
         StepObjective(roll_plant())
+
+
+# -- robustness ------------------------------------------------------------------
+
+
+def test_the_plant_set_is_the_model_and_its_neighbours():
+    assert [(v.gain, v.delay) for v in Robustness().plants()] == [(1.0, 0), (1.2, 0), (0.8, 0), (1.0, 1), (1.2, 1)]
+    assert [(v.gain, v.delay) for v in Robustness(gain=0.1, delay=0).plants()] == [(1.0, 0), (1.1, 0), (0.9, 0)]
+    assert [(v.gain, v.delay) for v in NOMINAL.plants()] == [(1.0, 0)]
+    assert str(NOMINAL) == "nominal model only"
+
+
+@pytest.mark.parametrize("kwargs, message", [
+    (dict(gain=1.5), "gain"), (dict(gain=-0.1), "gain"), (dict(delay=-1), "delay"), (dict(delay=1.5), "delay"),
+    (dict(load=float("nan")), "load"), (dict(load=0.5, load_tau=0.0), "load_tau"),
+])
+def test_robustness_is_validated(kwargs, message):
+    with pytest.raises(TunerError, match=message):
+        Robustness(**kwargs)
+
+
+def test_the_nominal_block_of_a_robust_objective_is_the_plain_step():
+    loop = ClosedLoop(roll_plant())
+    g = np.array([[1.5, 0.08, 0.0], [4.9, 0.0, 0.37], [2.39, 0.32, 0.34]])
+    robust = StepObjective(loop).evaluate(g)
+    plain = StepObjective(loop, robustness=NOMINAL).evaluate(g)
+    np.testing.assert_allclose(robust.trajectory.y, plain.trajectory.y, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(robust.metrics.overshoot_pct, plain.metrics.overshoot_pct, atol=1e-9)
+    assert (robust.worst_overshoot >= robust.metrics.overshoot_pct - 1e-12).all()
+    assert (robust.load_overshoot > 0).all() and (plain.load_overshoot == 0).all()
+    assert (robust.costs > plain.costs).all()  # worse plants and a load only add
+
+
+def test_worst_overshoot_is_that_of_the_worst_plant():
+    loop = ClosedLoop(lagged_plant())
+    g = np.array([[4.0, 0.0, 0.2]])
+    ev = StepObjective(loop, robustness=Robustness(gain=0.2, delay=1, load=0.0)).evaluate(g)
+    alone = []
+    for gain, delay in ((1.0, 0), (1.2, 0), (0.8, 0), (1.0, 1), (1.2, 1)):
+        shifted = ClosedLoop(delayed(scaled(lagged_plant(), gain), delay))
+        alone.append(float(StepObjective(shifted, robustness=NOMINAL).evaluate(g).metrics.overshoot_pct[0]))
+    assert ev.worst_overshoot[0] == pytest.approx(max(alone), abs=1e-9)
+    assert max(alone) > alone[0] + 1.0  # the delay matters for this loop
+
+
+def test_a_loop_that_only_the_delay_destabilises_ranks_below_robust_ones():
+    plant = lagged_plant(8.0, 40.0, 0.15)  # ultimate gain near 2.7
+    g = np.array([[1.0, 0.05, 0.05], [2.5, 0.0, 0.0]])
+    nominal = StepObjective(ClosedLoop(plant), robustness=NOMINAL).evaluate(g)
+    robust = StepObjective(ClosedLoop(plant), robustness=Robustness(delay=3, load=0.0)).evaluate(g)
+    assert not nominal.metrics.unstable.any() and not nominal.metrics.diverged.any()
+    assert robust.costs[1] > cost_cap(CostWeights(), T) > robust.costs[0]
+
+
+def test_the_load_lane_pushes_past_the_reference_the_way_the_step_goes():
+    loop = ClosedLoop(roll_plant())
+    g = np.array([[2.0, 0.0, 0.3]])
+    up = StepObjective(loop, StepTest(amplitude=0.2)).evaluate(g)
+    down = StepObjective(loop, StepTest(amplitude=-0.2)).evaluate(g)
+    # a P-D loop on an integrating plant holds a load of 0.1 at 0.1 / kp = 0.05 rad = 25 % of the step
+    assert up.load_overshoot[0] == pytest.approx(25.0, abs=2.0)
+    assert down.load_overshoot[0] == pytest.approx(up.load_overshoot[0], rel=1e-9)
+
+
+def test_the_robust_objective_is_deterministic():
+    loop = ClosedLoop(lagged_plant())
+    g = np.random.default_rng(3).uniform([0, 0, 0], [5, 1, 1], (20, 3))
+    a, b = StepObjective(loop)(g), StepObjective(loop)(g)
+    assert (a == b).all()
+    assert (StepObjective(loop)(g[::-1]) == a[::-1]).all()
+
+
+def scaled(model, gain):
+    """``model`` with its input multiplied by ``gain`` (test helper)."""
+    from tests.tuner.plants import LinearNarx
+    theta = model.theta.copy()
+    theta[model.ny:] *= gain
+    return LinearNarx(theta, model.ny, model.nu, model.dt, model.output_names, model.input_names)
+
+
+def delayed(model, periods):
+    """``model`` with ``periods`` more input delay (test helper)."""
+    from tests.tuner.plants import LinearNarx
+    b = np.concatenate([np.zeros((periods, 1)), model.theta[model.ny:]])
+    theta = np.concatenate([model.theta[:model.ny], b])
+    return LinearNarx(theta, model.ny, model.nu + periods, model.dt, model.output_names, model.input_names)

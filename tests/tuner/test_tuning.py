@@ -3,6 +3,7 @@ cost, the frozen results and the gains file with provenance."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 
@@ -16,6 +17,7 @@ from sysid.narx import RegressorLayout
 from tuner import gainsfile, tuning
 from tuner.baselines import PAPER_MANUAL
 from tuner.closedloop import Gains
+from tuner.cost import NOMINAL, Robustness
 from tuner.de import DESettings
 from tuner.errors import TunerError
 
@@ -220,6 +222,7 @@ def test_gains_file_round_trips_with_provenance(tuned, model_path, tmp_path):
     assert p["quad_roll_cost"] == tuned.axis("quad", "roll").tuned.cost
     assert p["fw_roll_model"] == "fw/roll (arx, per-mode)"
     assert p["quad_pitch_pred_overshoot_pct"] == tuned.axis("quad", "pitch").tuned.metric("overshoot_pct")
+    assert p["cost"] == "tuner.cost robust step cost" and p["cost_robustness"] == str(Robustness())
     assert "time" not in " ".join(p)  # no clock in the file: same inputs, same bytes
     doc = json.loads(json.dumps(tuned.to_json(), allow_nan=False))
     assert doc["results"][0]["methods"][-1]["method"] == "de"
@@ -267,6 +270,21 @@ def test_bad_options_are_one_line():
         tuning.TuneOptions(airspeed={"cruise": 18.0})
     with pytest.raises(TunerError, match="unknown comparison method 'pso'"):
         tuning.TuneOptions(compare=("pso",))
+    with pytest.raises(TunerError, match="TuneOptions.robustness must be a Robustness"):
+        tuning.TuneOptions(robustness=0.2)
+
+
+def test_robust_overshoots_are_reported_and_nominal_robustness_is_the_model_alone(model_path, tuned):
+    de = tuned.axis("quad", "roll").tuned
+    p = de.prediction
+    assert p.worst_overshoot_pct >= p.metrics["overshoot_pct"] and p.load_overshoot_pct > 0
+    doc = de.to_json()["robust_overshoot_pct"]
+    assert doc == {"worst_plant": p.worst_overshoot_pct, "with_load": p.load_overshoot_pct}
+    plain = tuning.tune_file(model_path, modes=["quad"], axes=["roll"],
+                             options=dataclasses.replace(FAST, robustness=NOMINAL))
+    q = plain.axes[0].method("manual").prediction
+    m = tuned.axis("quad", "roll").method("manual").prediction
+    assert q.metrics == pytest.approx(m.metrics, rel=1e-9) and q.load_overshoot_pct == 0.0 and q.cost < m.cost
 
 
 def test_model_file_of_another_version_or_missing(model_path, tmp_path):

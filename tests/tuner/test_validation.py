@@ -172,6 +172,17 @@ def test_plan_flies_what_the_file_holds(tuned_files):
     assert [s.action for s in quad.steps] == ["arm", "takeoff", "hover", "test", "hover"]
 
 
+def test_every_step_starts_from_settled_flight():
+    steps = (("quad", "roll"), ("quad", "pitch"), ("transition", "roll"), ("fw", "pitch"))
+    sc = parse_scenario(validation.validation_scenario(steps), "v.toml")
+    before = [sc.steps[i - 1] for i, s in enumerate(sc.steps) if s.action == "test"]
+    assert [(s.action, s.duration_s) for s in before] == [("hover", validation.SETTLE_S)] * 2 + [
+        ("cruise", validation.SETTLE_S), ("cruise", validation.POST_TRANSITION_S)]
+    assert validation.SETTLE_S >= 8.0  # the outer loops' recovery after a step (module doc)
+    short = parse_scenario(validation.validation_scenario(steps, settle_s=2.0), "v.toml")
+    assert {s.duration_s for s in short.steps if s.action in ("hover", "cruise")} == {2.0, validation.POST_TRANSITION_S}
+
+
 def test_transition_is_flown_at_the_tuned_airspeed():
     gf = gainsfile.parse(tomllib.loads(gainsfile.dumps([
         gainsfile.Gains("transition", "pitch", 2.0, 0.5, 0.2, damp=0.1, airspeed_mps=12.0)])))
