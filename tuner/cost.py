@@ -30,9 +30,13 @@ the bundled quadplane, all six mode/axes):
   the PID's command jump by ``kp A`` (about full travel), and the 15 1/s
   rate-limited servos need up to 67 ms for it, where the small sweeps never
   reached the rate limit. So overshoot is scored on the worst of the
-  nominal model, control effectiveness x(1 +- ``gain``) and ``delay`` more
-  periods (alone and with the higher effectiveness): a small overshoot on
-  the model must stay small on its neighbours.
+  nominal model and the two corners of that uncertainty box: the fastest
+  plant (effectiveness x(1 + ``gain``) and ``delay`` more periods: the
+  least phase margin) and the slowest (x(1 - ``gain``)); a small overshoot
+  on the model must stay small on its neighbours. (Flying also the
+  effectiveness and the delay alone gave, on the bundled quadplane, the
+  same gains in four of six mode/axes and gains within 0.03 in the other
+  two, for 1.5 times the run time.)
 * *a load after the step*: a new attitude changes the flight path (a quad
   slides sideways and its rotors' inflow rolls it back; an aircraft
   climbs, loses alpha and pitches up; a banked aircraft sideslips), which
@@ -184,8 +188,8 @@ class Robustness:
     """The plants a candidate is scored on besides the model (see the module doc).
 
     ``gain``: control effectiveness varies by x(1 +- gain); ``delay``:
-    extra control periods of delay (alone and with the higher
-    effectiveness); ``load``: load disturbance on the plant input,
+    extra control periods of delay (with the higher effectiveness: the
+    fast corner); ``load``: load disturbance on the plant input,
     normalised command per rad of step, in the step's direction, building
     up as ``1 - exp(-t / load_tau)`` (s). Zero switches each one off.
     """
@@ -209,14 +213,15 @@ class Robustness:
             raise TunerError("robustness load_tau must be > 0 s when there is a load")
 
     def plants(self) -> tuple[PlantVariant, ...]:
-        """The plant set overshoot is scored on, nominal first."""
+        """The plant set overshoot is scored on, nominal first, then the two
+        corners of the uncertainty box: the fastest plant (more effective
+        and delayed: the least phase margin, the most overshoot) and the
+        slowest (less effective, no extra delay)."""
         out = [PlantVariant()]
+        if self.gain or self.delay:
+            out.append(PlantVariant(1.0 + self.gain, self.delay))
         if self.gain:
-            out += [PlantVariant(1.0 + self.gain), PlantVariant(1.0 - self.gain)]
-        if self.delay:
-            out.append(PlantVariant(1.0, self.delay))
-            if self.gain:
-                out.append(PlantVariant(1.0 + self.gain, self.delay))
+            out.append(PlantVariant(1.0 - self.gain))
         return tuple(out)
 
     def __str__(self) -> str:

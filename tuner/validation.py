@@ -6,8 +6,9 @@ validation stage through :func:`validate`):
 
 1. **Plan.** One scenario (:func:`validation_scenario`) flies a 0.2 rad
    attitude step on every validated axis in every validated mode: take off,
-   hover (quad steps), a transition held at the tuned transition airspeed
-   (transition steps), a full transition and cruise (fixed-wing steps). The
+   hover (quad steps), climb to 30 m, a transition held at the tuned
+   transition airspeed (transition steps), a full transition and cruise
+   (fixed-wing steps), each step after :data:`SETTLE_S` of steady flight. The
    same scenario, seed and lockstep clock fly both sessions, so they differ
    only in the gains.
 2. **Fly.** Two SIL sessions (:mod:`sil.supervisor`, JSBSim in lockstep), by
@@ -82,6 +83,8 @@ _TEST_DELAY_S = 1.0  # the step test's quiet second before the step (sysid.signa
 SETTLE_S = 10.0
 #: Cruise after the full transition before the first fixed-wing step, s.
 POST_TRANSITION_S = 20.0
+#: Height of the forward-flight steps above home, m (as qpsil autotune's collect flight).
+FORWARD_HEIGHT_M = 30.0
 
 
 class ValidationError(TunerError):
@@ -278,6 +281,9 @@ def validation_scenario(steps: Sequence[tuple[str, str]], *, amplitude: float = 
     step("hover", duration_s=settle)
     tests("quad", "hover")
     if "transition" in modes or "fw" in modes:
+        # as the collect flight: forward-flight tests 30 m up (margin for a
+        # stall or a gust in a pitch test)
+        step("climb", height_m=FORWARD_HEIGHT_M)
         if "transition" in modes:
             step("transition", hold_airspeed_mps=float(transition_mps))
             step("cruise", duration_s=settle)

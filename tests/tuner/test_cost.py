@@ -141,8 +141,9 @@ def test_objective_needs_a_closed_loop():
 
 
 def test_the_plant_set_is_the_model_and_its_neighbours():
-    assert [(v.gain, v.delay) for v in Robustness().plants()] == [(1.0, 0), (1.2, 0), (0.8, 0), (1.0, 1), (1.2, 1)]
+    assert [(v.gain, v.delay) for v in Robustness().plants()] == [(1.0, 0), (1.2, 1), (0.8, 0)]
     assert [(v.gain, v.delay) for v in Robustness(gain=0.1, delay=0).plants()] == [(1.0, 0), (1.1, 0), (0.9, 0)]
+    assert [(v.gain, v.delay) for v in Robustness(gain=0.0, delay=2).plants()] == [(1.0, 0), (1.0, 2)]
     assert [(v.gain, v.delay) for v in NOMINAL.plants()] == [(1.0, 0)]
     assert str(NOMINAL) == "nominal model only"
 
@@ -173,7 +174,7 @@ def test_worst_overshoot_is_that_of_the_worst_plant():
     g = np.array([[4.0, 0.0, 0.2]])
     ev = StepObjective(loop, robustness=Robustness(gain=0.2, delay=1, load=0.0)).evaluate(g)
     alone = []
-    for gain, delay in ((1.0, 0), (1.2, 0), (0.8, 0), (1.0, 1), (1.2, 1)):
+    for gain, delay in ((1.0, 0), (1.2, 1), (0.8, 0)):
         shifted = ClosedLoop(delayed(scaled(lagged_plant(), gain), delay))
         alone.append(float(StepObjective(shifted, robustness=NOMINAL).evaluate(g).metrics.overshoot_pct[0]))
     assert ev.worst_overshoot[0] == pytest.approx(max(alone), abs=1e-9)

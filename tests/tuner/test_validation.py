@@ -179,6 +179,9 @@ def test_every_step_starts_from_settled_flight():
     assert [(s.action, s.duration_s) for s in before] == [("hover", validation.SETTLE_S)] * 2 + [
         ("cruise", validation.SETTLE_S), ("cruise", validation.POST_TRANSITION_S)]
     assert validation.SETTLE_S >= 8.0  # the outer loops' recovery after a step (module doc)
+    assert [s.height_m for s in sc.steps if s.action == "climb"] == [validation.FORWARD_HEIGHT_M]
+    assert [s.action for s in parse_scenario(validation.validation_scenario(steps[:2]), "q.toml").steps
+            ].count("climb") == 0  # hover steps stay at the takeoff height
     short = parse_scenario(validation.validation_scenario(steps, settle_s=2.0), "v.toml")
     assert {s.duration_s for s in short.steps if s.action in ("hover", "cruise")} == {2.0, validation.POST_TRANSITION_S}
 
