@@ -2,6 +2,12 @@
 individuals x 50 generations = 1,020 candidates, one axis) on the
 closed-loop step cost, 3 s at 100 Hz (300 control periods per candidate).
 
+The default cost is robust (tuner.cost.Robustness): every candidate is
+flown on the model, on the two corners of the plant set and with a load
+disturbance, 4 lanes per candidate (80 per generation) in one closed-loop
+run; each model is also timed with the model alone (tuner.cost.NOMINAL,
+20 lanes) to show what robustness costs.
+
 Target (issue 6, section 6): at most 1 s per run on this machine. Run by
 hand: ``.venv/bin/python benchmarks/bench_de.py``. Prints the figures; no
 assertion (machines are shared and noisy).
@@ -35,7 +41,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from autopilot.pid import PID  # noqa: E402
 from tuner.baselines import PAPER_MANUAL  # noqa: E402
 from tuner.closedloop import ClosedLoop  # noqa: E402
-from tuner.cost import StepObjective  # noqa: E402
+from tuner.cost import NOMINAL, Robustness, StepObjective  # noqa: E402
 from tuner.de import DESettings, tune  # noqa: E402
 
 DT = 0.01
@@ -110,8 +116,8 @@ def per_call_us(fn, n: int = 20000) -> float:
     return (time.perf_counter() - t0) / n * 1e6
 
 
-def bench(name: str, loop: ClosedLoop) -> None:
-    obj = StepObjective(loop)
+def bench(name: str, loop: ClosedLoop, robustness: Robustness = Robustness()) -> None:
+    obj = StepObjective(loop, robustness=robustness)
     settings = DESettings()
     times, res = [], None
     for _ in range(REPEATS):
@@ -123,10 +129,11 @@ def bench(name: str, loop: ClosedLoop) -> None:
     best, worst = min(times), max(times)
     manual = float(obj(PAPER_MANUAL[loop.tuned].as_array()[None, :])[0])
     m = res.metrics.as_dict()
-    print(f"{name:6s} DE run: median {statistics.median(times):.3f} s (min {best:.3f}, max {worst:.3f}, "
+    lanes = obj.blocks * settings.population
+    print(f"{name:14s} DE run: median {statistics.median(times):.3f} s (min {best:.3f}, max {worst:.3f}, "
           f"{REPEATS} runs), {res.evaluations} candidates, {statistics.median(times) / steps * 1e6:.1f} us "
-          f"per control period of 20 lanes")
-    print(f"       best {res.gains}  cost {res.cost:.3f} (manual {manual:.3f}); overshoot "
+          f"per control period of {lanes} lanes")
+    print(f"               best {res.gains}  cost {res.cost:.3f} (manual {manual:.3f}); overshoot "
           f"{m['overshoot_pct']:.2f} %, rise {m['rise_time']:.3f} s, peak {m['peak_time']:.3f} s, "
           f"settling {m['settling_time']:.3f} s")
 
@@ -142,10 +149,10 @@ def main() -> None:
     for label, model in (("arx", Arx()), ("rbf", rbf_siso())):
         phi = np.random.default_rng(1).normal(0, 0.1, (20, model.ny + model.nu))
         print(f"  {label} predict on (20, {phi.shape[1]}): {per_call_us(lambda: model.predict(phi)):.1f} us")
-    bench("arx", ClosedLoop(Arx()))
-    bench("rbf", ClosedLoop(rbf_siso()))
-    bench("joint", ClosedLoop(rbf_joint(), tuned="roll", hold={"pitch": PAPER_MANUAL["pitch"]},
-                              scheduling={"airspeed": 0.0}))
+    joint = ClosedLoop(rbf_joint(), tuned="roll", hold={"pitch": PAPER_MANUAL["pitch"]}, scheduling={"airspeed": 0.0})
+    for label, loop in (("arx", ClosedLoop(Arx())), ("rbf", ClosedLoop(rbf_siso())), ("joint", joint)):
+        bench(label, loop)
+        bench(label + " nominal", loop, NOMINAL)
     print(f"load average at the end {os.getloadavg()[0]:.2f}")
 
 

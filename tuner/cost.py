@@ -50,12 +50,15 @@ the bundled quadplane, all six mode/axes):
   candidate is also flown with a load of ``load`` per rad of step (0.1 for
   0.2 rad) building up with ``load_tau`` = 0.5 s *in the step's direction*,
   the direction that can push the attitude past the reference (a load the
-  other way only slows the tail, which the nominal terms already price).
+  other way makes it sag after its peak: a slower tail, not an overshoot).
+  It is flown that way in every mode, also where the flights show the
+  other sign (hover, transition roll): there it costs a near constant.
 
 Why the weights (:class:`CostWeights`), for a 0.2 rad step over 3 s. Each
 term of a good attitude response (a few % overshoot, rise ~0.15 s, settled
 in under 1 s) contributes 0.05-0.3, so no single term dominates and the
-paper's three metrics carry most of the weight:
+paper's three metrics carry most of the weight (the load term aside, see
+below):
 
 * overshoot 0.05 per % (of the worst plant) against rise time 1 per s:
   1 % of overshoot is worth 50 ms of rise: a faster response is worth a
@@ -63,13 +66,15 @@ paper's three metrics carry most of the weight:
 * peak time 1 per s, like rise time (the paper weighs its three metrics
   alike): it rewards an early, decisive peak. A response without one (a
   flat top, whose highest sample wanders late) has an ill-defined peak
-  time that a small unmodelled sag or creep moves by half a second; at
-  0.5 per s DE preferred such flat tops for a 0.5 % less overshoot;
+  time that a small unmodelled sag or creep moves by half a second: at
+  0.5 per s DE chose such flat tops in hover (kd 0.78, 0.5 % overshoot),
+  which flew a peak time of 0.62 s, later than the manual gains' 0.59 s;
 * overshoot with the load, 0.5 per %: this is not a margin on a
   prediction but what a flight with that load does, so it is priced as
   nearly a hard limit: DE keeps the headroom below the reference that the
-  load would use up (in fixed-wing pitch, the integrator's slow approach is
-  traded for it) unless that costs a lot of speed. On an integrating plant
+  load would use up unless that costs a lot of speed (in fixed-wing pitch
+  it lowers ki from the bound 1 to about 0.4: the integrator's approach to
+  the reference is traded for the headroom). On an integrating plant
   (hover) the load's deviation, ``load / kp``, is unavoidable within the
   test and changes little with the gains, so it shifts the cost without
   steering it;

@@ -477,7 +477,8 @@ class MethodResult:
             "unstable": None if p is None else bool(p.metrics["unstable"]),
             "outside_identified_range": None if p is None else dict(p.outside),
             "robust_overshoot_pct": None if p is None else {
-                "worst_plant": _finite_or_none(p.worst_overshoot_pct), "with_load": _finite_or_none(p.load_overshoot_pct)},
+                "worst_plant": _finite_or_none(p.worst_overshoot_pct),
+                "with_load": _finite_or_none(p.load_overshoot_pct)},
             "diverged": None if p is None else bool(p.metrics["diverged"]),
         }
 
