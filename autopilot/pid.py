@@ -50,7 +50,8 @@ def _wrap(x: ArrayLike) -> ArrayLike:
 def _clip(x: ArrayLike, lo: ArrayLike, hi: ArrayLike) -> ArrayLike:
     if isinstance(x, float) and isinstance(lo, float) and isinstance(hi, float):
         return lo if x < lo else (hi if x > hi else x)
-    return np.clip(x, lo, hi)
+    # two ufuncs cost a third of np.clip on the tuner's small lane arrays
+    return np.minimum(np.maximum(x, lo), hi)
 
 
 def _as_param(x: Any) -> ArrayLike:
