@@ -45,6 +45,11 @@ def _f(x: Any, spec: str = ".3g") -> str:
     return str(x)
 
 
+def _never(x: Any, spec: str) -> str:
+    """A time metric: None means the response never got there."""
+    return "never" if x is None else _f(x, spec)
+
+
 def _table(header: list[str], rows: list[list[str]]) -> str:
     out = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     out += ["| " + " | ".join(r) + " |" for r in rows]
@@ -109,7 +114,8 @@ def build_markdown(out: Path, opts: Any, records: Mapping[str, Any]) -> str:
                   f"{prov.get('de_generations')} generations, F {prov.get('de_mutation')}, "
                   f"CR {prov.get('de_recombination')}, bounds kp [{prov.get('de_kp_bounds')}], "
                   f"ki [{prov.get('de_ki_bounds')}], kd [{prov.get('de_kd_bounds')}], seed {prov.get('seed')}) "
-                  f"on the identified models, cost: {prov.get('cost')} ({prov.get('cost_weights')}), "
+                  f"on the identified models, cost: {prov.get('cost')} ({prov.get('cost_weights')}; "
+                  f"robustness: {prov.get('cost_robustness', 'none')}), "
                   f"step {prov.get('step_amplitude_rad')} rad over {prov.get('step_duration_s')} s.", ""]
     results = tune.get("results", [])
     if results:
@@ -137,8 +143,9 @@ def build_markdown(out: Path, opts: Any, records: Mapping[str, Any]) -> str:
                 m_rows.append([f"{r['mode']}/{r['axis']}", m["method"],
                                "-" if not g else f"{_f(g['kp'], '.3f')} / {_f(g['ki'], '.3f')} / {_f(g['kd'], '.3f')}",
                                _f(m.get("cost"), ".3f"), _f(met.get("overshoot_pct"), ".1f"),
-                               _f(met.get("rise_time"), ".3f"), _f(met.get("peak_time"), ".3f"),
-                               _f(met.get("settling_time"), ".3f"), "" if g else (m.get("note") or "")[:90]])
+                               _never(met.get("rise_time"), ".3f"), _f(met.get("peak_time"), ".3f"),
+                               _never(met.get("settling_time"), ".3f") if met else "-",
+                               "" if g else (m.get("note") or "")[:90]])
         lines += [_table(["mode/axis", "method", "kp / ki / kd", "cost", "overshoot %", "rise s", "peak s",
                           "settling s", "note"], m_rows), ""]
     for p in sorted((out / "figures" / "tune").glob("*.png")):
@@ -160,7 +167,7 @@ def build_markdown(out: Path, opts: Any, records: Mapping[str, Any]) -> str:
                 b = r["baseline"]["metrics"].get(m)
                 t = r["tuned"]["metrics"].get(m)
                 pred = (r.get("predicted_tuned") or {}).get("metrics", {}).get(m)
-                v_rows.append([f"{r['mode']}/{r['axis']}", METRIC_LABEL[m], _f(b, ".3f"), _f(t, ".3f"),
+                v_rows.append([f"{r['mode']}/{r['axis']}", METRIC_LABEL[m], _never(b, ".3f"), _never(t, ".3f"),
                                _f(r["improvement_pct"].get(m), "+.1f"), r["verdicts"].get(m, ""),
                                _f(pred, ".3f")])
         lines += [f"Baseline: {val.get('baseline')} gains; both flown in lockstep with the gains pushed over "
