@@ -81,6 +81,12 @@ def register(p: argparse.ArgumentParser) -> None:
     p.add_argument("--compare", metavar="LIST", default="manual,current,ziegler-nichols,arx",
                    help="comparison methods besides DE (default manual,current,ziegler-nichols,arx; "
                         "'none' for DE only)")
+    rb = p.add_argument_group("robustness of the cost (tuner/cost.py; defaults: +-20 % effectiveness, "
+                              "+1 control period, load 0.5/rad of step over 0.5 s)")
+    rb.add_argument("--nominal", action="store_true", help="score the identified model alone (no plant set, no load)")
+    rb.add_argument("--robust-gain", type=float, metavar="X", help="effectiveness uncertainty x(1 +- X)")
+    rb.add_argument("--robust-delay", type=int, metavar="N", help="extra control periods of delay on the fast corner")
+    rb.add_argument("--robust-load", type=float, metavar="L", help="load disturbance, command per rad of step (0 = none)")
     p.add_argument("--plots", type=Path, metavar="DIR", help="write convergence and predicted-step PNGs here")
     p.add_argument("--json", type=Path, metavar="PATH",
                    help="comparison as JSON (default: GAINS.tune.json beside the gains file)")
@@ -101,8 +107,16 @@ def options_from(args: argparse.Namespace) -> Any:
         if b is not None:
             de_kw[f"{g}_bounds"] = b
     compare = () if args.compare.strip() == "none" else tuple(_split([args.compare]) or ())
+    from tuner.cost import NOMINAL, Robustness
+
+    if args.nominal:
+        robustness = NOMINAL
+    else:
+        rb_kw = {k: v for k, v in (("gain", args.robust_gain), ("delay", args.robust_delay),
+                                   ("load", args.robust_load)) if v is not None}
+        robustness = Robustness(**rb_kw)
     return TuneOptions(de=DESettings(**de_kw), hold=args.hold, prefer=args.prefer,
-                       airspeed=dict(args.airspeed), compare=compare)
+                       airspeed=dict(args.airspeed), compare=compare, robustness=robustness)
 
 
 def _num(x: float, fmt: str) -> str:
