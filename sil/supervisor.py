@@ -362,6 +362,19 @@ class Session:
             if not self.step_times or self.step_times[-1][0] != self.step_index:
                 self.step_times.append((self.step_index, self.scenario.steps[self.step_index].describe(),
                                         self.step_started, self.sim_time))
+                # A step may start and end between two looks of the monitor
+                # (a lockstep session runs tens of simulated seconds per wall
+                # second): judge its timeout when it ends, too.
+                self._check_timeout()
+
+    def _check_timeout(self) -> None:
+        steps = self.scenario.steps
+        if 0 <= self.step_index < len(steps):
+            step = steps[self.step_index]
+            if self.sim_time - self.step_started > step.timeout_s:
+                self._fail(f"step {self.step_index + 1} ({step.describe()}, {self.scenario.path}:"
+                           f"{step.line}) timed out after {step.timeout_s:g} s of simulation "
+                           f"(mode {_mode_name(self.mode)})")
 
     # -- set-up ----------------------------------------------------------------
     def _flight_args(self, logger_ports: dict[str, str]) -> list[str]:
@@ -584,17 +597,11 @@ class Session:
             self._fail(f"{child.name} process {how}: {child.tail()}")
 
     async def _monitor(self) -> None:
-        steps = self.scenario.steps
         while not self.mission_done.is_set() and not self.failed.is_set():
             await asyncio.sleep(0.1)
             if self.status_cb:
                 self.status_cb(self.status())
-            if 0 <= self.step_index < len(steps):
-                step = steps[self.step_index]
-                if self.sim_time - self.step_started > step.timeout_s:
-                    self._fail(f"step {self.step_index + 1} ({step.describe()}, {self.scenario.path}:"
-                               f"{step.line}) timed out after {step.timeout_s:g} s of simulation "
-                               f"(mode {_mode_name(self.mode)})")
+            self._check_timeout()
             if time.monotonic() - self.last_telemetry > self.cfg.stall_timeout_s:
                 self._fail(f"no telemetry from the autopilot for {self.cfg.stall_timeout_s:g} s "
                            f"(simulation stalled at t = {self.sim_time:.2f} s)")
