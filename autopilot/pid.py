@@ -158,9 +158,9 @@ class PID:
         self.d_filtered = self.d_filtered + self._d_alpha * (dy / dt - self.d_filtered)
         self.prev_measurement = measurement
 
-        p_term = self.kp * error
-        d_term = -self.kd * self.d_filtered
-        base = p_term + d_term + feedforward
+        base = self.kp * error - self.kd * self.d_filtered
+        if not (isinstance(feedforward, float) and feedforward == 0.0):
+            base = base + feedforward
         i_new = self.integrator + self.ki * error * dt
         trial = base + i_new
         # Clamp: stop integrating while the output is saturated and the
@@ -169,7 +169,8 @@ class PID:
             if (trial > self.out_max and error > 0.0) or (trial < self.out_min and error < 0.0):
                 i_new = self.integrator
         else:
-            hold = ((trial > self.out_max) & (error > 0.0)) | ((trial < self.out_min) & (error < 0.0))
+            # (where the error is 0 the integrator does not move either way)
+            hold = np.where(error > 0.0, trial > self.out_max, trial < self.out_min)
             i_new = np.where(hold, self.integrator, i_new)
         self.integrator = _clip(i_new, -self.i_max, self.i_max)
         out = _clip(base + self.integrator, self.out_min, self.out_max)
