@@ -16,6 +16,9 @@ Models:
 
 * ``arx``: a 2nd-order ARX quad roll plant (ny = 2, nu = 2), the
   ZOH-discretised damped double integrator roll'' = -8 roll' + 20 u;
+* ``RbfNarx``: a real sysid RBF model trained on a synthetic sweep;
+  with a model file argument (``bench_de.py DIR/model.json``), also every
+  single-axis model it marks for the tuner;
 * ``rbf``: a stand-in with the arithmetic of ``sysid.rbf.RbfNarx.predict``
   (5 Gaussian neurons over the paper's 3 regressors, ny = 2, nu = 1, with
   the linear term), carrying the same plant in its linear part plus small
@@ -138,6 +141,32 @@ def bench(name: str, loop: ClosedLoop, robustness: Robustness = Robustness()) ->
           f"settling {m['settling_time']:.3f} s")
 
 
+def sysid_rbf() -> object:
+    """A real ``sysid.rbf.RbfNarx`` (5 neurons, ny 2, nu 1), trained with
+    sysid's CT training on a Table-2 sweep through sysid's synthetic
+    fixed-wing roll plant."""
+    from sysid.narx import RegressorLayout
+    from sysid.rbf import RbfStructure
+    from sysid.signals import Sweep
+    from sysid.synthetic import FW_ROLL
+    from sysid.training import train_rbf
+
+    t = np.arange(3000) * DT
+    y, u = FW_ROLL.fly(Sweep(0.2, duration_s=30.0).values(t), DT)
+    lay = RegressorLayout(("roll",), ("roll_cmd",), 2, 1, DT)
+    return train_rbf((y[:, None], u[:, None]), RbfStructure(lay, 5), 0).model
+
+
+def identified(path: str) -> list[tuple[str, object]]:
+    """The models an autotune or sysid run marked for the tuner (argument: model.json)."""
+    from sysid import modelfile
+
+    mf = modelfile.load(path)
+    marks = mf.meta.get("tune_models", {})
+    return [(pair, mf.entries[key].model) for pair, key in marks.items()
+            if key in mf.entries and len(mf.entries[key].model.output_names) == 1]
+
+
 def main() -> None:
     print(f"bench_de: python {platform.python_version()}, numpy {np.__version__}, "
           f"{platform.machine()}, {os.cpu_count()} cores, load average {os.getloadavg()[0]:.2f} "
@@ -146,13 +175,17 @@ def main() -> None:
     pid = PID(lanes, lanes, lanes, dt=DT)
     y = np.full((20, 1), 0.05)
     print(f"  PID.update on (20, 1) lanes: {per_call_us(lambda: pid.update(0.2, y)):.1f} us")
-    for label, model in (("arx", Arx()), ("rbf", rbf_siso())):
+    real = sysid_rbf()
+    for label, model in (("arx", Arx()), ("rbf", rbf_siso()), ("RbfNarx", real)):
         phi = np.random.default_rng(1).normal(0, 0.1, (20, model.ny + model.nu))
         print(f"  {label} predict on (20, {phi.shape[1]}): {per_call_us(lambda: model.predict(phi)):.1f} us")
     joint = ClosedLoop(rbf_joint(), tuned="roll", hold={"pitch": PAPER_MANUAL["pitch"]}, scheduling={"airspeed": 0.0})
-    for label, loop in (("arx", ClosedLoop(Arx())), ("rbf", ClosedLoop(rbf_siso())), ("joint", joint)):
+    for label, loop in (("arx", ClosedLoop(Arx())), ("rbf", ClosedLoop(rbf_siso())), ("joint", joint),
+                        ("RbfNarx", ClosedLoop(real))):
         bench(label, loop)
         bench(label + " nominal", loop, NOMINAL)
+    for label, model in identified(sys.argv[1]) if len(sys.argv) > 1 else []:
+        bench(label[:14], ClosedLoop(model))
     print(f"load average at the end {os.getloadavg()[0]:.2f}")
 
 

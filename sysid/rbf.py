@@ -323,6 +323,7 @@ class RbfNarx:
     linear: np.ndarray | None = None
     ranges: Ranges | None = None
     _fast: tuple = field(init=False, repr=False)
+    _dist: tuple = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         st = self.structure
@@ -379,6 +380,10 @@ class RbfNarx:
             lin_part = (G, None)
         fast = [np.ascontiguousarray(A[gi].T), c[gi].copy(), self.centres,
                 -0.5 / self.widths ** 2, np.ascontiguousarray(Wy.T), lin_part, g]
+        # |x - c|^2 = |x|^2 - 2 x.c + |c|^2: two matrix products instead of a
+        # (..., H, n) difference array, a third faster on a DE population
+        s(self, "_dist", (np.ascontiguousarray(-2.0 * self.centres.T),
+                          np.einsum("ij,ij->i", self.centres, self.centres)))
         s(self, "_fast", tuple(fast))
         if st.anchored:
             # y(phi_trim) = 0: subtract what the folded model gives there
@@ -415,13 +420,16 @@ class RbfNarx:
     def predict(self, phi: np.ndarray) -> np.ndarray:
         """y(t) (..., m), rad, from regression vectors phi (..., n_reg)."""
         AgT, cg, C, k, WyT, (G, BT), g = self._fast
+        m2CT, csq = self._dist
         phi = np.asarray(phi, dtype=float)
         try:
-            d = (phi @ AgT + cg)[..., None, :] - C
+            x = phi @ AgT + cg
         except ValueError:
             raise SysidError(f"RbfNarx.predict: phi has shape {phi.shape}, the model takes "
                              f"(..., {self.layout.n_reg}) regressors {self.layout.regressor_names()}") from None
-        logits = np.einsum("...ij,...ij->...i", d, d) * k
+        # clamp at 0: the expansion can round a tiny distance below it
+        sq = np.maximum(np.einsum("...i,...i->...", x, x)[..., None] + x @ m2CT + csq, 0.0)
+        logits = sq * k
         if BT is None:  # global linear term
             return np.exp(logits) @ WyT + phi @ G + g
         hn = _softmax(logits)
