@@ -66,6 +66,8 @@ from typing import Callable, Iterable, Iterator, Mapping, Union
 
 import numpy as np
 
+from sil.files import write_text_atomic
+
 from .errors import ParamError
 
 Number = Union[int, float]
@@ -390,20 +392,8 @@ class ParamStore:
             for k, v in self.non_defaults().items()
         }
         doc = {"format": FILE_FORMAT, "version": FILE_VERSION, "params": params}
-        data = (json.dumps(doc, indent=1) + "\n").encode()
-        tmp = target.with_name(target.name + ".tmp")
         try:
-            fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
-            try:
-                view = memoryview(data)
-                while view:
-                    n = os.write(fd, view)
-                    view = view[n:]
-                os.fsync(fd)
-            finally:
-                os.close(fd)
-            os.replace(tmp, target)
-            _fsync_dir(target.parent)
+            write_text_atomic(target, json.dumps(doc, indent=1) + "\n", durable=True)
         except OSError as exc:
             raise ParamError(f"cannot save parameters to {target}: {exc.strerror or exc}") from None
         return target
@@ -514,15 +504,3 @@ def _move_aside(source: Path, suffix: str) -> str:
     return f"moved to {aside.name}"
 
 
-def _fsync_dir(directory: Path) -> None:
-    """Make the rename itself durable (POSIX); harmless where unsupported."""
-    try:
-        fd = os.open(directory, os.O_RDONLY)
-    except OSError:
-        return
-    try:
-        os.fsync(fd)
-    except OSError:
-        pass
-    finally:
-        os.close(fd)

@@ -57,6 +57,7 @@ from sil.errors import ConfigError, QpsilError
 from sil.link import Address, Link, format_endpoint, parse_endpoint
 from sil.mavlink import Message, mavlink
 from sil.messages import ARMED_FLAG, HIL_ACTUATORS, HIL_STATE, LOCKSTEP_FLAG, StateSample
+from sil.state import euler_to_quaternion
 from sil.telemetry import CTRL_ARRAY_ID, CTRL_NAME, FlightMode, Regime
 
 from sil import __version__ as _version
@@ -394,7 +395,7 @@ class AutopilotProcess:
         t = nav.t
         ms = t_us // 1000
         sp = ap.att_sp
-        q = _quaternion(sp[0], sp[1], sp[2])
+        q = euler_to_quaternion(sp[0], sp[1], sp[2])
         parts = [
             # thrust: the lift collective, or the pusher in fixed-wing flight
             self._pack(_M.MAVLink_attitude_target_message, ms, 0b00000111, q, 0.0, 0.0, 0.0,
@@ -607,14 +608,6 @@ class AutopilotProcess:
                 f"({rtf:.1f}x), mode {s['mode']}; {c.repeated_states} repeated and {c.stale_states} stale "
                 f"states, {c.bad_states} bad; {c.commands} commands ({c.commands_refused} refused); "
                 f"exit {self.exit_code}: {self.exit_reason}")
-
-
-def _quaternion(roll: float, pitch: float, yaw: float) -> tuple[float, float, float, float]:
-    cr, sr = math.cos(roll * 0.5), math.sin(roll * 0.5)
-    cp, sp = math.cos(pitch * 0.5), math.sin(pitch * 0.5)
-    cy, sy = math.cos(yaw * 0.5), math.sin(yaw * 0.5)
-    return (cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy,
-            cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -22,13 +22,13 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
 
 from sil.errors import ConfigError
+from sil.scenario import FORWARD_TEST_HEIGHT_M, FW_SETTLE_S, TRANSITION_HOLD_MPS, toml_step
 
 from . import __version__
 from .pipeline import Pipeline, Stage, StageRecord, file_digest
@@ -53,7 +53,7 @@ class AutotuneOptions:
     seed: int = 0
     sweep_s: float | None = None
     doublet_s: float | None = None
-    hold_airspeed_mps: float = 11.0
+    hold_airspeed_mps: float = TRANSITION_HOLD_MPS
     force: bool | tuple[str, ...] = False
 
     def __post_init__(self) -> None:
@@ -81,17 +81,11 @@ class AutotuneOptions:
 def collect_scenario(opts: AutotuneOptions) -> str:
     """The data-collection scenario for the chosen modes and axes (TOML)."""
 
-    def step(action: str, **kw: Any) -> str:
-        s = f'[[step]]\naction = "{action}"\n'
-        for k, v in kw.items():
-            s += f'{k} = "{v}"\n' if isinstance(v, str) else f"{k} = {v!r}\n"
-        return s + "\n"
-
     def tests(hold: str) -> str:
         s = ""
         for axis in opts.axes:
-            s += step("test", axis=axis, signal="sweep") + step(hold, duration_s=3.0)
-            s += step("test", axis=axis, signal="doublet") + step(hold, duration_s=3.0)
+            s += toml_step("test", axis=axis, signal="sweep") + toml_step(hold, duration_s=3.0)
+            s += toml_step("test", axis=axis, signal="doublet") + toml_step(hold, duration_s=3.0)
         return s
 
     head = ('[scenario]\nname = "autotune-collect"\n'
@@ -104,23 +98,20 @@ def collect_scenario(opts: AutotuneOptions) -> str:
         params["SID_DBL_WIN"] = float(opts.doublet_s)
     if params:
         head += "[params]\n" + "".join(f"{k} = {v!r}\n" for k, v in params.items()) + "\n"
-    body = step("arm") + step("takeoff", height_m=10.0) + step("hover", duration_s=5.0)
+    body = toml_step("arm") + toml_step("takeoff", height_m=10.0) + toml_step("hover", duration_s=5.0)
     if "quad" in opts.modes:
         body += tests("hover")
     forward = "transition" in opts.modes or "fw" in opts.modes
     if forward:
-        # forward-flight tests 30 m up: margin for a stall or a gust in a pitch test
-        body += step("climb", height_m=30.0)
+        body += toml_step("climb", height_m=FORWARD_TEST_HEIGHT_M)
     if "transition" in opts.modes:
-        body += step("transition", hold_airspeed_mps=float(opts.hold_airspeed_mps)) + step("cruise", duration_s=5.0)
-        body += tests("cruise")
+        body += toml_step("transition", hold_airspeed_mps=float(opts.hold_airspeed_mps))
+        body += toml_step("cruise", duration_s=5.0) + tests("cruise")
     if "fw" in opts.modes:
-        # 20 s after the transition, so airspeed and trim settle before the tests
-        body += step("transition") + step("cruise", duration_s=20.0)
-        body += tests("cruise")
+        body += toml_step("transition") + toml_step("cruise", duration_s=FW_SETTLE_S) + tests("cruise")
     if forward:
-        body += step("back_transition") + step("hover", duration_s=5.0)
-    return head + body + step("land")
+        body += toml_step("back_transition") + toml_step("hover", duration_s=5.0)
+    return head + body + toml_step("land")
 
 
 def _model_files() -> list[Path]:

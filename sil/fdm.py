@@ -32,6 +32,7 @@ from sil.state import (
     HOME_LAT_DEG,
     HOME_LON_DEG,
     VehicleState,
+    euler_to_quaternion,
 )
 
 FT = 0.3048  # m per ft
@@ -122,19 +123,6 @@ def _body_to_ned(phi: float, theta: float, psi: float) -> np.ndarray:
         [ct * sp, sf * st * sp + cf * cp, cf * st * sp - sf * cp],
         [-st, sf * ct, cf * ct],
     ])
-
-
-def _quaternion(phi: float, theta: float, psi: float) -> tuple[float, float, float, float]:
-    """Unit quaternion (w, x, y, z) rotating body to NED, ZYX Euler angles."""
-    cr, sr = math.cos(phi / 2), math.sin(phi / 2)
-    cp, sp = math.cos(theta / 2), math.sin(theta / 2)
-    cy, sy = math.cos(psi / 2), math.sin(psi / 2)
-    return (
-        cr * cp * cy + sr * sp * sy,
-        sr * cp * cy - cr * sp * sy,
-        cr * sp * cy + sr * cp * sy,
-        cr * cp * sy - sr * sp * cy,
-    )
 
 
 class FlightModel:
@@ -437,7 +425,7 @@ class FlightModel:
          fx, fy, fz, mass, vt, vc, alpha, beta, p_psf, qbar, t_r,
          rpm0, rpm1, rpm2, rpm3, rpm_p) = (n.get_double_value() for n in self._state_nodes)
         acc = FT / mass  # lbf / slug = ft/s^2
-        qw, qx, qy, qz = _quaternion(phi, theta, psi)
+        qw, qx, qy, qz = euler_to_quaternion(phi, theta, psi)
         return VehicleState(
             time_s=self._steps * self.dt,
             lat_deg=lat,

@@ -65,6 +65,13 @@ from typing import Any
 
 from .errors import ConfigError
 
+#: Forward-flight tests fly this high, m: margin for a stall or a gust in a pitch test.
+FORWARD_TEST_HEIGHT_M = 30.0
+#: Cruise after a full transition before a test, s: airspeed and trim settle.
+FW_SETTLE_S = 20.0
+#: Airspeed of the held transition, the "transition" test point, m/s.
+TRANSITION_HOLD_MPS = 11.0
+
 IC_KINDS = ("ground", "hover", "cruise")
 TURBULENCE = ("none", "light", "moderate", "severe")
 AXES = ("roll", "pitch", "yaw")
@@ -162,6 +169,15 @@ class Scenario:
         from dataclasses import replace
 
         return replace(self, seed=seed) if seed is not None else self
+
+
+def toml_step(action: str, **keys: Any) -> str:
+    """One ``[[step]]`` table as TOML text, for scenarios written by code
+    (the autotune collection, the validation flights)."""
+    lines = ["[[step]]", f'action = "{action}"']
+    for k, v in keys.items():
+        lines.append(f'{k} = "{v}"' if isinstance(v, str) else f"{k} = {v!r}")
+    return "\n".join(lines) + "\n\n"
 
 
 # -- locating keys in the source, for error messages ---------------------------

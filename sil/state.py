@@ -18,6 +18,20 @@ EARTH_RADIUS_M = 6_378_137.0  # WGS-84 equatorial radius, for flat-earth NED
 GRAVITY_MPS2 = 9.80665
 
 
+def euler_to_quaternion(roll: float, pitch: float, yaw: float) -> tuple[float, float, float, float]:
+    """Unit quaternion (w, x, y, z) rotating body to NED from ZYX Euler
+    angles in rad (the inverse of ``sil.messages.quaternion_to_euler``)."""
+    cr, sr = math.cos(roll / 2), math.sin(roll / 2)
+    cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
+    cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
+    return (
+        cr * cp * cy + sr * sp * sy,
+        sr * cp * cy - cr * sp * sy,
+        cr * sp * cy + sr * cp * sy,
+        cr * cp * sy - sr * sp * cy,
+    )
+
+
 @dataclass(frozen=True, slots=True)
 class VehicleState:
     """One sample of the vehicle's truth state.

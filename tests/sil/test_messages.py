@@ -18,16 +18,7 @@ from sil.messages import (
     quaternion_to_euler,
     state_fields,
 )
-from sil.state import EARTH_RADIUS_M, GRAVITY_MPS2, VehicleState
-
-
-def euler_to_quaternion(roll, pitch, yaw):
-    """ZYX Euler (rad) to a body-to-NED quaternion (w, x, y, z)."""
-    cr, sr = math.cos(roll / 2), math.sin(roll / 2)
-    cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
-    cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
-    return (cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy,
-            cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy)
+from sil.state import EARTH_RADIUS_M, GRAVITY_MPS2, VehicleState, euler_to_quaternion
 
 
 def make_state(roll=0.1, pitch=-0.2, yaw=2.5, north=12.0, east=-7.5, height=10.0, **over):

@@ -13,7 +13,8 @@ from sil.sensors import (
     body_field,
     pressure_altitude_m,
 )
-from tests.sil.test_messages import euler_to_quaternion, make_state
+from sil.state import euler_to_quaternion
+from tests.sil.test_messages import make_state
 
 FIELD = EarthField(0.4, 0.0, 0.1)
 
