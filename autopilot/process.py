@@ -20,7 +20,9 @@ Two :class:`sil.link.Link` endpoints around the pure control law
 Telemetry (simulated-time rates; ``time_boot_ms`` is simulated time):
 every step ATTITUDE_TARGET and the ``ctrl`` DEBUG_FLOAT_ARRAY
 (:data:`sil.telemetry.CTRL_FIELDS`); ATTITUDE and LOCAL_POSITION_NED at
-10 Hz, VFR_HUD at 5 Hz, SYS_STATUS at 1 Hz; HEARTBEAT once per simulated or
+10 Hz, VFR_HUD at 5 Hz (these three only from a valid, finite state: after
+a non-finite one they wait for the next valid state), SYS_STATUS at 1 Hz
+(sensors unhealthy while the state is not finite); HEARTBEAT once per simulated or
 wall second, whichever comes first, and at once on a mode or arming change;
 STATUSTEXT for every event (also printed on stderr with the simulated time).
 
@@ -404,14 +406,18 @@ class AutopilotProcess:
         ]
         n = 2
         nxt = self._next
-        if t >= nxt["attitude"]:
+        # A non-finite state (the FAILSAFE it caused is on its way) has no
+        # attitude or position to report: the estimate messages wait for
+        # the next valid state; SYS_STATUS says the sensors are unhealthy.
+        valid = nav.valid
+        if valid and t >= nxt["attitude"]:
             nxt["attitude"] = t + 0.1
             parts.append(self._pack(_M.MAVLink_attitude_message, ms, nav.roll, nav.pitch, nav.yaw,
                                     nav.p, nav.q, nav.r))
             parts.append(self._pack(_M.MAVLink_local_position_ned_message, ms, nav.north, nav.east,
                                     -nav.alt, nav.vn, nav.ve, -nav.climb))
             n += 2
-        if t >= nxt["hud"]:
+        if valid and t >= nxt["hud"]:
             nxt["hud"] = t + 0.2
             heading = int(round(math.degrees(nav.yaw))) % 360
             throttle = int(round(100.0 * (ap.pusher if ap.modes.regime is not Regime.QUAD else ap.thrust)))

@@ -202,6 +202,32 @@ def test_a_non_finite_state_is_a_failsafe_with_motors_off(rig):
     assert stats["mode"] == "FAILSAFE" and stats["counters"]["bad_states"] == 1
 
 
+def test_a_nan_attitude_at_the_first_state_holds_the_failsafe_without_crashing(rig):
+    # A NaN quaternion makes roll, pitch and yaw NaN: the first step is due for
+    # ATTITUDE and VFR_HUD (whose heading is an integer), which once crashed the process.
+    nan_q = (math.nan, math.nan, math.nan, math.nan)
+    bad = HIL_STATE(0, nan_q, 0.0, 0.0, 0.0, 18587000, 1030856000, 20000, 0, 0, 0, 0, 0, 0, 0, -1000)
+    rig.flight.send(bad, to=rig.ap_sil)
+    (r,) = rig.sil_replies()
+    assert r.time_usec == 0 and list(r.controls[:8]) == [0.0] * 8
+    rig.flight.send(HIL_STATE(10_000, nan_q, 0.0, 0.0, 0.0, 18587000, 1030856000, 20000,
+                              0, 0, 0, 0, 0, 0, 0, -1000), to=rig.ap_sil)
+    (r,) = rig.sil_replies()
+    assert r.time_usec == 10_000 and rig.proc.poll() is None  # still answering
+    status = rig.expect(lambda m: m.get_type() == "SYS_STATUS")
+    assert status is not None and status.onboard_control_sensors_health == 0
+    hb = rig.expect(lambda m: m.get_type() == "HEARTBEAT" and m.custom_mode == FlightMode.FAILSAFE)
+    assert hb is not None and hb.system_status == M.MAV_STATE_CRITICAL
+    assert not [m for m in rig.seen if m.get_type() in ("ATTITUDE", "VFR_HUD", "LOCAL_POSITION_NED")]
+    (r,) = rig.state(sample(20_000))  # a valid state again: still FAILSAFE, telemetry resumes
+    assert not r.mode & M.MAV_MODE_FLAG_SAFETY_ARMED
+    att = rig.expect(lambda m: m.get_type() == "ATTITUDE")
+    assert att is not None and math.isfinite(att.yaw)
+    assert rig.expect(lambda m: m.get_type() == "VFR_HUD") is not None
+    code, stats = rig.stop()
+    assert code == 0 and stats["mode"] == "FAILSAFE" and stats["counters"]["bad_states"] == 2
+
+
 def test_ground_link_loss_lands_once_a_gcs_was_seen(tmp_path):
     r = Rig(tmp_path, params={"FS_GCS_ACT": 2, "FS_GCS_TMO": 1.0})
     try:
