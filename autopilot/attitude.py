@@ -94,10 +94,14 @@ def ball_angle(ay: float, az: float) -> float:
 
 
 def coordinated_yaw_rate(roll: float, pitch: float, airspeed: float) -> float:
-    """Yaw rate of a coordinated level turn at this bank, rad/s
-    (g tan(roll) cos(pitch) / V, with V floored at 5 m/s)."""
+    """Body yaw rate ``r`` of a coordinated level turn at this bank, rad/s.
+
+    The turn rate is psi_dot = g tan(roll) / V (the lift's horizontal part
+    turns the path); the body axes see r = psi_dot cos(roll) cos(pitch)
+    of it, so r = g sin(roll) cos(pitch) / V (V floored at 5 m/s).
+    """
     v = airspeed if airspeed > 5.0 else 5.0
-    return _G * math.tan(roll) * math.cos(pitch) / v
+    return _G * math.sin(roll) * math.cos(pitch) / v
 
 
 class AttitudeController:

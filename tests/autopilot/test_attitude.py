@@ -1,5 +1,6 @@
 import math
 
+import numpy as np
 import pytest
 
 from autopilot.attitude import (
@@ -161,6 +162,20 @@ def test_ball_angle_and_turn_rate():
     assert ball_angle(0.0, -9.81) == pytest.approx(0.0)
     # sideslip to the right (beta > 0) pushes the specific force left: ball < 0, right rudder fixes it
     assert ball_angle(-1.0, -9.81) < 0.0
-    r = coordinated_yaw_rate(math.radians(30), 0.0, 18.0)
-    assert r == pytest.approx(9.80665 * math.tan(math.radians(30)) / 18.0)
-    assert coordinated_yaw_rate(0.3, 0.0, 0.0) == pytest.approx(9.80665 * math.tan(0.3) / 5.0)
+    for roll, pitch, v in ((math.radians(30), 0.0, 18.0), (math.radians(-45), 0.1, 20.0), (0.3, 0.0, 5.0)):
+        assert coordinated_yaw_rate(roll, pitch, v) == pytest.approx(level_turn_body_yaw_rate(roll, pitch, v),
+                                                                     rel=1e-12)
+    assert coordinated_yaw_rate(0.3, 0.0, 0.0) == coordinated_yaw_rate(0.3, 0.0, 5.0)  # V floored at 5 m/s
+
+
+def level_turn_body_yaw_rate(roll: float, pitch: float, v: float) -> float:
+    """r of a coordinated level turn, from first principles: the lift balances
+    the weight (L cos(roll) = m g) and turns the path (L sin(roll) = m v psi_dot),
+    so the vehicle turns at psi_dot about the vertical; rotate that angular
+    velocity (0, 0, psi_dot) NED into body axes (ZYX Euler, yaw 0)."""
+    psi_dot = 9.80665 * math.tan(roll) / v
+    cr, sr, cp, sp = math.cos(roll), math.sin(roll), math.cos(pitch), math.sin(pitch)
+    rx = np.array([[1, 0, 0], [0, cr, -sr], [0, sr, cr]])
+    ry = np.array([[cp, 0, sp], [0, 1, 0], [-sp, 0, cp]])
+    body_to_ned = ry @ rx
+    return float((body_to_ned.T @ np.array([0.0, 0.0, psi_dot]))[2])
