@@ -33,6 +33,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from sil.state import GRAVITY_MPS2 as _G
 from sil.telemetry import Axis, Regime
 
 from .pid import PID
@@ -46,7 +47,6 @@ OUT_LIMIT = 1.0
 I_LIMIT: float | None = None
 D_CUTOFF_HZ = 20.0
 
-_G = 9.80665
 _AXES = (Axis.ROLL, Axis.PITCH, Axis.YAW)
 
 

@@ -27,19 +27,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from .pid import PID
+from sil.state import GRAVITY_MPS2 as _G
 
-_G = 9.80665
-_TWO_PI = 2.0 * math.pi
-
-
-def wrap_pi(angle: float) -> float:
-    """``angle`` wrapped to [-pi, pi), rad."""
-    return (angle + math.pi) % _TWO_PI - math.pi
-
-
-def _clip(x: float, lo: float, hi: float) -> float:
-    return lo if x < lo else (hi if x > hi else x)
+from .pid import PID, clip, wrap_pi
 
 
 @dataclass(frozen=True)
@@ -78,11 +68,10 @@ class ClimbController:
             return
         pid = self.pid
         pid.set_gains(gains.vz_p, gains.vz_i, 0.0)
-        pid.out_min = gains.thrust_min - gains.hover_thrust
-        pid.out_max = gains.thrust_max - gains.hover_thrust
-        pid.i_max = 0.5 * (gains.thrust_max - gains.thrust_min)
         # a new hover thrust moves the integrator so the output stays put
-        pid.integrator += self.gains.hover_thrust - gains.hover_thrust
+        pid.set_limits(gains.thrust_min - gains.hover_thrust, gains.thrust_max - gains.hover_thrust,
+                       shift=self.gains.hover_thrust - gains.hover_thrust)
+        pid.i_max = 0.5 * (gains.thrust_max - gains.thrust_min)
         self.gains = gains
 
     def reset(self, integrator: float = 0.0) -> None:
@@ -92,7 +81,7 @@ class ClimbController:
     def climb_rate_setpoint(self, alt_sp: float, alt: float) -> float:
         """The climb rate (m/s) the altitude loop asks for."""
         g = self.gains
-        return _clip(g.alt_p * (alt_sp - alt), -g.vz_dn_max, g.vz_up_max)
+        return clip(g.alt_p * (alt_sp - alt), -g.vz_dn_max, g.vz_up_max)
 
     def update(self, alt_sp: float, alt: float, climb: float, tilt_cos: float) -> float:
         """Collective thrust fraction holding ``alt_sp`` (m)."""
@@ -108,7 +97,7 @@ class ClimbController:
         self.vz_sp = vz_sp
         u = g.hover_thrust + self.pid.update(vz_sp, climb)
         c = tilt_cos if tilt_cos > 0.5 else 0.5
-        return _clip(u / c, g.thrust_min, g.thrust_max)
+        return clip(u / c, g.thrust_min, g.thrust_max)
 
 
 @dataclass(frozen=True)
@@ -185,8 +174,8 @@ class PositionController:
         c, s = math.cos(yaw), math.sin(yaw)
         a_fwd = c * an + s * ae
         a_right = -s * an + c * ae
-        pitch_sp = _clip(-math.atan(a_fwd / _G), -g.tilt_max, g.tilt_max)
-        roll_sp = _clip(math.atan(a_right * math.cos(pitch_sp) / _G), -g.tilt_max, g.tilt_max)
+        pitch_sp = clip(-math.atan(a_fwd / _G), -g.tilt_max, g.tilt_max)
+        roll_sp = clip(math.atan(a_right * math.cos(pitch_sp) / _G), -g.tilt_max, g.tilt_max)
         return roll_sp, pitch_sp
 
     def lateral(self, v_right_sp: float, vn: float, ve: float, yaw: float) -> float:
@@ -196,7 +185,7 @@ class PositionController:
         g = self.gains
         v_right = -math.sin(yaw) * vn + math.cos(yaw) * ve
         a = self.pid_e.update(v_right_sp, v_right)
-        return _clip(math.atan(a / _G), -g.tilt_max, g.tilt_max)
+        return clip(math.atan(a / _G), -g.tilt_max, g.tilt_max)
 
 
 @dataclass(frozen=True)
@@ -240,13 +229,15 @@ class FixedWingGuidance:
     def set_gains(self, gains: FixedWingGains) -> None:
         if gains == self.gains:
             return
+        old = self.gains
         a, s = self.alt_pid, self.aspd_pid
+        # both fly around a trim: a new trim moves the integrator so the output stays put
         a.set_gains(gains.alt_p, gains.alt_i, gains.alt_d)
-        a.out_min, a.out_max = gains.pitch_min - gains.pitch_trim, gains.pitch_max - gains.pitch_trim
-        a.integrator += self.gains.pitch_trim - gains.pitch_trim
+        a.set_limits(gains.pitch_min - gains.pitch_trim, gains.pitch_max - gains.pitch_trim,
+                     shift=old.pitch_trim - gains.pitch_trim)
         s.set_gains(gains.aspd_p, gains.aspd_i, 0.0)
-        s.out_min, s.out_max = gains.thr_min - gains.thr_trim, gains.thr_max - gains.thr_trim
-        s.integrator += self.gains.thr_trim - gains.thr_trim
+        s.set_limits(gains.thr_min - gains.thr_trim, gains.thr_max - gains.thr_trim,
+                     shift=old.thr_trim - gains.thr_trim)
         self.gains = gains
 
     def reset(self, pitch_integrator: float = 0.0, throttle_integrator: float = 0.0) -> None:
@@ -275,4 +266,4 @@ class FixedWingGuidance:
     def roll_setpoint(self, heading_sp: float, heading: float) -> float:
         """Bank setpoint (rad) turning toward ``heading_sp`` (rad)."""
         g = self.gains
-        return _clip(g.hdg_p * wrap_pi(heading_sp - heading), -g.roll_max, g.roll_max)
+        return clip(g.hdg_p * wrap_pi(heading_sp - heading), -g.roll_max, g.roll_max)

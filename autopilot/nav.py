@@ -14,6 +14,8 @@ from __future__ import annotations
 
 import math
 
+from sil.state import GRAVITY_MPS2
+
 
 class Nav:
     """Time ``t`` s; attitude ``roll, pitch, yaw`` rad; body rates ``p, q,
@@ -33,7 +35,7 @@ class Nav:
         self.vn = self.ve = self.climb = self.ground_speed = 0.0
         self.airspeed = 0.0
         self.ax = self.ay = 0.0
-        self.az = -9.80665
+        self.az = -GRAVITY_MPS2
         self.valid = False
 
     def update(self, s) -> bool:

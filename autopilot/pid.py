@@ -40,14 +40,16 @@ ArrayLike = Union[float, np.ndarray]
 _TWO_PI = 2.0 * math.pi
 
 
-def _wrap(x: ArrayLike) -> ArrayLike:
-    """Wrap an angle or array of angles to [-pi, pi)."""
+def wrap_pi(x: ArrayLike) -> ArrayLike:
+    """An angle or array of angles, rad, wrapped to [-pi, pi)."""
     if isinstance(x, float):
         return (x + math.pi) % _TWO_PI - math.pi
     return np.mod(np.asarray(x) + math.pi, _TWO_PI) - math.pi
 
 
-def _clip(x: ArrayLike, lo: ArrayLike, hi: ArrayLike) -> ArrayLike:
+def clip(x: ArrayLike, lo: ArrayLike, hi: ArrayLike) -> ArrayLike:
+    """``x`` limited to ``lo`` .. ``hi``: by comparison for floats (the
+    autopilot's loops), elementwise for arrays (the tuner's lanes)."""
     if isinstance(x, float) and isinstance(lo, float) and isinstance(hi, float):
         return lo if x < lo else (hi if x > hi else x)
     # two ufuncs cost a third of np.clip on the tuner's small lane arrays
@@ -135,8 +137,22 @@ class PID:
         kp, ki, kd = _as_param(kp), _as_param(ki), _as_param(kd)
         old = self.kp * self.last_error - self.kd * self.d_filtered
         new = kp * self.last_error - kd * self.d_filtered
-        self.integrator = _clip(self.integrator + (old - new), -self.i_max, self.i_max)
+        self.integrator = clip(self.integrator + (old - new), -self.i_max, self.i_max)
         self.kp, self.ki, self.kd = kp, ki, kd
+
+    def set_limits(self, out_min: float, out_max: float, shift: ArrayLike = 0.0) -> None:
+        """New output limits, and ``shift`` added to the integrator.
+
+        For a loop that flies around a trim (``output = trim + PID``): when
+        the trim moves by ``d``, its limits move by ``-d`` and ``shift = -d``
+        keeps the total output where it was. The integrator limit stays
+        (set :attr:`i_max` if it should follow).
+        """
+        if not out_min <= out_max:
+            raise ValueError(f"PID output limits inverted: out_min={out_min} > out_max={out_max}")
+        self.out_min = float(out_min)
+        self.out_max = float(out_max)
+        self.integrator = self.integrator + shift
 
     # -- one sample ------------------------------------------------------
     def update(self, setpoint: ArrayLike, measurement: ArrayLike, feedforward: ArrayLike = 0.0) -> ArrayLike:
@@ -153,8 +169,8 @@ class PID:
         else:
             dy = measurement - prev
         if self.angle_wrap:
-            error = _wrap(error)
-            dy = _wrap(dy)
+            error = wrap_pi(error)
+            dy = wrap_pi(dy)
         self.d_filtered = self.d_filtered + self._d_alpha * (dy / dt - self.d_filtered)
         self.prev_measurement = measurement
 
@@ -172,8 +188,8 @@ class PID:
             # (where the error is 0 the integrator does not move either way)
             hold = np.where(error > 0.0, trial > self.out_max, trial < self.out_min)
             i_new = np.where(hold, self.integrator, i_new)
-        self.integrator = _clip(i_new, -self.i_max, self.i_max)
-        out = _clip(base + self.integrator, self.out_min, self.out_max)
+        self.integrator = clip(i_new, -self.i_max, self.i_max)
+        out = clip(base + self.integrator, self.out_min, self.out_max)
         self.last_error = error
         self.last_output = out
         return out

@@ -87,3 +87,19 @@ def test_bad_construction():
         PID(1.0, dt=0.0)
     with pytest.raises(ValueError, match="inverted"):
         PID(1.0, dt=0.01, out_min=1.0, out_max=-1.0)
+
+
+def test_set_limits_moves_the_limits_and_shifts_the_integrator():
+    pid = PID(1.0, 1.0, dt=0.1, out_min=-0.4, out_max=0.5)
+    pid.update(0.2, 0.0)
+    before = pid.integrator
+    out_before = 0.3 + pid.update(0.2, 0.0)  # trim 0.3 + PID
+    i_max = pid.i_max
+    # the trim moves 0.3 -> 0.25: limits up by 0.05, integrator up by 0.05
+    pid.set_limits(-0.35, 0.55, shift=0.05)
+    assert (pid.out_min, pid.out_max) == (-0.35, 0.55) and pid.i_max == i_max
+    assert pid.integrator == pytest.approx(before + 0.02 + 0.05)
+    pid.ki = 0.0  # no new integration: the next output is the old total again
+    assert 0.25 + pid.update(0.2, 0.0) == pytest.approx(out_before)
+    with pytest.raises(ValueError, match="inverted"):
+        pid.set_limits(1.0, 0.0)
