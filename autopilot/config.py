@@ -290,7 +290,8 @@ def build_config(values: Mapping[str, float]) -> AutopilotConfig:
     """The configuration for a {name: value} snapshot (missing names take
     their defaults). Cross-parameter rules are checked here; a violation
     raises AutopilotError naming the parameters (the process checks a
-    candidate snapshot before accepting a write, see :func:`check_values`)."""
+    candidate snapshot before accepting a write: ``CheckedParamStore`` in
+    :mod:`autopilot.process`)."""
     v = {s.name: float(values.get(s.name, s.default)) for s in PARAMS}
 
     def gains(regime: Regime) -> RegimeGains:
@@ -360,14 +361,6 @@ def build_config(values: Mapping[str, float]) -> AutopilotConfig:
         failsafe=FailsafeSettings(gcs_action=int(v["FS_GCS_ACT"]), gcs_timeout=v["FS_GCS_TMO"],
                                   sil_timeout=v["FS_SIL_TMO"]),
     )
-
-
-def check_values(values: Mapping[str, float], name: str, value: float) -> None:
-    """Raise AutopilotError if setting ``name`` to ``value`` would make the
-    table inconsistent (the single-parameter bounds are the store's job)."""
-    trial = dict(values)
-    trial[name] = value
-    build_config(trial)
 
 
 def default_config() -> AutopilotConfig:

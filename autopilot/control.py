@@ -93,11 +93,9 @@ class Autopilot:
         self.thrust = 0.0
         self.pusher = 0.0
         self.blend = 0.0
-        self.steps = 0
         self._last_mode = FlightMode.DISARMED
         self._cruise_thrust0 = 0.0
         self._frozen = 0.0
-        self._test_was_active = False
         self._test_saved: tuple[float, ...] = ()
         self._pusher_hold = 0.0
         self._idle = True
@@ -180,7 +178,6 @@ class Autopilot:
                             self.fw.alt_pid.integrator, self.fw.aspd_pid.integrator)
         hold = self.cfg.test.fw_throttle
         self._pusher_hold = hold if hold >= 0.0 else self.pusher
-        self._test_was_active = True
         self.modes.event(INFO, f"test {t.test_id} start: {t.axis.name.lower()} "
                                f"{t.signal.name.lower()} on the {t.injection.name.lower()}, "
                                f"amplitude {t.amplitude:g}, {t.duration:g} s, {regime.name.lower()}")
@@ -193,7 +190,6 @@ class Autopilot:
     def _end_test(self, reason: str) -> None:
         """Back to normal flight after a test (any reason)."""
         t = self.test
-        self._test_was_active = False
         if t.injection is Injection.SETPOINT and self._test_saved:
             n_i, e_i, alt_i, aspd_i = self._test_saved
             self.pos.pid_n.integrator, self.pos.pid_e.integrator = n_i, e_i
@@ -213,7 +209,6 @@ class Autopilot:
         """Run one control step for a :class:`sil.messages.StateSample`."""
         nav = self.nav
         modes = self.modes
-        self.steps += 1
         if not nav.update(state):
             modes.failsafe(nav, "state not finite")
         modes.have_state = True
@@ -332,8 +327,6 @@ class Autopilot:
                         pusher = self._pusher_hold
                 else:
                     self._end_test(test.finished_reason)
-        elif self._test_was_active:
-            self._end_test(test.finished_reason or "ended")
 
         m = self.att.update(sp_r, sp_p, sp_y, nav.roll, nav.pitch, yaw_meas, nav.p, nav.q,
                             r_damped, add_r, add_p, add_y)

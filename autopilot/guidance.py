@@ -57,7 +57,6 @@ class ClimbController:
 
     def __init__(self, gains: ClimbGains, dt: float) -> None:
         self.gains = gains
-        self.vz_sp = 0.0
         self.pid = PID(gains.vz_p, gains.vz_i, 0.0, dt=dt,
                        out_min=gains.thrust_min - gains.hover_thrust,
                        out_max=gains.thrust_max - gains.hover_thrust,
@@ -76,7 +75,6 @@ class ClimbController:
 
     def reset(self, integrator: float = 0.0) -> None:
         self.pid.reset(integrator)
-        self.vz_sp = 0.0
 
     def climb_rate_setpoint(self, alt_sp: float, alt: float) -> float:
         """The climb rate (m/s) the altitude loop asks for."""
@@ -94,7 +92,6 @@ class ClimbController:
         (down to cos 60 deg) so that a tilted vehicle keeps its lift.
         """
         g = self.gains
-        self.vz_sp = vz_sp
         u = g.hover_thrust + self.pid.update(vz_sp, climb)
         c = tilt_cos if tilt_cos > 0.5 else 0.5
         return clip(u / c, g.thrust_min, g.thrust_max)
@@ -125,7 +122,6 @@ class PositionController:
                          out_max=gains.acc_max, d_cutoff_hz=0.0)
         self.pid_e = PID(gains.vel_p, gains.vel_i, 0.0, dt=dt, out_min=-gains.acc_max,
                          out_max=gains.acc_max, d_cutoff_hz=0.0)
-        self.vel_sp = [0.0, 0.0]
 
     def set_gains(self, gains: PositionGains) -> None:
         if gains == self.gains:
@@ -139,7 +135,6 @@ class PositionController:
     def reset(self) -> None:
         self.pid_n.reset()
         self.pid_e.reset()
-        self.vel_sp[0] = self.vel_sp[1] = 0.0
 
     def velocity_setpoint(self, north_sp: float, east_sp: float, north: float, east: float) -> tuple[float, float]:
         """Velocity (m/s, NED) toward the position setpoint, norm-limited."""
@@ -163,7 +158,6 @@ class PositionController:
                         yaw: float) -> tuple[float, float]:
         """``(roll_sp, pitch_sp)`` rad flying the velocity setpoint (m/s NED)."""
         g = self.gains
-        self.vel_sp[0], self.vel_sp[1] = vn_sp, ve_sp
         an = self.pid_n.update(vn_sp, vn)
         ae = self.pid_e.update(ve_sp, ve)
         acc = math.hypot(an, ae)

@@ -75,7 +75,7 @@ class QuadMixer:
     """
 
     __slots__ = ("roll_gain", "pitch_gain", "yaw_gain", "thrust_min", "thrust_max",
-                 "rp_scale", "thrust_used", "yaw_used", "fractions")
+                 "rp_scale", "thrust_used", "yaw_used")
 
     def __init__(self, roll_gain: float, pitch_gain: float, yaw_gain: float,
                  thrust_min: float = 0.0, thrust_max: float = 1.0) -> None:
@@ -90,7 +90,6 @@ class QuadMixer:
         self.rp_scale = 1.0
         self.thrust_used = 0.0
         self.yaw_used = 0.0
-        self.fractions = [0.0, 0.0, 0.0, 0.0]
 
     def mix(self, thrust: float, roll: float, pitch: float, yaw: float) -> list[float]:
         """Rotor commands (0..1, channel order of :data:`sil.channels.MOTORS`).
@@ -152,8 +151,6 @@ class QuadMixer:
             f2 += _SY2 * y
             f3 += _SY3 * y
         self.yaw_used = y / self.yaw_gain if self.yaw_gain > 0.0 else 0.0
-        fr = self.fractions
-        fr[0], fr[1], fr[2], fr[3] = f0, f1, f2, f3
         sqrt = math.sqrt
         return [sqrt(f0) if f0 > 0.0 else 0.0, sqrt(f1) if f1 > 0.0 else 0.0,
                 sqrt(f2) if f2 > 0.0 else 0.0, sqrt(f3) if f3 > 0.0 else 0.0]
@@ -163,9 +160,6 @@ class QuadMixer:
         self.rp_scale = 1.0
         self.thrust_used = command * command
         self.yaw_used = 0.0
-        f = command * command
-        fr = self.fractions
-        fr[0] = fr[1] = fr[2] = fr[3] = f
         return [command, command, command, command]
 
 

@@ -74,11 +74,6 @@ _REGIME = {
 }
 
 
-def regime_of(mode: FlightMode) -> Regime:
-    """The flight regime (which attitude gains fly) of a mode."""
-    return _REGIME[mode]
-
-
 @dataclass(frozen=True)
 class Outcome:
     """A command's MAVLink result and, for a refusal, the reason."""
@@ -126,13 +121,11 @@ class ModeMachine:
         self.armed = False
         self.landed = True
         self.have_state = False
-        self.t = 0.0
         self.t_mode = 0.0
         self.tg = Targets()
         self.tg.airspeed_sp = cfg.cruise.airspeed
         self.after_back = FlightMode.HOVER
         self.events: list[tuple[int, str]] = []
-        self.mode_changes = 0
         self._hold_since: float | None = None
         self.hold_reached = False
         self.transition_aborted = 0  # counts aborts (the mission watches it)
@@ -154,7 +147,6 @@ class ModeMachine:
 
     def _enter(self, mode: FlightMode, nav: Nav, why: str = "") -> None:
         if mode != self.mode:
-            self.mode_changes += 1
             self.event(INFO, f"mode {mode.name}" + (f": {why}" if why else ""))
         self.mode = mode
         self.t_mode = nav.t
@@ -429,7 +421,6 @@ class ModeMachine:
     # -- per step ----------------------------------------------------------------
     def update(self, nav: Nav) -> None:
         """Automatic mode changes at this step (call before the control law)."""
-        self.t = nav.t
         m = self.mode
         tg = self.tg
         if m == FlightMode.HOVER:

@@ -329,11 +329,6 @@ class ParamService:
                     self._streams[addr] = index + 1
         return sent
 
-    def announce(self, name: str) -> None:
-        """Send the current value of ``name`` to every peer (a change made
-        on board, not by PARAM_SET)."""
-        self._send_value(self.store.index(name), self.link.peers)
-
     def value_message(self, index: int) -> Message:
         """The PARAM_VALUE for the parameter at ``index``."""
         spec = self.store.spec(index)

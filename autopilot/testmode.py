@@ -177,7 +177,3 @@ class TestMode:
         v = self._wave.value(tau)  # type: ignore[union-attr]
         self.value = v
         return v
-
-    def elapsed(self, t: float) -> float:
-        """Seconds since the running test started (0 if none)."""
-        return t - self.t_start if self.active else 0.0
