@@ -25,7 +25,15 @@ class LinkTimeout(SilError, TimeoutError):
 
 
 class ConfigError(SilError, ValueError):
-    """A configuration value or file is invalid (names the key and file)."""
+    """A configuration value or file is invalid (names the key and file).
+
+    ``key``, when set, is the configuration key at fault (``height_m``), so
+    a reader of a file can point at its line.
+    """
+
+    def __init__(self, message: str = "", *, key: str | None = None) -> None:
+        super().__init__(message)
+        self.key = key
 
 
 class ModelError(SilError, RuntimeError):

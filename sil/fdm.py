@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -27,11 +26,14 @@ import numpy as np
 from sil import channels, trim
 from sil.errors import ConfigError, ModelError, PhysicsDiverged
 from sil.state import (
-    EARTH_RADIUS_M,
+    HOME,
     HOME_ELEVATION_M,
     HOME_LAT_DEG,
     HOME_LON_DEG,
+    InitialCondition,  # defined in sil.state (light); importable from here too
     VehicleState,
+    Wind,
+    check_seed,
     euler_to_quaternion,
 )
 
@@ -42,10 +44,8 @@ PSF = 47.880258889  # Pa per lbf/ft^2
 
 DEFAULT_AIRCRAFT_DIR = Path(__file__).resolve().parent / "aircraft" / "quadplane"
 
-IC_KINDS = ("ground", "hover", "cruise")
-
-# MIL-F-8785C intensities as JSBSim expects them (FGWinds.h): wind speed at
-# 20 ft in ft/s and the probability-of-exceedance curve index (3 = 1e-2
+# MIL-F-8785C intensities (one per sil.state.TURBULENCE name) as JSBSim
+# expects them (FGWinds.h): wind speed at 20 ft in ft/s and the probability-of-exceedance curve index (3 = 1e-2
 # light, 4 = 1e-3 moderate, 6 = 1e-5 severe).
 TURBULENCE_LEVELS: dict[str, tuple[float, int]] = {
     "none": (0.0, 0),
@@ -62,55 +62,15 @@ MAX_SPEED_MPS = 100.0
 # A fixed reset file loaded before every IC (see _place); any aircraft.
 _CANONICAL_IC = DEFAULT_AIRCRAFT_DIR / "canonical_ic.xml"
 _CHANNEL_PROPS = tuple(f"fcs/channel/{name}" for name in channels.NAMES)
+# Every run starts at the bundled home (see _place): positions are offsets from it.
+_HOME_NED = HOME.ned
 
 
-@dataclass(frozen=True)
-class InitialCondition:
-    """Where a run starts.
-
-    kind: "ground" (at rest on the skids), "hover" (at rest ``height_m``
-    above ground, rotors at the hover command) or "cruise" (trimmed,
-    wings-level, constant-altitude flight at ``airspeed_mps`` true airspeed,
-    ``height_m`` above ground). ``heading_deg``: true heading, 0 = north.
-    """
-
-    kind: str
-    height_m: float = 0.0
-    airspeed_mps: float = 18.0
-    heading_deg: float = 0.0
-
-    def __post_init__(self) -> None:
-        if self.kind not in IC_KINDS:
-            raise ConfigError(f"initial condition kind {self.kind!r} is not one of {', '.join(IC_KINDS)}")
-        for name in ("height_m", "airspeed_mps", "heading_deg"):
-            if not math.isfinite(getattr(self, name)):
-                raise ConfigError(f"initial condition {name} must be finite, got {getattr(self, name)!r}")
-        if self.kind != "ground" and not 0.0 <= self.height_m <= 5000.0:
-            raise ConfigError(f"initial condition height_m {self.height_m} is outside 0..5000 m")
-        if self.kind == "cruise" and not 5.0 <= self.airspeed_mps <= 60.0:
-            raise ConfigError(f"initial condition airspeed_mps {self.airspeed_mps} is outside 5..60 m/s")
-
-
-@dataclass(frozen=True)
-class Wind:
-    """Steady wind (the velocity of the air, NED, m/s: ``north_mps`` 5 is a
-    wind blowing towards the north) plus Dryden turbulence of a MIL-F-8785C
-    intensity: "none", "light", "moderate" or "severe"."""
-
-    north_mps: float = 0.0
-    east_mps: float = 0.0
-    down_mps: float = 0.0
-    turbulence: str = "none"
-
-    def __post_init__(self) -> None:
-        for name in ("north_mps", "east_mps", "down_mps"):
-            v = getattr(self, name)
-            if not math.isfinite(v) or abs(v) > 50.0:
-                raise ConfigError(f"wind {name} must be finite and within +-50 m/s, got {v!r}")
-        if self.turbulence not in TURBULENCE_LEVELS:
-            raise ConfigError(
-                f"turbulence {self.turbulence!r} is not one of {', '.join(TURBULENCE_LEVELS)}"
-            )
+def _air_body(airspeed: float, alpha: float, beta: float) -> np.ndarray:
+    """Velocity relative to the air in body axes (m/s) at ``airspeed`` true
+    airspeed, angle of attack ``alpha`` and sideslip ``beta`` (rad)."""
+    return airspeed * np.array([
+        math.cos(alpha) * math.cos(beta), math.sin(beta), math.sin(alpha) * math.cos(beta)])
 
 
 def _body_to_ned(phi: float, theta: float, psi: float) -> np.ndarray:
@@ -175,8 +135,9 @@ class FlightModel:
             "velocities/vtrue-fps", "velocities/v-north-fps", "velocities/v-east-fps",
             "velocities/v-down-fps",
         )]
-        # Trims are deterministic functions of the IC: solved once, cached.
-        self._cruise_trims: dict[tuple[float, float], trim.CruiseTrim] = {}
+        # Trims are deterministic functions of the IC: solved once, cached
+        # (keys: ("ground", heading), ("hover", height, heading),
+        # ("cruise", airspeed, height)).
         self._trims: dict[tuple, object] = {}
         self._steps = 0
         self.trim_controls: tuple[float, ...] = channels.SAFE
@@ -316,15 +277,13 @@ class FlightModel:
                               float(roll_rad), rates_radps)
 
     def _cruise_trim(self, airspeed: float, height: float) -> trim.CruiseTrim:
-        key = (airspeed, height)
-        if key not in self._cruise_trims:
+        key = ("cruise", airspeed, height)
+        if key not in self._trims:
             def accelerations(alpha: float, beta: float, controls: Sequence[float]) -> np.ndarray:
-                air = airspeed * np.array([
-                    math.cos(alpha) * math.cos(beta), math.sin(beta), math.sin(alpha) * math.cos(beta)])
-                return self._evaluate(controls, height, alpha, air)
+                return self._evaluate(controls, height, alpha, _air_body(airspeed, alpha, beta))
 
-            self._cruise_trims[key] = trim.trim_cruise(accelerations, airspeed, self._alpha_max)
-        return self._cruise_trims[key]
+            self._trims[key] = trim.trim_cruise(accelerations, airspeed, self._alpha_max)
+        return self._trims[key]  # type: ignore[return-value]
 
     def cruise_trim(self, airspeed_mps: float, height_m: float = 100.0) -> trim.CruiseTrim:
         """Solve (and cache) the level cruise trim in still air; raises
@@ -340,8 +299,7 @@ class FlightModel:
             raise ConfigError(f"reset needs an InitialCondition, got {type(ic).__name__}")
         if not isinstance(wind, Wind):
             raise ConfigError(f"reset needs a Wind, got {type(wind).__name__}")
-        if not isinstance(seed, int) or not 0 <= seed < 2**31:
-            raise ConfigError(f"seed must be an int in 0..2**31-1, got {seed!r}")
+        check_seed(seed)
         heading = math.radians(ic.heading_deg)
         if ic.kind == "ground":
             controls, pitch, air = channels.SAFE, 0.0, None
@@ -360,9 +318,7 @@ class FlightModel:
         else:
             t = self._cruise_trim(float(ic.airspeed_mps), float(ic.height_m))
             height, pitch, controls = ic.height_m, t.alpha_rad, t.controls
-            air = ic.airspeed_mps * np.array([
-                math.cos(t.alpha_rad) * math.cos(t.beta_rad), math.sin(t.beta_rad),
-                math.sin(t.alpha_rad) * math.cos(t.beta_rad)])
+            air = _air_body(ic.airspeed_mps, t.alpha_rad, t.beta_rad)
         self._place(height, heading, pitch, air, wind)
         self._initialize(controls)
         self._set_weather(wind, seed)
@@ -426,15 +382,16 @@ class FlightModel:
          rpm0, rpm1, rpm2, rpm3, rpm_p) = (n.get_double_value() for n in self._state_nodes)
         acc = FT / mass  # lbf / slug = ft/s^2
         qw, qx, qy, qz = euler_to_quaternion(phi, theta, psi)
+        north, east, down = _HOME_NED(lat, lon, h_sl)
         return VehicleState(
             time_s=self._steps * self.dt,
             lat_deg=lat,
             lon_deg=lon,
             alt_msl_m=h_sl,
             alt_agl_m=h_agl_ft * FT,
-            north_m=math.radians(lat - HOME_LAT_DEG) * EARTH_RADIUS_M,
-            east_m=math.radians(lon - HOME_LON_DEG) * EARTH_RADIUS_M * math.cos(math.radians(HOME_LAT_DEG)),
-            down_m=HOME_ELEVATION_M - h_sl,
+            north_m=north,
+            east_m=east,
+            down_m=down,
             vn=vn * FT,
             ve=ve * FT,
             vd=vd * FT,

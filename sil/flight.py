@@ -74,7 +74,6 @@ from __future__ import annotations
 import argparse
 import math
 import signal
-import socket
 import sys
 import time
 from dataclasses import asdict, dataclass, field
@@ -86,18 +85,16 @@ import numpy as np
 from . import channels
 from .files import write_json_atomic
 from .errors import ConfigError, LinkError, LinkTimeout, ModelError, PhysicsDiverged, QpsilError
-from .fdm import InitialCondition, Wind
-from .link import Address, Link, format_endpoint, parse_endpoint
+from .link import Address, Link, format_endpoint, parse_endpoint, resolve
 from .mavlink import Message, mavlink
 from .messages import HIL_ACTUATORS, HIL_SENSOR, HIL_STATE, ActuatorCommand, ChannelFault, state_fields
 from .sensors import SensorModel, SensorNoise
-from .state import VehicleState
+from .state import TURBULENCE, InitialCondition, VehicleState, Wind, check_seed
 
 EXIT_OK, EXIT_ERROR, EXIT_USAGE, EXIT_TIMEOUT, EXIT_DIVERGED = 0, 1, 2, 3, 4
 
 SYSTEM_ID = 1
 COMPONENT_ID = mavlink.MAV_COMP_ID_USER1  # 25
-TURBULENCE = ("none", "light", "moderate", "severe")
 
 _HEARTBEAT_PERIOD_S = 1.0
 _POLL_MAX_S = 0.05  # longest blocking wait, so stop() and heartbeats are timely
@@ -167,21 +164,8 @@ class FlightConfig:
             raise ConfigError(f"--control-rate: {self.control_rate_hz:g} Hz must divide "
                               f"--physics-rate {self.physics_rate_hz:g} Hz "
                               f"({ratio:.3f} physics steps per control step)")
-        if self.ic.kind not in ("ground", "hover", "cruise"):
-            raise ConfigError(f"--ic: unknown kind {self.ic.kind!r}: expected ground, hover or cruise")
-        if self.ic.kind != "ground" and not (math.isfinite(self.ic.height_m) and self.ic.height_m >= 0):
-            raise ConfigError(f"--ic: height must be >= 0 m, got {self.ic.height_m!r}")
-        if self.ic.kind == "cruise":
-            positive("--ic (cruise airspeed)", self.ic.airspeed_mps)
-        if not math.isfinite(self.ic.heading_deg):
-            raise ConfigError(f"--heading: must be a number, got {self.ic.heading_deg!r}")
-        w = self.wind
-        if not all(math.isfinite(v) for v in (w.north_mps, w.east_mps, w.down_mps)):
-            raise ConfigError(f"--wind: components must be finite, got {w}")
-        if w.turbulence not in TURBULENCE:
-            raise ConfigError(f"--turbulence: {w.turbulence!r} is not one of {', '.join(TURBULENCE)}")
-        if not (isinstance(self.seed, int) and 0 <= self.seed < 2**31):
-            raise ConfigError(f"--seed: must be an integer in 0..2^31-1, got {self.seed!r}")
+        # ic and wind validated themselves (sil.state)
+        check_seed(self.seed, "--seed")
         if not (math.isfinite(self.noise) and self.noise >= 0):
             raise ConfigError(f"--noise: must be a number >= 0, got {self.noise!r}")
 
@@ -202,31 +186,6 @@ class FlightConfig:
 class _ArgParser(argparse.ArgumentParser):
     def error(self, message: str) -> None:  # one line instead of usage + error
         raise ConfigError(message)
-
-
-def _ic_arg(text: str) -> InitialCondition:
-    parts = text.split(":")
-    try:
-        if parts == ["ground"]:
-            return InitialCondition("ground")
-        if parts[0] == "hover" and len(parts) == 2:
-            return InitialCondition("hover", height_m=float(parts[1]))
-        if parts[0] == "cruise" and len(parts) == 3:
-            return InitialCondition("cruise", height_m=float(parts[2]), airspeed_mps=float(parts[1]))
-    except ConfigError as exc:  # the FDM's own range checks
-        raise argparse.ArgumentTypeError(str(exc)) from None
-    except ValueError:
-        pass
-    raise argparse.ArgumentTypeError(
-        f"expected ground, hover:HEIGHT or cruise:AIRSPEED:HEIGHT, got {text!r}")
-
-
-def _wind_arg(text: str) -> tuple[float, float, float]:
-    try:
-        n, e, d = (float(x) for x in text.split(","))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected N,E,D in m/s, got {text!r}") from None
-    return n, e, d
 
 
 def _endpoint_arg(text: str) -> Address:
@@ -252,12 +211,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--physics-rate", type=float, default=400.0, metavar="HZ", help="default 400")
     p.add_argument("--control-rate", type=float, default=100.0, metavar="HZ",
                    help="state/actuator exchange rate; must divide the physics rate (default 100)")
-    p.add_argument("--ic", type=_ic_arg, default=InitialCondition("ground"),
-                   metavar="ground|hover:H|cruise:V:H",
+    p.add_argument("--ic", default="ground", metavar="ground|hover:H|cruise:V:H",
                    help="initial condition: on the ground (default), hovering H m above it, or "
                         "trimmed level cruise at V m/s true airspeed, H m above ground")
     p.add_argument("--heading", type=float, default=0.0, metavar="DEG", help="initial heading (default 0)")
-    p.add_argument("--wind", type=_wind_arg, default=(0.0, 0.0, 0.0), metavar="N,E,D",
+    p.add_argument("--wind", default="0,0,0", metavar="N,E,D",
                    help="steady wind towards N, E, D in m/s (default 0,0,0)")
     p.add_argument("--turbulence", default="none", choices=TURBULENCE)
     p.add_argument("--seed", type=int, default=0, help="seed of turbulence and sensor noise (default 0)")
@@ -284,14 +242,13 @@ def parse_args(argv: Sequence[str]) -> FlightConfig:
     if a.speed is not None and a.lockstep:
         raise ConfigError("--speed: only applies with --realtime")
     try:
-        ic = InitialCondition(a.ic.kind, height_m=a.ic.height_m, airspeed_mps=a.ic.airspeed_mps,
-                              heading_deg=a.heading)
+        ic = InitialCondition.from_arg(a.ic, heading_deg=a.heading)
     except ConfigError as exc:
-        raise ConfigError(f"--heading: {exc}") from None
+        raise ConfigError(f"{'--heading' if exc.key == 'heading_deg' else '--ic'}: {exc}") from None
     try:
-        wind = Wind(*a.wind, turbulence=a.turbulence)
+        wind = Wind.from_arg(a.wind, turbulence=a.turbulence)
     except ConfigError as exc:
-        raise ConfigError(f"--wind: {exc}") from None
+        raise ConfigError(f"{'--turbulence' if exc.key == 'turbulence' else '--wind'}: {exc}") from None
     return FlightConfig(
         bind=a.bind, autopilot=a.autopilot, lockstep=a.lockstep,
         speed=1.0 if a.speed is None else a.speed,
@@ -339,6 +296,17 @@ class FlightCounters:
     heartbeats_received: int = 0
 
 
+_THRUST = (*channels.MOTORS, channels.PUSHER)
+
+
+def _disarmed(u: tuple[float, ...]) -> tuple[float, ...]:
+    """``u`` with the lift motors and the pusher off; the surfaces follow."""
+    out = list(u)
+    for ch in _THRUST:
+        out[ch] = 0.0
+    return tuple(out)
+
+
 class _Stopped(Exception):
     """Internal: stop() was called (or a signal arrived)."""
 
@@ -366,7 +334,7 @@ class FlightServer:
         try:
             model.reset(config.ic, config.wind, seed=config.seed)
         except ConfigError as exc:  # e.g. a cruise below the stall speed: no trim
-            raise ConfigError(f"--ic {describe_ic(config.ic)}: {exc}") from None
+            raise ConfigError(f"--ic {config.ic.to_arg()}: {exc}") from None
         noise = SensorNoise.typical(config.noise)
         rng = None if noise.is_zero else np.random.default_rng(
             np.random.SeedSequence([config.seed, 0x5E75]))  # a stream apart from turbulence
@@ -378,12 +346,11 @@ class FlightServer:
         # Replies are matched by source address, which arrives numeric.
         self.peer: Address | None = None
         if config.autopilot is not None:
-            host, port = config.autopilot
             try:
-                self.peer = (socket.gethostbyname(host), port)
-            except OSError as exc:
+                self.peer = resolve(config.autopilot, what="--autopilot")
+            except LinkError as exc:
                 self.link.close()
-                raise ConfigError(f"--autopilot: cannot resolve {host!r}: {exc}") from None
+                raise ConfigError(str(exc)) from None
         self.gcs: list[Address] = []  # command senders, who also get our HEARTBEAT
         self.counters = FlightCounters()
         self.paused = config.paused
@@ -657,7 +624,7 @@ class FlightServer:
         self._armed = cmd.armed
         if not cmd.armed:
             c.disarmed += 1
-            u = (0.0, 0.0, 0.0, 0.0, 0.0) + u[5:]
+            u = _disarmed(u)
         self.model.set_controls(u)
 
     def _on_heartbeat(self, msg: Message, addr: Address) -> None:
@@ -756,15 +723,6 @@ class FlightServer:
     def write_stats(self, path: Path) -> None:
         """Write :meth:`stats` as JSON atomically (tmp + rename)."""
         write_json_atomic(path, self.stats())
-
-
-def describe_ic(ic: InitialCondition) -> str:
-    """An initial condition as its ``--ic`` text."""
-    if ic.kind == "hover":
-        return f"hover:{ic.height_m:g}"
-    if ic.kind == "cruise":
-        return f"cruise:{ic.airspeed_mps:g}:{ic.height_m:g}"
-    return ic.kind
 
 
 def describe_state(s: VehicleState | None) -> str:

@@ -53,14 +53,7 @@ from typing import Sequence
 
 from .channels import LOWER, N_CHANNELS, UPPER
 from .mavlink import Message, mavlink
-from .state import (
-    EARTH_RADIUS_M,
-    GRAVITY_MPS2,
-    HOME_ELEVATION_M,
-    HOME_LAT_DEG,
-    HOME_LON_DEG,
-    VehicleState,
-)
+from .state import GRAVITY_MPS2, HOME, Home, VehicleState
 
 HIL_STATE = mavlink.MAVLink_hil_state_quaternion_message
 HIL_SENSOR = mavlink.MAVLink_hil_sensor_message
@@ -93,28 +86,6 @@ def _sat(name: str, value: float, scale: float, limits: tuple[int, int]) -> int:
 
 
 # -- state ---------------------------------------------------------------
-
-
-@dataclass(frozen=True, slots=True)
-class Home:
-    """The origin of the NED position: geodetic point, altitude MSL in m."""
-
-    lat_deg: float = HOME_LAT_DEG
-    lon_deg: float = HOME_LON_DEG
-    alt_m: float = HOME_ELEVATION_M
-
-    def ned(self, lat_deg: float, lon_deg: float, alt_m: float) -> tuple[float, float, float]:
-        """Flat-earth (equirectangular) NED offset of a point from home, m.
-
-        Exact to well under 1 cm over the few km a SIL flight covers.
-        """
-        north = math.radians(lat_deg - self.lat_deg) * EARTH_RADIUS_M
-        east = (math.radians(lon_deg - self.lon_deg) * EARTH_RADIUS_M
-                * math.cos(math.radians(self.lat_deg)))
-        return north, east, self.alt_m - alt_m
-
-
-HOME = Home()
 
 
 def quaternion_to_euler(qw: float, qx: float, qy: float, qz: float) -> tuple[float, float, float]:

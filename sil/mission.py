@@ -78,6 +78,15 @@ def _opt(x: float | None) -> float:
     return _NAN if x is None else float(x)
 
 
+def _whole_seconds(step: Step) -> int:
+    """A test's duration as the integer its item carries (the scenario parser
+    has already refused fractions; a Step built in code gets the same word)."""
+    d = float(step.duration_s or 0.0)
+    if not (d.is_integer() and d >= 1.0):
+        raise ValueError(f"test duration_s must be whole seconds >= 1, got {step.duration_s!r}")
+    return int(d)
+
+
 def step_items(step: Step, index: int) -> list[MissionItem]:
     """The mission items of one scenario step."""
     mission = mavlink.MAV_FRAME_MISSION
@@ -97,7 +106,7 @@ def step_items(step: Step, index: int) -> list[MissionItem]:
                             z=_NAN, step_index=index)]
     if a == "test":
         inj = _INJECTION[step.injection] if step.injection else _NAN
-        duration = 0 if step.duration_s is None else max(1, int(round(step.duration_s)))
+        duration = 0 if step.duration_s is None else _whole_seconds(step)
         return [MissionItem(MAV_CMD_QPSIL_TEST, mission,
                             param1=float(_AXIS[step.axis or "roll"]),
                             param2=float(_SIGNAL[step.signal or "step"]),
@@ -134,8 +143,8 @@ def scenario_items(scenario: Scenario) -> list[MissionItem]:
 
 
 def item_matches(item: MissionItem, msg) -> bool:
-    """Whether a received MISSION_ITEM_INT carries ``item`` (for tests and
-    for the autopilot's echo checks); NaN matches NaN."""
+    """Whether a received MISSION_ITEM_INT carries ``item`` (the tests check
+    items that crossed the wire with it); NaN matches NaN."""
     def same(a: float, b: float) -> bool:
         return (math.isnan(a) and math.isnan(b)) or abs(a - b) <= 1e-6 * max(1.0, abs(a))
 

@@ -5,16 +5,16 @@ A scenario file::
     [scenario]
     name = "hover"
     description = "take off to 10 m, hover 60 s, land"
-    seed = 0                    # optional; `qpsil run --seed` overrides
+    seed = 0                    # optional, 0..2**31-1; `qpsil run --seed` overrides
 
     [initial]                   # optional; default: on the ground
     kind = "ground"             # ground | hover | cruise
-    height_m = 0.0              # hover / cruise
-    airspeed_mps = 18.0         # cruise
+    height_m = 0.0              # hover / cruise: above 0, at most 5000
+    airspeed_mps = 18.0         # cruise: 5..60
     heading_deg = 0.0
 
     [wind]                      # optional; default: calm
-    north_mps = 0.0
+    north_mps = 0.0             # each within +-50
     east_mps = 0.0
     down_mps = 0.0
     turbulence = "none"         # none | light | moderate | severe
@@ -40,7 +40,8 @@ climb              height_m: a new height above home for the altitude hold
                    (hover, held transition, cruise); ends when it is held
 hover              duration_s (after that long, holding position and altitude)
 test               axis roll|pitch|yaw, signal step|doublet|sweep, injection
-                   setpoint|output, amplitude, duration_s (when the test ends)
+                   setpoint|output, amplitude, duration_s (whole seconds;
+                   when the test ends)
 transition         hold_airspeed_mps: stop the transition at this airspeed
                    and hold it (the "transition" test point); without it, fly
                    the whole transition (when in fixed-wing cruise)
@@ -50,7 +51,9 @@ back_transition    (when hovering again)
 land               (when landed and disarmed)
 =================  ==============================================================
 
-Every error names the file, the line and the key.
+``[initial]`` and ``[wind]`` become :class:`sil.state.InitialCondition` and
+:class:`sil.state.Wind`, the classes the flight process flies, so their
+limits are checked here once. Every error names the file, the line and the key.
 """
 
 from __future__ import annotations
@@ -64,6 +67,7 @@ from pathlib import Path
 from typing import Any
 
 from .errors import ConfigError
+from .state import IC_KINDS, MAX_SEED, TURBULENCE, InitialCondition, Wind
 
 #: Forward-flight tests fly this high, m: margin for a stall or a gust in a pitch test.
 FORWARD_TEST_HEIGHT_M = 30.0
@@ -72,8 +76,6 @@ FW_SETTLE_S = 20.0
 #: Airspeed of the held transition, the "transition" test point, m/s.
 TRANSITION_HOLD_MPS = 11.0
 
-IC_KINDS = ("ground", "hover", "cruise")
-TURBULENCE = ("none", "light", "moderate", "severe")
 AXES = ("roll", "pitch", "yaw")
 SIGNALS = ("step", "doublet", "sweep")
 INJECTIONS = ("setpoint", "output")
@@ -106,22 +108,6 @@ _DEFAULT_TIMEOUT = {
     "back_transition": 60.0,
     "land": 120.0,
 }
-
-
-@dataclass(frozen=True)
-class InitialState:
-    kind: str = "ground"
-    height_m: float = 0.0
-    airspeed_mps: float = 18.0
-    heading_deg: float = 0.0
-
-
-@dataclass(frozen=True)
-class WindSpec:
-    north_mps: float = 0.0
-    east_mps: float = 0.0
-    down_mps: float = 0.0
-    turbulence: str = "none"
 
 
 @dataclass(frozen=True)
@@ -159,16 +145,11 @@ class Scenario:
     steps: tuple[Step, ...]
     description: str = ""
     seed: int | None = None
-    initial: InitialState = InitialState()
-    wind: WindSpec = WindSpec()
+    initial: InitialCondition = InitialCondition("ground")
+    wind: Wind = Wind()
     params: dict[str, float] = field(default_factory=dict)
     source: str = ""  # the TOML text, kept for the session metadata
     path: str = ""
-
-    def with_seed(self, seed: int | None) -> "Scenario":
-        from dataclasses import replace
-
-        return replace(self, seed=seed) if seed is not None else self
 
 
 def toml_step(action: str, **keys: Any) -> str:
@@ -248,6 +229,16 @@ def _check_keys(loc: _Locator, table: str, data: dict[str, Any], allowed: set[st
                             f"unknown key {key!r} in {what or '[' + table + ']'}{hint}")
 
 
+def _build(loc: _Locator, table: str, cls: type, **values: Any) -> Any:
+    """``cls(**values)``, its own range checks turned into a file:line error
+    at the key they name (or the table)."""
+    try:
+        return cls(**values)
+    except ConfigError as exc:
+        line = loc.key_line(table, exc.key, None) if exc.key else 0
+        raise loc.error(line or loc.table_line(table), f"[{table}] {exc}") from None
+
+
 def _parse_step(loc: _Locator, i: int, raw: Any) -> Step:
     table = "step"
     line = loc.table_line(table, i)
@@ -274,6 +265,11 @@ def _parse_step(loc: _Locator, i: int, raw: Any) -> Step:
             kw[key] = _choice(loc, table, key, raw[key], choices, i)
         if "injection" in raw:
             kw["injection"] = _choice(loc, table, "injection", raw["injection"], INJECTIONS, i)
+    if action == "test" and "duration_s" in kw and not kw["duration_s"].is_integer():
+        # the mission item carries the duration as an integer (MISSION_ITEM_INT.x)
+        raise loc.error(loc.key_line(table, "duration_s", i),
+                        f"duration_s of a test must be whole seconds (its mission item carries whole "
+                        f"seconds), got {raw['duration_s']!r}")
     if action == "cruise" and "duration_s" not in kw:
         raise loc.error(line, "cruise needs duration_s")
     if action == "hover" and "duration_s" not in kw:
@@ -307,29 +303,24 @@ def parse_scenario(text: str, path: str = "<scenario>") -> Scenario:
     if not isinstance(description, str):
         raise loc.error(loc.key_line("scenario", "description"), "description must be a string")
     seed = head.get("seed")
-    if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int) or seed < 0):
-        raise loc.error(loc.key_line("scenario", "seed"), f"seed must be an integer >= 0, got {seed!r}")
+    if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed <= MAX_SEED):
+        raise loc.error(loc.key_line("scenario", "seed"),
+                        f"seed must be an integer in 0..{MAX_SEED}, got {seed!r}")
 
     ini = data.get("initial", {})
     _check_keys(loc, "initial", ini, {"kind", "height_m", "airspeed_mps", "heading_deg"})
-    initial = InitialState(
-        kind=_choice(loc, "initial", "kind", ini.get("kind", "ground"), IC_KINDS),
-        height_m=_number(loc, "initial", "height_m", ini.get("height_m", 0.0), minimum=0.0),
-        airspeed_mps=_number(loc, "initial", "airspeed_mps", ini.get("airspeed_mps", 18.0), positive=True),
-        heading_deg=_number(loc, "initial", "heading_deg", ini.get("heading_deg", 0.0)),
-    )
-    if initial.kind in ("hover", "cruise") and initial.height_m <= 0.0:
-        raise loc.error(loc.key_line("initial", "height_m") or loc.table_line("initial"),
-                        f"a {initial.kind} initial condition needs height_m > 0")
+    initial = _build(loc, "initial", InitialCondition,
+                     kind=_choice(loc, "initial", "kind", ini.get("kind", "ground"), IC_KINDS),
+                     **{key: _number(loc, "initial", key, ini[key], minimum=0.0 if key == "height_m" else None,
+                                     positive=key == "airspeed_mps")
+                        for key in ("height_m", "airspeed_mps", "heading_deg") if key in ini})
 
     w = data.get("wind", {})
     _check_keys(loc, "wind", w, {"north_mps", "east_mps", "down_mps", "turbulence"})
-    wind = WindSpec(
-        north_mps=_number(loc, "wind", "north_mps", w.get("north_mps", 0.0)),
-        east_mps=_number(loc, "wind", "east_mps", w.get("east_mps", 0.0)),
-        down_mps=_number(loc, "wind", "down_mps", w.get("down_mps", 0.0)),
-        turbulence=_choice(loc, "wind", "turbulence", w.get("turbulence", "none"), TURBULENCE),
-    )
+    wind = _build(loc, "wind", Wind,
+                  **{key: _number(loc, "wind", key, w[key]) for key in ("north_mps", "east_mps", "down_mps")
+                     if key in w},
+                  turbulence=_choice(loc, "wind", "turbulence", w.get("turbulence", "none"), TURBULENCE))
 
     params_raw = data.get("params", {})
     params: dict[str, float] = {}

@@ -33,12 +33,13 @@ from pathlib import Path
 from typing import Any, Callable
 
 from . import __version__
-from .errors import ConfigError, SilError
+from .errors import ConfigError, LinkError, SilError
 from .files import write_json_atomic
 from .link import Link, format_endpoint, parse_endpoint
 from .mavlink import Message, mavlink
 from .mission import MissionItem, scenario_items
 from .scenario import Scenario
+from .state import check_seed, format_number
 from .telemetry import FlightMode
 
 AP_SYSTEM, AP_COMPONENT = 1, 1
@@ -97,14 +98,15 @@ class SessionConfig:
     python: str = sys.executable
     startup_timeout_s: float = 30.0
     stall_timeout_s: float = 30.0
+    # Unused here (progress goes to Session's status callback); kept so the
+    # callers that still pass it (qpsil run, autotune, validate) work.
     live: bool = True
     extra_params: dict[str, float] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         if not (self.speed > 0 and math.isfinite(self.speed)):
             raise ConfigError(f"--speed must be a positive number, got {self.speed}")
-        if self.seed < 0:
-            raise ConfigError(f"--seed must be >= 0, got {self.seed}")
+        check_seed(self.seed, "--seed")
         for t in self.gcs_targets:
             parse_endpoint(t, what="--gcs")
 
@@ -270,7 +272,9 @@ class Session:
         assert link is not None
         try:
             batch = link.recv_from(0.0)
-        except SilError:
+        except LinkError as exc:  # the socket itself failed: the session cannot go on
+            asyncio.get_running_loop().remove_reader(link.fileno())  # no busy loop on a broken socket
+            self._fail(f"supervisor: {exc}")
             return
         for msg, addr in batch:
             self._dispatch(msg, addr)
@@ -320,6 +324,8 @@ class Session:
         loop = asyncio.get_running_loop()
         deadline = loop.time() + timeout
         while True:
+            if self.failure:
+                raise SessionFailed(self.failure)
             for i, m in enumerate(self._inbox):
                 if pred(m):
                     del self._inbox[i]
@@ -346,6 +352,7 @@ class Session:
         if self.failure is None:
             self.failure = reason
             self.failed.set()
+            self._inbox_event.set()  # a set-up step waiting for a reply gives up now
 
     def _on_item(self, seq: int) -> None:
         if seq <= self.current_item or seq < 0:
@@ -377,20 +384,16 @@ class Session:
                            f"(mode {_mode_name(self.mode)})")
 
     # -- set-up ----------------------------------------------------------------
-    def _flight_args(self, logger_ports: dict[str, str]) -> list[str]:
+    def _flight_args(self) -> list[str]:
         cfg, ic, wind = self.cfg, self.scenario.initial, self.scenario.wind
-        if ic.kind == "ground":
-            ic_arg = "ground"
-        elif ic.kind == "hover":
-            ic_arg = f"hover:{ic.height_m:g}"
-        else:
-            ic_arg = f"cruise:{ic.airspeed_mps:g}:{ic.height_m:g}"
-        args = ["--bind", "udp:127.0.0.1:0", "--ic", ic_arg, "--heading", f"{ic.heading_deg:g}",
-                "--wind", f"{wind.north_mps:g},{wind.east_mps:g},{wind.down_mps:g}",
-                "--turbulence", wind.turbulence, "--seed", str(cfg.seed),
-                "--physics-rate", f"{cfg.physics_rate_hz:g}", "--control-rate", f"{cfg.control_rate_hz:g}",
-                "--paused"]
-        args += ["--lockstep"] if cfg.lockstep else ["--realtime", "--speed", f"{cfg.speed:g}"]
+        # Numbers exactly (a scenario's 123.4567 m is what the flight gets), and
+        # as --opt=VALUE: argparse takes a separate "-1,0,0" for an option.
+        args = ["--bind", "udp:127.0.0.1:0", f"--ic={ic.to_arg()}",
+                f"--heading={format_number(ic.heading_deg)}", f"--wind={wind.to_arg()}",
+                f"--turbulence={wind.turbulence}", f"--seed={cfg.seed}",
+                f"--physics-rate={format_number(cfg.physics_rate_hz)}",
+                f"--control-rate={format_number(cfg.control_rate_hz)}", "--paused"]
+        args += ["--lockstep"] if cfg.lockstep else ["--realtime", f"--speed={format_number(cfg.speed)}"]
         return args
 
     def _autopilot_args(self, flight: str, logger_ports: dict[str, str]) -> list[str]:
@@ -497,16 +500,16 @@ class Session:
 
     # -- the session -------------------------------------------------------------
     async def run(self) -> SessionResult:
-        self.out.mkdir(parents=True, exist_ok=True)
-        (self.out / "scenario.toml").write_text(self.scenario.source)
+        self.out.mkdir(parents=True, exist_ok=True)  # else there is nowhere to say why
         t0 = time.monotonic()
         loop = asyncio.get_running_loop()
         ok, reason = False, ""
-        self.link = Link("supervisor", system_id=GCS_SYSTEM, component_id=GCS_COMPONENT,
-                         accept_ids=_MONITOR_IDS)
-        loop.add_reader(self.link.fileno(), self._on_readable)
         watchers: list[asyncio.Task] = []
         try:
+            (self.out / "scenario.toml").write_text(self.scenario.source)
+            self.link = Link("supervisor", system_id=GCS_SYSTEM, component_id=GCS_COMPONENT,
+                             accept_ids=_MONITOR_IDS)
+            loop.add_reader(self.link.fileno(), self._on_readable)
             logger, flight, autopilot = (self.children[n] for n in ("logger", "flight", "autopilot"))
             await logger.start(self.cfg.python, "sil.logger",
                                ["--out", str(self.out / "session.mcap"),
@@ -519,14 +522,15 @@ class Session:
                             tap=parse_endpoint(logger_ports["tap_sil"], what="logger port file"),
                             tap_rx=True, accept_ids={mavlink.MAVLINK_MSG_ID_COMMAND_ACK})
             loop.add_reader(self.ctl.fileno(), self._on_readable, self.ctl)
-            await flight.start(self.cfg.python, "sil.flight", self._flight_args(logger_ports))
+            await flight.start(self.cfg.python, "sil.flight", self._flight_args())
             flight_ports = await flight.ports(self.cfg.startup_timeout_s)
             self.flight_addr = parse_endpoint(flight_ports["sil"], what="flight port file")
             await autopilot.start(self.cfg.python, "autopilot",
                                   self._autopilot_args(flight_ports["sil"], logger_ports))
             self.autopilot_ports = await autopilot.ports(self.cfg.startup_timeout_s)
-            (self.out / "pids.json").write_text(json.dumps(
-                {n: c.proc.pid for n, c in self.children.items() if c.proc is not None}))
+            write_json_atomic(self.out / "pids.json",
+                              {n: c.proc.pid for n, c in self.children.items() if c.proc is not None},
+                              indent=None)
             for child in self.children.values():
                 watchers.append(asyncio.create_task(self._watch(child)))
             hb = await self._expect(lambda m: m.get_type() == "HEARTBEAT"
@@ -564,6 +568,11 @@ class Session:
             ok, reason = True, "scenario complete"
         except SessionFailed as exc:
             reason = str(exc)
+        except (SilError, KeyError, OSError) as exc:
+            # a bad port file, a link that would not bind, a file not written:
+            # the session fails with the reason, and summary.json still says it
+            what = f"a port file lacks the key {exc}" if isinstance(exc, KeyError) else str(exc)
+            reason = f"session set-up failed: {what}"
         except asyncio.CancelledError:
             task = asyncio.current_task()
             if task is not None:
@@ -572,21 +581,21 @@ class Session:
         finally:
             for w in watchers:
                 w.cancel()
-            loop.remove_reader(self.link.fileno())
-            if self.ctl is not None:
-                loop.remove_reader(self.ctl.fileno())
+            for link in (self.link, self.ctl):
+                if link is not None:
+                    loop.remove_reader(link.fileno())
             await asyncio.gather(self.children["flight"].stop(5.0), self.children["autopilot"].stop(5.0))
             await asyncio.sleep(0.2)  # let the logger drain the last datagrams
             await self.children["logger"].stop(15.0)
-            self.link.close()
-            if self.ctl is not None:
-                self.ctl.close()
+            for link in (self.link, self.ctl):
+                if link is not None:
+                    link.close()
         wall = (self.t_end or time.monotonic()) - (self.t_release or t0)
         res = SessionResult(ok=ok, reason=reason, out_dir=self.out, log_path=self.out / "session.mcap",
                             sim_time_s=self.sim_time, wall_time_s=wall,
                             children=[c.result() for c in self.children.values()],
                             step_times=self.step_times, events=self.events)
-        (self.out / "summary.json").write_text(json.dumps(res.to_json(), indent=1))
+        write_json_atomic(self.out / "summary.json", res.to_json())
         return res
 
     async def _watch(self, child: _Child) -> None:

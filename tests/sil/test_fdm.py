@@ -121,6 +121,13 @@ def test_bad_configuration_is_a_one_line_config_error(make, match):
     assert "\n" not in str(err.value)
 
 
+def test_every_turbulence_name_has_a_jsbsim_intensity():
+    from sil.fdm import TURBULENCE_LEVELS
+    from sil.state import TURBULENCE
+
+    assert tuple(TURBULENCE_LEVELS) == TURBULENCE
+
+
 def test_reset_checks_its_arguments(model):
     with pytest.raises(ConfigError, match="seed"):
         model.reset(HOVER, Wind(), seed=-1)

@@ -159,6 +159,45 @@ def test_defaults_and_cli():
     assert cfg.autopilot == ("127.0.0.1", 9) and cfg.duration_s == 3.0
 
 
+@pytest.mark.parametrize("ic", [
+    InitialCondition("ground", heading_deg=-12.5),
+    InitialCondition("hover", height_m=123.4567, heading_deg=1e-05),
+    InitialCondition("cruise", height_m=50.0, airspeed_mps=17.123456789, heading_deg=-90.0),
+])
+def test_ic_text_round_trips_exactly(ic):
+    assert InitialCondition.from_arg(ic.to_arg(), heading_deg=ic.heading_deg) == ic
+    wind = Wind(-1.25, 0.1 + 0.2, -3e-7, "severe")
+    assert Wind.from_arg(wind.to_arg(), turbulence="severe") == wind
+
+
+def test_supervisor_passes_the_scenario_exactly():
+    """The flight flies the scenario's numbers, not six significant digits of
+    them, and a negative wind or heading is not taken for an option."""
+    from sil.scenario import parse_scenario
+    from sil.supervisor import Session, SessionConfig
+
+    sc = parse_scenario('[initial]\nkind = "cruise"\nheight_m = 123.4567\nairspeed_mps = 17.654321\n'
+                        'heading_deg = -1e-05\n[wind]\nnorth_mps = -1.5\neast_mps = 2.000001\n'
+                        'down_mps = -0.25\nturbulence = "moderate"\n[[step]]\naction = "arm"\n', "x.toml")
+    session = Session(SessionConfig(scenario=sc, out_dir=Path("unused"), seed=2**31 - 1, lockstep=False,
+                                    speed=2.5, gcs_targets=()))
+    argv = session._flight_args()
+    cfg = parse_args([a for a in argv if a != "--paused"] + ["--paused"])
+    assert cfg.ic == sc.initial and cfg.wind == sc.wind
+    assert cfg.seed == 2**31 - 1 and cfg.speed == 2.5 and not cfg.lockstep and cfg.paused
+
+
+def test_seed_range_is_one_constant():
+    from sil.scenario import Scenario
+    from sil.supervisor import SessionConfig
+
+    with pytest.raises(ConfigError, match="--seed"):
+        parse_args(["--seed", str(2**31)])
+    with pytest.raises(ConfigError, match="--seed"):
+        SessionConfig(scenario=Scenario("x", ()), out_dir=Path("unused"), seed=2**31)
+    assert parse_args(["--seed", str(2**31 - 1)]).seed == 2**31 - 1
+
+
 @pytest.mark.sil
 def test_autopilot_given_by_name_matches_numeric_replies():
     pilot_link = Link("named")

@@ -1,9 +1,12 @@
 import math
 
+import pytest
+
+from sil.errors import ConfigError
 from sil.link import Link
 from sil.mavlink import mavlink
-from sil.mission import MAV_CMD_QPSIL_TEST, item_matches, scenario_items
-from sil.scenario import load_scenario, parse_scenario
+from sil.mission import MAV_CMD_QPSIL_TEST, item_matches, scenario_items, step_items
+from sil.scenario import Step, load_scenario, parse_scenario
 from sil.telemetry import Axis, Injection, Signal
 
 
@@ -18,11 +21,25 @@ def test_collect_items_cover_every_step_in_order():
 
 def test_test_step_encoding():
     sc = parse_scenario('[[step]]\naction="test"\naxis="pitch"\nsignal="doublet"\n'
-                        'injection="output"\namplitude=0.1\nduration_s=4.4\n', "t.toml")
+                        'injection="output"\namplitude=0.1\nduration_s=4.0\n', "t.toml")
     (item,) = scenario_items(sc)
     assert item.command == MAV_CMD_QPSIL_TEST
     assert (item.param1, item.param2, item.param3) == (Axis.PITCH, Signal.DOUBLET, Injection.OUTPUT)
     assert item.param4 == 0.1 and item.x == 4
+
+
+@pytest.mark.parametrize("duration", ["4.4", "0.4", "2.5"])
+def test_a_fractional_test_duration_is_refused_not_rounded(duration):
+    # the item carries whole seconds: 4.4 used to fly 4 s (0.4 flew 1 s) under a 4.4 s timeout
+    with pytest.raises(ConfigError) as err:
+        parse_scenario('[[step]]\naction="test"\naxis="pitch"\nsignal="doublet"\n'
+                       f'duration_s={duration}\n', "t.toml")
+    assert str(err.value).startswith("t.toml:5: duration_s of a test must be whole seconds")
+
+
+def test_a_step_built_in_code_with_a_fraction_is_refused_too():
+    with pytest.raises(ValueError, match="whole seconds"):
+        step_items(Step("test", 10.0, axis="roll", signal="step", duration_s=2.5), 0)
 
 
 def test_defaults_travel_as_nan_and_zero():

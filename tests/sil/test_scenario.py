@@ -85,3 +85,41 @@ def test_unknown_table_and_missing_steps():
 def test_unknown_builtin():
     with pytest.raises(ConfigError, match="no scenario 'nope'"):
         load_scenario("nope")
+
+
+@pytest.mark.parametrize(
+    "table, line, words",
+    [
+        ('[initial]\nkind = "cruise"\nheight_m = 50.0\nairspeed_mps = 70.0\n', 4,
+         "[initial] initial condition airspeed_mps 70.0 is outside 5..60 m/s"),
+        ('[initial]\nkind = "hover"\nheight_m = 0.0\n', 3, "[initial] a hover initial condition needs 0 < height_m"),
+        ('[initial]\nkind = "hover"\n', 1, "needs 0 < height_m"),  # no height at all: the table's line
+        ('[wind]\neast_mps = -60.0\n', 2, "[wind] wind east_mps must be finite and within +-50 m/s"),
+    ],
+)
+def test_initial_condition_and_wind_limits_are_file_line_errors(table, line, words):
+    # the flight's own limits, checked where the scenario is read (not as an
+    # exit code of the flight process later)
+    with pytest.raises(ConfigError) as err:
+        parse_scenario(table + '\n[[step]]\naction = "arm"\n', "ic.toml")
+    msg = str(err.value)
+    assert msg.startswith(f"ic.toml:{line}: ") and words in msg, msg
+
+
+def test_initial_and_wind_are_the_flight_classes():
+    from sil.fdm import InitialCondition as FdmIC, Wind as FdmWind
+    from sil.state import InitialCondition, Wind
+
+    assert FdmIC is InitialCondition and FdmWind is Wind
+    s = parse_scenario('[initial]\nkind = "cruise"\nheight_m = 40\nairspeed_mps = 17.25\nheading_deg = -90\n'
+                       '[wind]\nnorth_mps = -1.5\nturbulence = "light"\n[[step]]\naction = "arm"\n', "w.toml")
+    assert s.initial == InitialCondition("cruise", height_m=40.0, airspeed_mps=17.25, heading_deg=-90.0)
+    assert s.wind == Wind(north_mps=-1.5, turbulence="light")
+    assert parse_scenario('[[step]]\naction = "arm"\n').initial == InitialCondition("ground")
+
+
+@pytest.mark.parametrize("seed", [2**31, -1, True])
+def test_seed_range_is_the_flights(seed):
+    with pytest.raises(ConfigError, match=r"seed must be an integer in 0\.\.2147483647"):
+        parse_scenario(f"[scenario]\nseed = {str(seed).lower()}\n[[step]]\naction = 'arm'\n", "s.toml")
+    assert parse_scenario(f"[scenario]\nseed = {2**31 - 1}\n[[step]]\naction = 'arm'\n").seed == 2**31 - 1
