@@ -379,16 +379,6 @@ class SysidReport:
 # -- scoring --------------------------------------------------------------------------
 
 
-def _pid_options(trim_cmd: float) -> Any:
-    """The autopilot's attitude-PID settings in deviation coordinates: its
-    output clip (-1..1 absolute) moves by the trim command."""
-    from autopilot.attitude import D_CUTOFF_HZ, I_LIMIT, OUT_LIMIT
-    from tuner.closedloop import PidOptions
-
-    return PidOptions(out_min=-OUT_LIMIT - trim_cmd, out_max=OUT_LIMIT - trim_cmd, i_max=I_LIMIT,
-                      d_cutoff_hz=D_CUTOFF_HZ)
-
-
 def closed_loop(model: Any, seg: Segment) -> tuple[np.ndarray, bool]:
     """Closed-loop simulation of ``seg`` around ``model``: (outputs (N - lag, m)
     rad for samples t >= lag, diverged).
@@ -399,20 +389,21 @@ def closed_loop(model: Any, seg: Segment) -> tuple[np.ndarray, bool]:
     ``airspeed`` follows the recorded airspeed; the first ``lag`` samples
     are the measured history, the integrators start at their estimate.
     """
-    from tuner.closedloop import CMD_SUFFIX, ClosedLoop
+    from tuner.closedloop import ClosedLoop, exogenous_names, loop_names
     from tuner.errors import TunerError
+    from tuner.tuning import autopilot_pid_options
 
     lay = layout_of(model)
     p = lay.lag
-    loops = [n for n in model.output_names if n + CMD_SUFFIX in model.input_names]
+    loops = loop_names(model)
     idx = [AXES.index(n) for n in loops]
-    exo = {n: seg.signal_array(n)[p:] for n in model.input_names if n not in {x + CMD_SUFFIX for x in loops}}
+    exo = {n: seg.signal_array(n)[p:] for n in exogenous_names(model)}
     tuned = seg.axis if seg.axis in loops else loops[0]
     y, u = seg.data(model.output_names, model.input_names)
     try:
         loop = ClosedLoop(model, tuned=tuned, hold={n: seg.gains[AXES.index(n)] for n in loops if n != tuned},
                           scheduling={k: float(v[0]) for k, v in exo.items()},
-                          pid=_pid_options(seg.trim.u[AXES.index(tuned)]))
+                          pid=autopilot_pid_options().shifted(seg.trim.u[AXES.index(tuned)]))
         traj = loop.simulate(seg.gains[idx], seg.setpoint[p:, idx], injection=seg.injection[p:, idx],
                              exogenous=exo, y_past=y[:p], u_past=u[:p], integrator=seg.integrator[idx])
     except TunerError as exc:

@@ -44,6 +44,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterator, Mapping, Union
 
+from sil.files import write_text_atomic
+
 from .arx import ArxModel
 from .errors import ModelFileError, SysidError
 from .rbf import RbfNarx
@@ -162,7 +164,7 @@ def _check_digest(path: Any, name: str, digest: Any) -> None:
 def save(path: str | os.PathLike, entries: Mapping[str, ModelEntry | Model], *,
          meta: Mapping[str, Any] | None = None) -> Path:
     """Write ``entries`` (key ``MODE/AXIS`` -> ModelEntry, or a bare model)
-    to ``path`` atomically (temporary file + rename). Returns the path."""
+    to ``path`` atomically (:func:`sil.files.write_text_atomic`). Returns the path."""
     path = Path(path)
     if not entries:
         raise SysidError(f"{path}: no models to save")
@@ -187,10 +189,8 @@ def save(path: str | os.PathLike, entries: Mapping[str, ModelEntry | Model], *,
     doc = {"format": FORMAT, "version": VERSION,
            "meta": _json_safe(dict(meta or {}), f"{path}: meta"), "models": models}
     text = json.dumps(doc, indent=1, allow_nan=False)
-    tmp = path.with_name(path.name + ".tmp")
     try:
-        tmp.write_text(text + "\n", encoding="utf-8")
-        os.replace(tmp, path)
+        write_text_atomic(path, text + "\n")
     except OSError as exc:
         raise SysidError(f"{path}: cannot write model file: {exc.strerror or exc}") from None
     return path

@@ -105,6 +105,18 @@ class RegressorLayout:
         out += [f"{n}(t-{i})" for n in self.input_names for i in range(1, self.nu + 1)]
         return tuple(out)
 
+    def block(self, name: str) -> slice:
+        """Positions in phi of every lag of the signal ``name``, lag 1 first:
+        an output's ``ny`` entries or an input's ``nu``."""
+        if name in self.output_names:
+            j = self.output_names.index(name)
+            return slice(j * self.ny, (j + 1) * self.ny)
+        if name in self.input_names:
+            start = self.n_out * self.ny + self.input_names.index(name) * self.nu
+            return slice(start, start + self.nu)
+        raise DataError(f"{name!r} is not a signal of the regressor (outputs {self.output_names}, "
+                        f"inputs {self.input_names})")
+
     def output_lag1_index(self) -> np.ndarray:
         """Positions in phi of y_j(t-1), one per output."""
         return np.arange(self.n_out) * self.ny

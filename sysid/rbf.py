@@ -157,9 +157,7 @@ class RbfStructure:
         lay = self.layout
         if not self.gate:
             return np.arange(lay.n_reg)
-        pos = {n: j * lay.ny for j, n in enumerate(lay.output_names)}
-        pos |= {n: lay.n_out * lay.ny + i * lay.nu for i, n in enumerate(lay.input_names)}
-        return np.array([pos[g] for g in self.gate], dtype=np.intp)
+        return np.array([lay.block(g).start for g in self.gate], dtype=np.intp)
 
     @property
     def gate_signal_index(self) -> np.ndarray:
@@ -167,14 +165,11 @@ class RbfStructure:
         per signal, so these coordinates depend on the gate signals alone):
         what the trim point keeps."""
         lay = self.layout
-        out = []
-        for j, n in enumerate(lay.output_names):
+        out: list[int] = []
+        for n in lay.output_names + lay.input_names:
             if n in self.gate:
-                out += range(j * lay.ny, (j + 1) * lay.ny)
-        base = lay.n_out * lay.ny
-        for i, n in enumerate(lay.input_names):
-            if n in self.gate:
-                out += range(base + i * lay.nu, base + (i + 1) * lay.nu)
+                b = lay.block(n)
+                out += range(b.start, b.stop)
         return np.array(out, dtype=np.intp)
 
     @property

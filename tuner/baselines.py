@@ -71,7 +71,9 @@ from typing import Mapping
 
 import numpy as np
 
-from .closedloop import CMD_SUFFIX, ClosedLoop, Gains
+from sysid.narx import layout_of
+
+from .closedloop import CMD_SUFFIX, ClosedLoop, Gains, finite
 from .errors import TunerError
 
 #: Table 7 of the paper: manually tuned attitude gains.
@@ -120,16 +122,6 @@ class UltimateGain:
     reason: str
 
 
-def _positive(x: float, what: str) -> float:
-    try:
-        v = float(x)
-    except (TypeError, ValueError):
-        raise TunerError(f"{what} must be a number, got {x!r}") from None
-    if not math.isfinite(v) or v <= 0:
-        raise TunerError(f"{what} must be a finite number > 0, got {x!r}")
-    return v
-
-
 def _sustained(loop: ClosedLoop, kp: np.ndarray, amplitude: float, duration: float):
     """Per lane: True if the P-only oscillation does not decay; and the trajectory."""
     g = np.column_stack([kp, np.zeros_like(kp), np.zeros_like(kp)])
@@ -164,9 +156,9 @@ def ultimate_gain(loop: ClosedLoop, kp_max: float = 5.0, *, amplitude: float = 0
     of the oscillation); ``lanes`` kp values per run; ``refinements`` runs
     that narrow the bracket around Ku by a factor ``lanes`` each.
     """
-    kp_max = _positive(kp_max, "kp_max")
-    amplitude = _positive(amplitude, "amplitude")
-    duration = _positive(duration, "duration")
+    kp_max = finite(kp_max, "kp_max", positive=True)
+    amplitude = finite(amplitude, "amplitude", positive=True)
+    duration = finite(duration, "duration", positive=True)
     if lanes < 2 or refinements < 0:
         raise TunerError(f"ultimate_gain needs lanes >= 2 and refinements >= 0, got {lanes}, {refinements}")
     lo, hi = 0.0, kp_max
@@ -231,12 +223,12 @@ class ArxDesign:
 
     def __post_init__(self) -> None:
         if self.rise_time is not None:
-            _positive(self.rise_time, "ArxDesign.rise_time")
+            finite(self.rise_time, "ArxDesign.rise_time", positive=True)
         d = self.damping_index
         if not isinstance(d, (int, float)) or not 0.0 <= d <= 1.0:
             raise TunerError(f"ArxDesign.damping_index must be in [0, 1], got {d!r}")
         if self.integral_ratio is not None:
-            _positive(self.integral_ratio, "ArxDesign.integral_ratio")
+            finite(self.integral_ratio, "ArxDesign.integral_ratio", positive=True)
         if not isinstance(self.detune, (int, float)) or not 0.0 <= self.detune < math.inf:
             raise TunerError(f"ArxDesign.detune must be a finite number >= 0, got {self.detune!r}")
         b = np.asarray(self.bounds, dtype=float)
@@ -256,16 +248,14 @@ def arx_coefficients(loop: ClosedLoop, step: float = 1e-4) -> tuple[np.ndarray, 
     other loops is left out.
     """
     model = loop.model
-    ny, nu = loop.ny, loop.nu
-    outs, ins = loop.output_names, loop.input_names
-    n_reg = len(outs) * ny + len(ins) * nu
-    phi0 = np.zeros(n_reg)
+    lay = layout_of(model)
+    ny = lay.ny
+    phi0 = np.zeros(lay.n_reg)
     for name, value in loop.scheduling.items():
-        i = ins.index(name)
-        phi0[len(outs) * ny + i * nu:len(outs) * ny + (i + 1) * nu] = value
-    j = outs.index(loop.tuned)
-    i = ins.index(loop.tuned + CMD_SUFFIX)
-    cols = [j * ny + lag for lag in range(ny)] + [len(outs) * ny + i * nu + lag for lag in range(nu)]
+        phi0[lay.block(name)] = value
+    j = loop.output_names.index(loop.tuned)
+    y_block, u_block = lay.block(loop.tuned), lay.block(loop.tuned + CMD_SUFFIX)
+    cols = [*range(y_block.start, y_block.stop), *range(u_block.start, u_block.stop)]
     probe = np.repeat(phi0[None, :], 2 * len(cols), axis=0)
     for r, c in enumerate(cols):
         probe[2 * r, c] += step

@@ -44,12 +44,13 @@ injections may then differ per lane.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
-from typing import Mapping, Protocol, Sequence, Union
+from dataclasses import dataclass, replace
+from typing import Mapping, Sequence, Union
 
 import numpy as np
 
 from autopilot.pid import PID
+from sysid.narx import NarxModel, RegressorLayout
 
 from .errors import TunerError
 
@@ -57,20 +58,17 @@ CMD_SUFFIX = "_cmd"
 _CHECK_EVERY = 50  # control periods between "has every lane diverged?" checks
 
 
-class NarxModel(Protocol):
-    """What the closed loop needs of a model (the contract in CONTRACTS.md).
+def loop_names(model: NarxModel) -> tuple[str, ...]:
+    """The model's loops: its outputs ``x`` with a command input ``x_cmd``, in output order."""
+    ins = {str(n) for n in model.input_names}
+    return tuple(str(n) for n in model.output_names if str(n) + CMD_SUFFIX in ins)
 
-    ``phi(t) = [y_1(t-1..t-ny), ..., y_m(t-1..t-ny), u_1(t-1..t-nu), ...]``;
-    ``predict`` maps (..., n_reg) regressors to (..., n_out) outputs.
-    """
 
-    ny: int
-    nu: int
-    dt: float
-    output_names: tuple[str, ...]
-    input_names: tuple[str, ...]
-
-    def predict(self, phi: np.ndarray) -> np.ndarray: ...
+def exogenous_names(model: NarxModel) -> tuple[str, ...]:
+    """The model's inputs that are not loop commands (scheduling variables
+    such as ``airspeed``), in input order."""
+    commands = {n + CMD_SUFFIX for n in loop_names(model)}
+    return tuple(str(n) for n in model.input_names if str(n) not in commands)
 
 
 @dataclass(frozen=True)
@@ -86,14 +84,7 @@ class Gains:
 
     def __post_init__(self) -> None:
         for name in ("kp", "ki", "kd"):
-            v = getattr(self, name)
-            try:
-                f = float(v)
-            except (TypeError, ValueError):
-                raise TunerError(f"gain {name} must be a number, got {v!r}") from None
-            if not math.isfinite(f):
-                raise TunerError(f"gain {name} must be finite, got {v!r}")
-            object.__setattr__(self, name, f)
+            object.__setattr__(self, name, finite(getattr(self, name), f"gain {name}"))
 
     @classmethod
     def of(cls, x: Union["Gains", Sequence[float], np.ndarray]) -> "Gains":
@@ -158,20 +149,22 @@ class PlantSet:
         self.ny, self.nu, self.dt = ny, nu + extra, model.dt
         self.output_names = tuple(model.output_names)
         self.input_names = tuple(model.input_names)
-        m = len(self.output_names)
+        # This set's regressor: the model's, with self.nu input lags.
+        wide = RegressorLayout(self.output_names, self.input_names, ny, self.nu, model.dt)
+        exo = exogenous_names(model)
         cols, scales = [], []
         for v in self.variants:
-            c, sc = list(range(m * ny)), [1.0] * (m * ny)
-            for i, name in enumerate(self.input_names):
-                command = name.endswith(CMD_SUFFIX) and name[:-len(CMD_SUFFIX)] in self.output_names
-                for lag in range(nu):
-                    c.append(m * ny + i * self.nu + (v.delay if command else 0) + lag)
-                    sc.append(v.gain if command else 1.0)
+            c, sc = list(range(wide.n_out * ny)), [1.0] * (wide.n_out * ny)
+            for name in self.input_names:
+                delay, gain = (0, 1.0) if name in exo else (v.delay, v.gain)
+                start = wide.block(name).start + delay
+                c += range(start, start + nu)
+                sc += [gain] * nu
             cols.append(c)
             scales.append(sc)
         self._cols = np.asarray(cols, dtype=np.intp)      # (P, n_reg of model)
         self._scales = np.asarray(scales, dtype=float)
-        self._n_reg = m * ny + len(self.input_names) * self.nu
+        self._n_reg = wide.n_reg
         self._cache: dict[int, tuple[np.ndarray, np.ndarray]] = {}
 
     def _index(self, n: int) -> tuple[np.ndarray, np.ndarray]:
@@ -206,6 +199,16 @@ class PidOptions:
     out_max: float | None = None
     i_max: float | None = None
     d_cutoff_hz: float | None = None
+
+    def shifted(self, trim_cmd: float) -> "PidOptions":
+        """These settings in deviation-from-trim coordinates: the output clip
+        (absolute, the PID's -1..1 unless set) moved by ``-trim_cmd``, so a
+        model of deviations saturates where the aircraft does."""
+        if not trim_cmd:
+            return self
+        lo = -1.0 if self.out_min is None else self.out_min
+        hi = 1.0 if self.out_max is None else self.out_max
+        return replace(self, out_min=lo - trim_cmd, out_max=hi - trim_cmd)
 
     def build(self, kp: np.ndarray, ki: np.ndarray, kd: np.ndarray, dt: float) -> PID:
         """A vectorised PID with these settings (errors from PID become TunerError)."""
@@ -341,8 +344,7 @@ class ClosedLoop:
         if not outs or not ins:
             raise TunerError(f"model needs output and input names, got outputs {outs}, inputs {ins}")
         self.output_names, self.input_names = outs, ins
-        # Loops: outputs with a matching command input, in output order.
-        self.loop_names = tuple(n for n in outs if n + CMD_SUFFIX in ins)
+        self.loop_names = loop_names(model)
         if not self.loop_names:
             raise TunerError(f"model has no loop to close: no input named <output>{CMD_SUFFIX} "
                              f"for outputs {outs} among inputs {ins}")
@@ -360,8 +362,7 @@ class ClosedLoop:
             if name not in hold:
                 raise TunerError(f"the model also has a {name!r} loop: give its fixed gains in hold={{{name!r}: ...}}")
             self.hold[name] = Gains.of(hold[name])
-        loop_inputs = {n + CMD_SUFFIX for n in self.loop_names}
-        self.exogenous_names = tuple(n for n in ins if n not in loop_inputs)
+        self.exogenous_names = exogenous_names(model)
         scheduling = dict(scheduling or {})
         unknown = sorted(set(scheduling) - set(self.exogenous_names))
         if unknown:
@@ -370,11 +371,11 @@ class ClosedLoop:
         missing = [n for n in self.exogenous_names if n not in scheduling]
         if missing:
             raise TunerError(f"the model has inputs {missing} with no PID: give their values in scheduling=")
-        self.scheduling = {n: _finite(scheduling[n], f"scheduling[{n!r}]") for n in self.exogenous_names}
+        self.scheduling = {n: finite(scheduling[n], f"scheduling[{n!r}]") for n in self.exogenous_names}
         self.pid = pid
         probe = pid.build(0.0, 0.0, 0.0, self.dt)  # validates the options once
         self.out_min, self.out_max = probe.out_min, probe.out_max
-        self.divergence_bound = _finite(divergence_bound, "divergence_bound")
+        self.divergence_bound = finite(divergence_bound, "divergence_bound")
         if self.divergence_bound <= 0:
             raise TunerError(f"divergence_bound must be > 0 rad, got {divergence_bound!r}")
 
@@ -417,7 +418,7 @@ class ClosedLoop:
         g = self.full_gains(gains)
         n = self._periods(duration)
         sp = np.zeros(len(self.loop_names))
-        sp[self._tuned_loop] = _finite(amplitude, "amplitude")
+        sp[self._tuned_loop] = finite(amplitude, "amplitude")
         return self._run(g, np.broadcast_to(sp, (n, len(sp))), None, None, None, None, None)
 
     def full_gains(self, gains: Gains | Sequence[float] | np.ndarray) -> np.ndarray:
@@ -488,7 +489,7 @@ class ClosedLoop:
 
     # -- argument checking ---------------------------------------------------
     def _periods(self, duration: float) -> int:
-        d = _finite(duration, "duration")
+        d = finite(duration, "duration")
         n = int(round(d / self.dt))
         if n < 2:
             raise TunerError(f"duration {duration!r} s is shorter than two control periods of {self.dt} s")
@@ -646,11 +647,13 @@ class ClosedLoop:
         return y
 
 
-def _finite(x: object, what: str) -> float:
+def finite(x: object, what: str, *, positive: bool = False) -> float:
+    """``x`` as a finite float (``positive``: also > 0), else a one-line
+    TunerError naming ``what``."""
     try:
         f = float(x)  # type: ignore[arg-type]
     except (TypeError, ValueError):
         raise TunerError(f"{what} must be a number, got {x!r}") from None
-    if not math.isfinite(f):
-        raise TunerError(f"{what} must be finite, got {x!r}")
+    if not math.isfinite(f) or (positive and f <= 0):
+        raise TunerError(f"{what} must be {'a finite number > 0' if positive else 'finite'}, got {x!r}")
     return f

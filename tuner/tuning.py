@@ -48,11 +48,12 @@ from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
+from sil.files import write_text_atomic
 from sysid import modelfile
 from sysid.narx import layout_of, outside_ranges
 
 from . import baselines, gainsfile
-from .closedloop import CMD_SUFFIX, ClosedLoop, Gains, PidOptions
+from .closedloop import CMD_SUFFIX, ClosedLoop, Gains, PidOptions, exogenous_names, loop_names
 from .cost import CostWeights, Robustness, StepObjective, StepTest
 from .de import DEResult, DESettings, tune as de_tune
 from .errors import TunerError
@@ -211,18 +212,13 @@ def _kind(entry: modelfile.ModelEntry) -> str:
     return "arx" if type(entry.model).__name__ == "ArxModel" else "rbf"
 
 
-def _loops(entry: modelfile.ModelEntry) -> tuple[str, ...]:
-    m = entry.model
-    return tuple(n for n in m.output_names if n + CMD_SUFFIX in m.input_names)
-
-
 def _rank(key: str, entry: modelfile.ModelEntry) -> tuple[int, int, str]:
     """RBF before ARX, single-axis before joint, then by key (deterministic)."""
     return (0 if _kind(entry) == "rbf" else 1, len(entry.model.output_names), key)
 
 
 def _candidates(mf: modelfile.ModelFile, scope_mode: str, axis: str, kind: str | None = None) -> list[str]:
-    keys = [k for k in mf.keys() if _key_mode(k) == scope_mode and axis in _loops(mf[k])
+    keys = [k for k in mf.keys() if _key_mode(k) == scope_mode and axis in loop_names(mf[k].model)
             and (kind is None or _kind(mf[k]) == kind)]
     return sorted(keys, key=lambda k: _rank(k, mf[k]))
 
@@ -278,7 +274,7 @@ def _choose(mf: modelfile.ModelFile, mode: str, axis: str, prefer: str, marker: 
     unified = _candidates(mf, "unified", axis)
     marked = marker.get(label)
     if prefer == "auto" and isinstance(marked, str):
-        if marked not in mf.entries or axis not in _loops(mf[marked]):
+        if marked not in mf.entries or axis not in loop_names(mf[marked].model):
             raise TunerError(f"{mf.path}: meta.{MARKER_KEY} names {marked!r} for {label}, "
                              f"which is not a model of that axis in the file (models: {have})")
         key, reason = marked, f"marked for the tuner in the model file (meta.{MARKER_KEY})"
@@ -377,22 +373,17 @@ def build_loop(model: Any, mode: str, axis: str, options: TuneOptions, *, airspe
     model's deviation coordinates (one PID object serves every loop, so a
     held loop shares the tuned axis's shift).
     """
-    loops = tuple(n for n in model.output_names if n + CMD_SUFFIX in model.input_names)
+    loops = loop_names(model)
     if axis not in loops:
         raise TunerError(f"the model has no {axis} loop ({axis} from {axis}{CMD_SUFFIX}); its loops: {loops}")
     held = {n: (hold or {}).get(n) or options.hold_gains(mode, n) for n in loops if n != axis}
-    exo = [n for n in model.input_names if not (n.endswith(CMD_SUFFIX) and n[:-len(CMD_SUFFIX)] in loops)]
+    exo = exogenous_names(model)
     unknown = [n for n in exo if n != "airspeed"]
     if unknown:
         raise TunerError(f"the model has inputs {unknown} that the tuner cannot hold (only airspeed is "
                          f"a known scheduling input)")
     sched = {"airspeed": float(airspeed)} if exo else {}
-    pid = options.pid
-    if trim_cmd:
-        lo = -1.0 if pid.out_min is None else pid.out_min
-        hi = 1.0 if pid.out_max is None else pid.out_max
-        pid = PidOptions(out_min=lo - trim_cmd, out_max=hi - trim_cmd, i_max=pid.i_max, d_cutoff_hz=pid.d_cutoff_hz)
-    return ClosedLoop(model, tuned=axis, hold=held, scheduling=sched, pid=pid,
+    return ClosedLoop(model, tuned=axis, hold=held, scheduling=sched, pid=options.pid.shifted(trim_cmd),
                       divergence_bound=options.divergence_bound)
 
 
@@ -441,8 +432,10 @@ def _outside(loop: ClosedLoop, tr: Any) -> dict[str, float]:
     n = len(tr.t)
     u = np.empty((n, len(loop.input_names)))
     for i, name in enumerate(loop.input_names):
-        axis = name[:-len(CMD_SUFFIX)] if name.endswith(CMD_SUFFIX) else None
-        u[:, i] = tr.command(axis)[0] if axis in loop.loop_names else loop.scheduling[name]
+        if name in loop.exogenous_names:
+            u[:, i] = loop.scheduling[name]
+        else:
+            u[:, i] = tr.command(name[:-len(CMD_SUFFIX)])[0]
     return outside_ranges(ranges, layout_of(loop.model), tr.y[0], u)
 
 
@@ -624,7 +617,7 @@ class TuningResult:
         return text
 
     def write_gains(self, path: str | os.PathLike[str]) -> Path:
-        """Write the gains file atomically (temporary file + rename)."""
+        """Write the gains file atomically (:func:`write_atomic`)."""
         return write_atomic(Path(path), self.gains_toml(Path(path).parent))
 
     def to_json(self) -> dict[str, Any]:
@@ -633,14 +626,12 @@ class TuningResult:
                 "provenance": self.provenance(), "results": [a.to_json() for a in self.axes]}
 
 
-def write_atomic(path: Path, text: str) -> Path:
-    tmp = path.with_name(path.name + ".tmp")
+def write_atomic(path: str | os.PathLike[str], text: str) -> Path:
+    """:func:`sil.files.write_text_atomic`, an OSError as a one-line TunerError."""
     try:
-        tmp.write_text(text, encoding="utf-8")
-        os.replace(tmp, path)
+        return write_text_atomic(path, text)
     except OSError as exc:
         raise TunerError(f"{path}: cannot write: {exc.strerror or exc}") from None
-    return path
 
 
 # -- tuning --------------------------------------------------------------------------

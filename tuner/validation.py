@@ -56,6 +56,8 @@ from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
+from sil.files import write_text_atomic
+
 from . import baselines, gainsfile, profiles
 from .closedloop import Gains
 from .cost import CostWeights, StepTest
@@ -778,7 +780,7 @@ def fly(plan_: Plan, out_dir: Path, options: ValidationOptions = ValidationOptio
                     loop.remove_signal_handler(sig)
 
     out_dir.mkdir(parents=True, exist_ok=True)
-    (out_dir / "validate.toml").write_text(plan_.scenario_text)
+    _write(out_dir / "validate.toml", plan_.scenario_text)
     try:
         results = asyncio.run(main())
     except asyncio.CancelledError:
@@ -787,7 +789,7 @@ def fly(plan_: Plan, out_dir: Path, options: ValidationOptions = ValidationOptio
     for (name, _), res in zip(sessions, results):
         infos.append(FlightInfo(name, res.out_dir, res.log_path, res.ok, res.reason, res.sim_time_s,
                                 res.wall_time_s, MappingProxyType(pushed[name])))
-        (Path(res.out_dir) / "pushed.json").write_text(json.dumps(pushed[name], indent=1, sort_keys=True) + "\n")
+        _write(Path(res.out_dir) / "pushed.json", json.dumps(pushed[name], indent=1, sort_keys=True) + "\n")
         if not res.ok:
             raise ValidationError(f"the {name} flight failed: {res.reason} (logs in {res.out_dir})")
     return infos[0], infos[1]
@@ -817,8 +819,17 @@ def validate(gains: Path | gainsfile.GainsFile, out_dir: Path, options: Validati
     t_steps = steps_from_log(tuned_flight.log, plan_.horizon_s)
     result = compare(plan_, b_steps, t_steps, predictor=predictor, flights=(baseline, tuned_flight),
                      gains_path=tuned.path, no_prediction=note)
-    (Path(out_dir) / "validation.json").write_text(json.dumps(result.to_json(), indent=1, allow_nan=False) + "\n")
+    _write(Path(out_dir) / "validation.json", json.dumps(result.to_json(), indent=1, allow_nan=False) + "\n")
     return result
+
+
+def _write(path: Path, text: str) -> None:
+    """Replace ``path`` atomically (:func:`sil.files.write_text_atomic`); an
+    OSError is a one-line ValidationError."""
+    try:
+        write_text_atomic(path, text)
+    except OSError as exc:
+        raise ValidationError(f"{path}: cannot write: {exc.strerror or exc}") from None
 
 
 def flown(plan_: Plan, out_dir: Path) -> tuple[FlightInfo, FlightInfo]:

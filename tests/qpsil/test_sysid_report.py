@@ -28,7 +28,7 @@ LOOP_GAINS = (1.2, 0.4, 0.08)
 
 def _fly(inj: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The autopilot's PID (LOOP_GAINS) around LOOP_PLANT, setpoint 0, ``inj`` on its output."""
-    loop = ClosedLoop(LOOP_PLANT, pid=sr._pid_options(0.0))
+    loop = ClosedLoop(LOOP_PLANT, pid=tuning.autopilot_pid_options())
     tr = loop.simulate(np.array([[LOOP_GAINS]]), np.zeros(len(inj)), injection=inj)
     return tr.y[0, :, 0], tr.u[0, :, 0]
 

@@ -173,6 +173,32 @@ def test_save_checks_its_input(tmp_path):
     assert modelfile.check_key("transition/pitch") == ("transition", "pitch")
 
 
+def test_save_is_atomic(tmp_path, monkeypatch):
+    """A failed write is one line, leaves the old file as it was and no
+    temporary file; a good one leaves the new file alone in its directory."""
+    import sil.files
+
+    old, new = random_model(RbfStructure(ROLL)), random_model(RbfStructure(ROLL), seed=5)
+    path = save(tmp_path / "m.json", {"fw/roll": old})
+    before = path.read_bytes()
+    with pytest.raises(SysidError, match=r"m.json/x.json: cannot write model file") as err:
+        save(path / "x.json", {"fw/roll": new})   # a file is not a directory
+    assert "\n" not in str(err.value)
+
+    def full_disk(src, dst):
+        raise OSError(28, "No space left on device")
+
+    with monkeypatch.context() as m:
+        m.setattr(sil.files.os, "replace", full_disk)
+        with pytest.raises(SysidError, match="m.json: cannot write model file: No space left on device"):
+            save(path, {"fw/roll": new})
+    assert path.read_bytes() == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["m.json"]
+    save(path, {"fw/roll": new})
+    assert load(path).model("fw/roll").to_dict() == new.to_dict()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["m.json"]
+
+
 def test_sha256_file(tmp_path):
     p = tmp_path / "x.bin"
     p.write_bytes(bytes(range(256)) * 5000)

@@ -33,6 +33,17 @@ def test_build_matches_definition():
     np.testing.assert_array_equal(lay.output_lag1_index(), [0, 2])
 
 
+def test_block_is_where_each_signal_sits_in_phi():
+    lay = lay2x2()
+    names = lay.regressor_names()
+    for name in lay.output_names + lay.input_names:
+        b = lay.block(name)
+        assert names[b] == tuple(f"{name}(t-{i})" for i in range(1, 3))
+    assert lay.block("airspeed") == slice(8, 10)
+    with pytest.raises(DataError, match="'yaw' is not a signal"):
+        lay.block("yaw")
+
+
 def test_shift_and_initial_phi_reproduce_build():
     lay = RegressorLayout(("a", "b"), ("u",), ny=3, nu=2)
     rng = np.random.default_rng(1)

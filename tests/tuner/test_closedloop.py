@@ -269,6 +269,41 @@ def test_a_plant_set_leaves_scheduling_inputs_and_held_loops_alone():
     assert same.hold == loop.hold and same.scheduling == loop.scheduling and same.tuned == "roll"
 
 
+def test_a_plant_set_scales_and_delays_the_commands_of_a_scheduled_model():
+    # phi of the set: roll(t-1..2), pitch(t-1..2), then 1 + 2 lags of each input
+    # (roll_cmd, pitch_cmd, airspeed); the model reads lag 1 of each input.
+    plant = JointPlant()
+    ps = PlantSet(plant, (PlantVariant(), PlantVariant(1.5, 2)))
+    assert (ps.ny, ps.nu) == (2, 3)
+    phi = np.random.default_rng(4).uniform(-1, 1, (2, 4 + 3 * 3))
+    phi[:, 10:] = [[17.0, 18.0, 19.0], [20.0, 21.0, 22.0]]   # airspeed lags
+    want = []
+    for lane, (gain, delay) in enumerate(((1.0, 0), (1.5, 2))):
+        row = phi[lane]
+        want.append(plant.predict(np.array([*row[:4], gain * row[4 + delay], gain * row[7 + delay], row[10]])))
+    np.testing.assert_allclose(ps.predict(phi), np.array(want), rtol=1e-15)
+
+
+def test_loops_and_held_inputs_of_a_model():
+    from tuner.closedloop import exogenous_names, loop_names
+
+    plant = JointPlant()
+    assert loop_names(plant) == ("roll", "pitch") and exogenous_names(plant) == ("airspeed",)
+    odd = LinearNarx(np.zeros((5, 1)), 2, 1, 0.01, ("pitch",), ("airspeed", "roll_cmd", "pitch_cmd"))
+    assert loop_names(odd) == ("pitch",) and exogenous_names(odd) == ("airspeed", "roll_cmd")
+    loop = ClosedLoop(odd, scheduling={"airspeed": 18.0, "roll_cmd": 0.0})
+    assert loop.loop_names == ("pitch",) and loop.exogenous_names == ("airspeed", "roll_cmd")
+
+
+def test_pid_options_shifted_by_the_trim():
+    o = PidOptions(out_min=-1.0, out_max=1.0, i_max=0.3, d_cutoff_hz=20.0)
+    assert o.shifted(0.0) is o
+    s = o.shifted(0.25)
+    assert (s.out_min, s.out_max, s.i_max, s.d_cutoff_hz) == (-1.25, 0.75, 0.3, 20.0)
+    d = PidOptions().shifted(-0.1)   # the PID's own -1..1 limits, moved
+    assert (d.out_min, d.out_max, d.i_max, d.d_cutoff_hz) == (-0.9, 1.1, None, None)
+
+
 def test_setpoint_and_injection_may_differ_per_lane():
     loop = ClosedLoop(roll_plant())
     g = loop.full_gains(np.array([[2.0, 0.2, 0.2], [2.0, 0.2, 0.2]]))

@@ -229,6 +229,15 @@ def test_gains_file_round_trips_with_provenance(tuned, model_path, tmp_path):
     assert len(doc["results"][0]["de"]["best_cost"]) == FAST.de.generations + 1
 
 
+def test_gains_file_is_written_atomically(tuned, tmp_path):
+    path = tuned.write_gains(tmp_path / "gains.toml")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["gains.toml"]   # no temporary file left
+    with pytest.raises(TunerError, match=r"gains.toml/x.toml: cannot write") as err:
+        tuned.write_gains(path / "x.toml")   # a file is not a directory
+    assert "\n" not in str(err.value)
+    assert gainsfile.load(path).gains == tuned.gains_entries()
+
+
 def test_same_model_and_seed_same_gains_file(model_path, tuned):
     again = tuning.tune_file(model_path, options=FAST)
     assert again.gains_toml() == tuned.gains_toml()
