@@ -32,7 +32,7 @@ import math
 from sil.channels import AILERON, ELEVATOR, MOTORS, PUSHER, RUDDER, SAFE
 from sil.telemetry import CTRL_FIELDS, Axis, FlightMode, Injection, Regime, ctrl_index
 
-from .attitude import AttitudeController, ball_angle, coordinated_yaw_rate
+from .attitude import AttitudeController, RegimeGains, ball_angle, coordinated_yaw_rate
 from .config import AutopilotConfig
 from .guidance import ClimbController, FixedWingGuidance, PositionController
 from .mixer import QuadMixer, TransitionSchedule, mix_fixed_wing
@@ -45,7 +45,6 @@ from .testmode import TestMode
 CTRL_LEN = 58  # DEBUG_FLOAT_ARRAY.data length
 SPOOL_S = 1.0  # thrust spool-up time at takeoff, s
 
-_I = {name: ctrl_index(name) for name in CTRL_FIELDS}
 _ARM = mavlink.MAV_CMD_COMPONENT_ARM_DISARM
 _TAKEOFF = (mavlink.MAV_CMD_NAV_TAKEOFF, mavlink.MAV_CMD_NAV_VTOL_TAKEOFF)
 _LAND = (mavlink.MAV_CMD_NAV_LAND, mavlink.MAV_CMD_NAV_VTOL_LAND)
@@ -56,6 +55,38 @@ _HOLD = mavlink.MAV_CMD_USER_2
 _CHANGE_SPEED = mavlink.MAV_CMD_DO_CHANGE_SPEED
 _CHANGE_ALT = mavlink.MAV_CMD_DO_CHANGE_ALTITUDE
 _QUAD_MODES = (FlightMode.TAKEOFF, FlightMode.HOVER, FlightMode.LAND)
+
+
+# -- the ctrl record, written group by group (CTRL_FIELDS order) -----------------
+
+def _group(*names: str) -> slice:
+    """The slice of the ctrl record holding ``names``, which must follow one
+    another in :data:`CTRL_FIELDS` (checked here, at import)."""
+    i = ctrl_index(names[0])
+    if CTRL_FIELDS[i:i + len(names)] != names:
+        raise RuntimeError(f"ctrl layout: {', '.join(names)} are no longer consecutive in CTRL_FIELDS")
+    return slice(i, i + len(names))
+
+
+_R_HEAD = _group("mode", "regime", "blend", "roll_sp", "pitch_sp", "yaw_sp", "test_id")
+_R_TEST = _group("test_axis", "test_signal", "test_injection", "test_value")
+_R_IDLE_TEST = (-1.0, 0.0, 0.0, 0.0)
+_R_PID = _group("roll_pid", "pitch_pid", "yaw_pid")
+_R_CMD = _group("roll_cmd", "pitch_cmd", "yaw_cmd")
+_R_OUT = _group("thrust_cmd", "pusher_cmd", "aileron", "elevator", "rudder")
+_R_NAV = _group("roll", "pitch", "yaw", "p", "q", "r", "airspeed", "alt", "alt_sp", "airspeed_sp")
+_GAIN_FIELDS = ("roll_kp", "roll_ki", "roll_kd", "pitch_kp", "pitch_ki", "pitch_kd", "yaw_kp", "yaw_ki",
+                "yaw_kd", "roll_damp", "pitch_damp", "yaw_damp")
+_R_GAINS = _group(*_GAIN_FIELDS)
+
+
+def _gain_values(g: RegimeGains) -> tuple[float, ...]:
+    """One regime's gains in the order of the record's gain fields."""
+    out = []
+    for name in _GAIN_FIELDS:
+        axis, term = name.split("_")
+        out.append(getattr(getattr(g, axis), term))
+    return tuple(out)
 
 
 def _mixer(cfg: AutopilotConfig) -> QuadMixer:
@@ -99,6 +130,9 @@ class Autopilot:
         self._test_saved: tuple[float, ...] = ()
         self._pusher_hold = 0.0
         self._idle = True
+        # (gains, their ctrl-record values) per regime
+        self._gain_record: dict[Regime, tuple[RegimeGains | None, tuple[float, ...]]] = {
+            r: (None, ()) for r in Regime}
 
     # -- configuration -------------------------------------------------------
     def set_config(self, cfg: AutopilotConfig) -> None:
@@ -415,46 +449,30 @@ class Autopilot:
             self.pos.reset()
 
     def _record(self, mode: FlightMode, regime: Regime) -> None:
+        # Once per step: whole groups by slice, the gains from a per-regime
+        # cache (they change only with a parameter write).
         c = self.ctrl
         nav = self.nav
-        att = self.att
         t = self.test
         u = self.controls
-        c[_I["mode"]] = float(mode)
-        c[_I["regime"]] = float(regime)
-        c[_I["blend"]] = self.blend if regime is Regime.TRANSITION else (1.0 if regime is Regime.FW else 0.0)
-        c[_I["roll_sp"]], c[_I["pitch_sp"]], c[_I["yaw_sp"]] = self.att_sp
-        c[_I["test_id"]] = float(t.test_id)
-        if t.active:
-            c[_I["test_axis"]] = float(t.axis)
-            c[_I["test_signal"]] = float(t.signal)
-            c[_I["test_injection"]] = float(t.injection)
-            c[_I["test_value"]] = t.value
+        tg = self.modes.tg
+        sp = self.att_sp
+        att = self.att
+        c[_R_HEAD] = (float(mode), float(regime), self.blend, sp[0], sp[1], sp[2], float(t.test_id))
+        c[_R_TEST] = (float(t.axis), float(t.signal), float(t.injection), t.value) if t.active else _R_IDLE_TEST
+        c[_R_PID] = att.pid_out
+        c[_R_CMD] = att.cmd
+        c[_R_OUT] = (self.thrust, u[PUSHER], u[AILERON], u[ELEVATOR], u[RUDDER])
+        if regime is Regime.FW:
+            airspeed_sp = tg.airspeed_sp
+        elif regime is Regime.TRANSITION:
+            airspeed_sp = tg.hold_airspeed
         else:
-            c[_I["test_axis"]] = -1.0
-            c[_I["test_signal"]] = 0.0
-            c[_I["test_injection"]] = 0.0
-            c[_I["test_value"]] = 0.0
-        c[_I["roll_pid"]], c[_I["pitch_pid"]], c[_I["yaw_pid"]] = att.pid_out
-        c[_I["roll_cmd"]], c[_I["pitch_cmd"]], c[_I["yaw_cmd"]] = att.cmd
-        c[_I["thrust_cmd"]] = self.thrust
-        c[_I["pusher_cmd"]] = u[PUSHER]
-        c[_I["aileron"]] = u[AILERON]
-        c[_I["elevator"]] = u[ELEVATOR]
-        c[_I["rudder"]] = u[RUDDER]
-        c[_I["roll"]] = nav.roll
-        c[_I["pitch"]] = nav.pitch
-        c[_I["yaw"]] = nav.yaw
-        c[_I["p"]] = nav.p
-        c[_I["q"]] = nav.q
-        c[_I["r"]] = nav.r
-        c[_I["airspeed"]] = nav.airspeed
-        c[_I["alt"]] = nav.alt
-        c[_I["alt_sp"]] = self.modes.tg.alt_sp
-        c[_I["airspeed_sp"]] = self.modes.tg.airspeed_sp if regime is Regime.FW else (
-            self.modes.tg.hold_airspeed if regime is Regime.TRANSITION else 0.0)
+            airspeed_sp = 0.0
+        c[_R_NAV] = (nav.roll, nav.pitch, nav.yaw, nav.p, nav.q, nav.r, nav.airspeed, nav.alt, tg.alt_sp,
+                   airspeed_sp)
         g = att.gains[regime]
-        c[_I["roll_kp"]], c[_I["roll_ki"]], c[_I["roll_kd"]] = g.roll.kp, g.roll.ki, g.roll.kd
-        c[_I["pitch_kp"]], c[_I["pitch_ki"]], c[_I["pitch_kd"]] = g.pitch.kp, g.pitch.ki, g.pitch.kd
-        c[_I["yaw_kp"]], c[_I["yaw_ki"]], c[_I["yaw_kd"]] = g.yaw.kp, g.yaw.ki, g.yaw.kd
-        c[_I["roll_damp"]], c[_I["pitch_damp"]], c[_I["yaw_damp"]] = g.roll.damp, g.pitch.damp, g.yaw.damp
+        cached = self._gain_record[regime]
+        if cached[0] is not g:
+            cached = self._gain_record[regime] = (g, _gain_values(g))
+        c[_R_GAINS] = cached[1]

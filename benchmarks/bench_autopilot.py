@@ -1,7 +1,8 @@
 """Autopilot per-step cost and lockstep speed (run by hand; prints figures).
 
 1. The control law alone (autopilot.control.Autopilot.step), in hover, a
-   held transition and cruise, on states from the real JSBSim model.
+   held transition and cruise, on states from the real JSBSim model, and
+   the part of it that writes the ``ctrl`` record.
 2. The process's hot path per step: decode the HIL_STATE_QUATERNION frame,
    StateSample.decode, the control law, pack HIL_ACTUATOR_CONTROLS +
    ATTITUDE_TARGET + the ctrl DEBUG_FLOAT_ARRAY.
@@ -68,32 +69,56 @@ def fly_states(regime: str, n: int) -> tuple[Autopilot, list[StateSample]]:
     return ap, [step() for _ in range(n)]
 
 
-def bench_law(n: int = 3000) -> None:
+def _best(fn, n: int, repeats: int) -> float:
+    """Seconds per item of ``fn()`` (which does ``n`` items), the best of
+    ``repeats`` passes: the machine is shared, the best pass is the least
+    disturbed one."""
+    best = float("inf")
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        best = min(best, time.perf_counter() - t0)
+    return best / n
+
+
+def bench_law(n: int = 3000, repeats: int = 5) -> None:
     for regime in ("hover", "transition", "cruise"):
         ap, states = fly_states(regime, n)
-        t0 = time.perf_counter()
-        for s in states:
-            ap.step(s)
-        dt = (time.perf_counter() - t0) / n
-        print(f"control law, {regime:10s}: {dt * 1e6:6.1f} us/step ({ap.modes.mode.name})")
+
+        def law() -> None:
+            for s in states:
+                ap.step(s)
+
+        dt = _best(law, n, repeats)
+        mode, reg = ap.modes.mode, ap.modes.regime
+
+        def record() -> None:
+            for _ in range(n):
+                ap._record(mode, reg)
+
+        rec = _best(record, n, repeats)
+        print(f"control law, {regime:10s}: {dt * 1e6:6.1f} us/step, of which the ctrl record "
+              f"{rec * 1e6:4.2f} us ({mode.name}; best of {repeats} passes)")
 
 
-def bench_hot_path(n: int = 3000) -> None:
+def bench_hot_path(n: int = 3000, repeats: int = 5) -> None:
     ap, states = fly_states("hover", n)
     link = Link("bench")
     link.fast_decode(HIL_STATE)
     frames = [link.pack(s.encode()) for s in states]
     pad = (0.0,) * 8
-    t0 = time.perf_counter()
-    for f in frames:
-        (msg,) = link.decode_datagram(f)
-        s = StateSample.decode(msg)
-        u = ap.step(s)
-        link.pack_fields(HIL_ACTUATORS, s.time_usec, tuple(u) + pad, 128, 1)
-        link.pack_fields(M.MAVLink_attitude_target_message, 0, 7, (1.0, 0.0, 0.0, 0.0), 0.0, 0.0, 0.0, 0.5)
-        link.pack_fields(M.MAVLink_debug_float_array_message, s.time_usec, "ctrl", 1, ap.ctrl)
-    dt = (time.perf_counter() - t0) / n
-    print(f"hot path (decode + law + 3 packs): {dt * 1e6:6.1f} us/step")
+
+    def hot() -> None:
+        for f in frames:
+            (msg,) = link.decode_datagram(f)
+            s = StateSample.decode(msg)
+            u = ap.step(s)
+            link.pack_fields(HIL_ACTUATORS, s.time_usec, tuple(u) + pad, 128, 1)
+            link.pack_fields(M.MAVLink_attitude_target_message, 0, 7, (1.0, 0.0, 0.0, 0.0), 0.0, 0.0, 0.0, 0.5)
+            link.pack_fields(M.MAVLink_debug_float_array_message, s.time_usec, "ctrl", 1, ap.ctrl)
+
+    dt = _best(hot, n, repeats)
+    print(f"hot path (decode + law + 3 packs): {dt * 1e6:6.1f} us/step (best of {repeats} passes)")
 
 
 def bench_lockstep(seconds: float) -> None:

@@ -179,3 +179,91 @@ def test_armed_in_cruise_holds_the_trimmed_flight():
     assert np.max(np.abs(s["alt"] - 100.0)) < 1.0
     assert np.max(np.abs(s["airspeed"] - 18.0)) < 0.5
     assert np.all(s["mode"] == FlightMode.CRUISE)
+
+
+def reference_record(ap) -> list[float]:
+    """The ctrl record written field by field by name (the record's first,
+    plain form): the fast, slice-wise :meth:`Autopilot._record` must give
+    exactly this."""
+    from autopilot.control import CTRL_LEN
+    from sil.channels import AILERON, ELEVATOR, PUSHER, RUDDER
+    from sil.telemetry import ctrl_index
+
+    c = [0.0] * CTRL_LEN
+    mode, regime = ap.modes.mode, ap.modes.regime
+    tg, t, nav, att, u = ap.modes.tg, ap.test, ap.nav, ap.att, ap.controls
+
+    def put(name, value):
+        c[ctrl_index(name)] = value
+
+    put("mode", float(mode))
+    put("regime", float(regime))
+    put("blend", ap.blend if regime is Regime.TRANSITION else (1.0 if regime is Regime.FW else 0.0))
+    for name, v in zip(("roll_sp", "pitch_sp", "yaw_sp"), ap.att_sp):
+        put(name, v)
+    put("test_id", float(t.test_id))
+    put("test_axis", float(t.axis) if t.active else -1.0)
+    put("test_signal", float(t.signal) if t.active else 0.0)
+    put("test_injection", float(t.injection) if t.active else 0.0)
+    put("test_value", t.value if t.active else 0.0)
+    for i, ax in enumerate(("roll", "pitch", "yaw")):
+        put(f"{ax}_pid", att.pid_out[i])
+        put(f"{ax}_cmd", att.cmd[i])
+        g = getattr(att.gains[regime], ax)
+        for term in ("kp", "ki", "kd", "damp"):
+            put(f"{ax}_{term}", getattr(g, term))
+    put("thrust_cmd", ap.thrust)
+    put("pusher_cmd", u[PUSHER])
+    put("aileron", u[AILERON])
+    put("elevator", u[ELEVATOR])
+    put("rudder", u[RUDDER])
+    for name in ("roll", "pitch", "yaw", "p", "q", "r", "airspeed", "alt"):
+        put(name, getattr(nav, name))
+    put("alt_sp", tg.alt_sp)
+    put("airspeed_sp", tg.airspeed_sp if regime is Regime.FW else (
+        tg.hold_airspeed if regime is Regime.TRANSITION else 0.0))
+    return c
+
+
+def test_the_ctrl_record_is_bit_for_bit_the_field_by_field_record():
+    import struct
+
+    f = InProcessFlight()
+    fly = f.ap.step
+    checked = [0]
+
+    def step_and_compare(state):
+        u = fly(state)
+        want = reference_record(f.ap)
+        assert len(f.ap.ctrl) == len(want)
+        assert struct.pack(f"{len(want)}d", *f.ap.ctrl) == struct.pack(f"{len(want)}d", *want), \
+            f"t={f.ap.nav.t}: {[(i, a, b) for i, (a, b) in enumerate(zip(f.ap.ctrl, want)) if a != b]}"
+        checked[0] += 1
+        return u
+
+    f.ap.step = step_and_compare
+    f.step()  # disarmed
+    assert f.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1).ok
+    f.run(0.5)  # ground idle
+    assert f.command(M.MAV_CMD_NAV_VTOL_TAKEOFF, 0, 0, 0, 0, 0, 0, 10).ok
+    assert f.run(30.0, until=lambda f: f.mode == FlightMode.HOVER)
+    assert f.command(M.MAV_CMD_USER_1, 0.0, float(Signal.DOUBLET), math.nan, math.nan, 3.0).ok  # output
+    f.run(3.5)
+    f.ap.set_config(build_config({"Q_RLL_P": 2.0, "T_PIT_DAMP": 0.2}))  # new gains: the record follows
+    assert f.command(M.MAV_CMD_USER_1, 1.0, float(Signal.STEP), math.nan, math.nan, 2.0).ok  # setpoint
+    f.run(2.5)
+    assert f.command(M.MAV_CMD_USER_2, 11.0).ok
+    assert f.run(60.0, until=lambda f: f.ap.modes.hold_reached)
+    assert f.command(M.MAV_CMD_DO_VTOL_TRANSITION, 4).ok
+    assert f.run(60.0, until=lambda f: f.mode == FlightMode.CRUISE)
+    f.run(3.0)
+    assert f.command(M.MAV_CMD_USER_1, 0.0, float(Signal.SWEEP), math.nan, math.nan, 3.0).ok
+    f.run(3.5)
+    assert {FlightMode(m) for m in f.series()["mode"]} >= {FlightMode.DISARMED, FlightMode.TAKEOFF, FlightMode.HOVER,
+                                                           FlightMode.TRANSITION, FlightMode.CRUISE}
+    s = f.model.state()
+    good = StateSample.from_vehicle_state(s, 10**9)
+    f.ap.step(StateSample(good.time_usec, good.qw, good.qx, good.qy, good.qz, math.nan, good.q, good.r,
+                          good.lat_deg, good.lon_deg, good.alt_msl_m, good.vn, good.ve, good.vd, good.ias_mps,
+                          good.airspeed_mps, good.ax, good.ay, good.az))  # non-finite: FAILSAFE
+    assert f.mode == FlightMode.FAILSAFE and checked[0] > 2500
