@@ -33,6 +33,9 @@ from dataclasses import dataclass
 from typing import Mapping
 
 from sil.telemetry import Axis, Regime
+from sysid.signals import (DEFAULT_DELAY_S, DEFAULT_DOUBLET_HALF_S, DEFAULT_DOUBLET_S, DEFAULT_FADE_S,
+                           DEFAULT_STEP_S, DEFAULT_SWEEP_S, OMEGA_MAX, OMEGA_MIN, SETPOINT_EXCITATION_RAD,
+                           SETPOINT_STEP_RAD, TABLE2_AMPLITUDE)
 
 from .attitude import AxisGains, RegimeGains
 from .errors import AutopilotError
@@ -40,6 +43,10 @@ from .guidance import ClimbGains, FixedWingGains, PositionGains
 from .params import ParamSpec, ParamType
 
 _DEG = math.pi / 180.0
+#: Default yaw test amplitude on the controller output in every regime (not
+#: in Table 2, which excites roll and pitch only).
+_YAW_TEST_AMPLITUDE = 0.10
+_T2 = TABLE2_AMPLITUDE
 
 
 def _p(name: str, default: float, lo: float, hi: float, units: str, description: str,
@@ -162,25 +169,25 @@ PARAMS: tuple[ParamSpec, ...] = tuple(_attitude_specs() + [
        ParamType.UINT8),
     _p("SID_MAGNITUDE", 0.0, 0.0, 1.0, "norm or rad",
        "test amplitude when the command gives none, in the injection's unit (0 = the SID_*_A defaults)"),
-    _p("SID_W_MIN", 0.3, 0.01, 100.0, "rad/s", "sweep start frequency (Table 2)"),
-    _p("SID_W_MAX", 12.0, 0.1, 200.0, "rad/s", "sweep end frequency (Table 2)"),
-    _p("SID_T_REC", 60.0, 2.0, 600.0, "s", "sweep record time T_rec (the default sweep window)"),
-    _p("SID_T_FADE_IN", 1.0, 0.0, 30.0, "s", "sweep fade-in time (inside the window)"),
-    _p("SID_T_FADE_OUT", 1.0, 0.0, 30.0, "s", "sweep fade-out time (inside the window)"),
-    _p("SID_DBL_T", 0.5, 0.02, 10.0, "s", "doublet pulse width (each half)"),
-    _p("SID_DBL_WIN", 6.0, 1.0, 60.0, "s", "default doublet window: 1 s quiet, the pulses, then settling"),
-    _p("SID_STEP_WIN", 6.0, 1.5, 120.0, "s", "default step window: 1 s quiet, then the step held"),
-    _p("SID_STEP_A", 0.2, 0.0, 1.0, "rad", "default step size on the attitude setpoint (the paper's 0.2 rad)"),
-    _p("SID_SP_A", 0.1, 0.0, 1.0, "rad", "default sweep or doublet amplitude on the attitude setpoint"),
-    _p("SID_Q_RLL_A", 0.05, 0.0, 1.0, "norm", "quad roll sweep/doublet amplitude on the controller output (Table 2)"),
-    _p("SID_Q_PIT_A", 0.10, 0.0, 1.0, "norm", "quad pitch sweep/doublet amplitude on the controller output (Table 2)"),
-    _p("SID_Q_YAW_A", 0.10, 0.0, 1.0, "norm", "quad yaw sweep/doublet amplitude on the controller output"),
-    _p("SID_T_RLL_A", 0.10, 0.0, 1.0, "norm", "transition roll amplitude on the controller output"),
-    _p("SID_T_PIT_A", 0.14, 0.0, 1.0, "norm", "transition pitch amplitude on the controller output"),
-    _p("SID_T_YAW_A", 0.10, 0.0, 1.0, "norm", "transition yaw amplitude on the controller output"),
-    _p("SID_F_RLL_A", 0.20, 0.0, 1.0, "norm", "fixed-wing roll amplitude on the controller output (Table 2)"),
-    _p("SID_F_PIT_A", 0.20, 0.0, 1.0, "norm", "fixed-wing pitch amplitude on the controller output (Table 2)"),
-    _p("SID_F_YAW_A", 0.10, 0.0, 1.0, "norm", "fixed-wing yaw amplitude on the controller output"),
+    _p("SID_W_MIN", OMEGA_MIN, 0.01, 100.0, "rad/s", "sweep start frequency (Table 2)"),
+    _p("SID_W_MAX", OMEGA_MAX, 0.1, 200.0, "rad/s", "sweep end frequency (Table 2)"),
+    _p("SID_T_REC", DEFAULT_SWEEP_S, 2.0, 600.0, "s", "sweep record time T_rec (the default sweep window)"),
+    _p("SID_T_FADE_IN", DEFAULT_FADE_S, 0.0, 30.0, "s", "sweep fade-in time (inside the window)"),
+    _p("SID_T_FADE_OUT", DEFAULT_FADE_S, 0.0, 30.0, "s", "sweep fade-out time (inside the window)"),
+    _p("SID_DBL_T", DEFAULT_DOUBLET_HALF_S, 0.02, 10.0, "s", "doublet pulse width (each half)"),
+    _p("SID_DBL_WIN", DEFAULT_DOUBLET_S, 1.0, 60.0, "s", "default doublet window: 1 s quiet, the pulses, then settling"),
+    _p("SID_STEP_WIN", DEFAULT_STEP_S, 1.5, 120.0, "s", "default step window: 1 s quiet, then the step held"),
+    _p("SID_STEP_A", SETPOINT_STEP_RAD, 0.0, 1.0, "rad", "default step size on the attitude setpoint (the paper's 0.2 rad)"),
+    _p("SID_SP_A", SETPOINT_EXCITATION_RAD, 0.0, 1.0, "rad", "default sweep or doublet amplitude on the attitude setpoint"),
+    _p("SID_Q_RLL_A", _T2[(Regime.QUAD, Axis.ROLL)], 0.0, 1.0, "norm", "quad roll sweep/doublet amplitude on the controller output (Table 2)"),
+    _p("SID_Q_PIT_A", _T2[(Regime.QUAD, Axis.PITCH)], 0.0, 1.0, "norm", "quad pitch sweep/doublet amplitude on the controller output (Table 2)"),
+    _p("SID_Q_YAW_A", _YAW_TEST_AMPLITUDE, 0.0, 1.0, "norm", "quad yaw sweep/doublet amplitude on the controller output"),
+    _p("SID_T_RLL_A", _T2[(Regime.TRANSITION, Axis.ROLL)], 0.0, 1.0, "norm", "transition roll amplitude on the controller output"),
+    _p("SID_T_PIT_A", _T2[(Regime.TRANSITION, Axis.PITCH)], 0.0, 1.0, "norm", "transition pitch amplitude on the controller output"),
+    _p("SID_T_YAW_A", _YAW_TEST_AMPLITUDE, 0.0, 1.0, "norm", "transition yaw amplitude on the controller output"),
+    _p("SID_F_RLL_A", _T2[(Regime.FW, Axis.ROLL)], 0.0, 1.0, "norm", "fixed-wing roll amplitude on the controller output (Table 2)"),
+    _p("SID_F_PIT_A", _T2[(Regime.FW, Axis.PITCH)], 0.0, 1.0, "norm", "fixed-wing pitch amplitude on the controller output (Table 2)"),
+    _p("SID_F_YAW_A", _YAW_TEST_AMPLITUDE, 0.0, 1.0, "norm", "fixed-wing yaw amplitude on the controller output"),
     _p("SID_FW_THR", -1.0, -1.0, 1.0, "throttle",
        "pusher throttle held during fixed-wing tests (-1 = hold the value at the test start)"),
     _p("SID_ABORT_ANG", 45.0 * _DEG, 5.0 * _DEG, 90.0 * _DEG, "rad",
@@ -320,8 +327,8 @@ def build_config(values: Mapping[str, float]) -> AutopilotConfig:
         raise _fail(f"need SID_W_MIN < SID_W_MAX, got {v['SID_W_MIN']:g} >= {v['SID_W_MAX']:g}")
     if v["SID_T_FADE_IN"] + v["SID_T_FADE_OUT"] > v["SID_T_REC"]:
         raise _fail("SID_T_FADE_IN + SID_T_FADE_OUT exceed SID_T_REC")
-    if v["SID_DBL_WIN"] < 1.0 + 2.0 * v["SID_DBL_T"]:
-        raise _fail("SID_DBL_WIN is shorter than 1 s + two SID_DBL_T pulses")
+    if v["SID_DBL_WIN"] < DEFAULT_DELAY_S + 2.0 * v["SID_DBL_T"]:
+        raise _fail(f"SID_DBL_WIN is shorter than {DEFAULT_DELAY_S:g} s + two SID_DBL_T pulses")
 
     amp = {}
     for regime, pre in _REGIME_PREFIX.items():

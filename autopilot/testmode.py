@@ -31,7 +31,7 @@ import math
 
 from sil.telemetry import Axis, Injection, Regime, Signal
 from sysid.errors import SignalError
-from sysid.signals import DEFAULT_DELAY_S, Doublet, Step, Sweep, default_injection
+from sysid.signals import Doublet, Step, Sweep, default_injection, make_signal
 
 from .config import TestSettings
 
@@ -39,6 +39,7 @@ MAX_DURATION_S = 600.0
 
 
 def _unset(x: float | None) -> bool:
+    """A command parameter left to its default (NaN, as MAVLink's commands say)."""
     return x is None or (isinstance(x, float) and math.isnan(x))
 
 
@@ -121,7 +122,8 @@ class TestMode:
         if not math.isfinite(d) or d > MAX_DURATION_S:
             return f"test duration {d:g} s must be finite and at most {MAX_DURATION_S:g} s"
         try:
-            wave = self._waveform(sig, a, d, cfg)
+            wave = make_signal(sig, a, d, omega_min=cfg.w_min, omega_max=cfg.w_max, fade_in_s=cfg.fade_in,
+                               fade_out_s=cfg.fade_out, doublet_half_s=cfg.doublet_half)
         except SignalError as exc:
             return str(exc)
         self._wave = wave
@@ -134,21 +136,6 @@ class TestMode:
         self.value = 0.0
         self.finished_reason = ""
         return ""
-
-    @staticmethod
-    def _waveform(sig: Signal, a: float, d: float, cfg: TestSettings) -> Sweep | Doublet | Step:
-        if sig is Signal.SWEEP:
-            return Sweep(a, duration_s=d, omega_min=cfg.w_min, omega_max=cfg.w_max,
-                         fade_in_s=cfg.fade_in, fade_out_s=cfg.fade_out)
-        if sig is Signal.DOUBLET:
-            settle = d - DEFAULT_DELAY_S - 2.0 * cfg.doublet_half
-            if settle < 0.0:
-                raise SignalError(f"doublet window {d:g} s is shorter than {DEFAULT_DELAY_S:g} s "
-                                  f"+ two {cfg.doublet_half:g} s pulses")
-            return Doublet(a, half_period_s=cfg.doublet_half, delay_s=DEFAULT_DELAY_S, settle_s=settle)
-        if d <= DEFAULT_DELAY_S:
-            raise SignalError(f"step window {d:g} s must exceed the {DEFAULT_DELAY_S:g} s delay")
-        return Step(a, delay_s=DEFAULT_DELAY_S, hold_s=d - DEFAULT_DELAY_S)
 
     def stop(self, reason: str) -> bool:
         """End the running test (``reason`` is kept in ``finished_reason``);

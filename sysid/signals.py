@@ -1,5 +1,7 @@
 """Flight-test excitation signals: the exponential frequency sweep of the
 paper (Eq. 17-20), doublets and steps, and the default amplitudes of Table 2.
+These constants are also the defaults of the autopilot's ``SID_*`` test
+parameters, and :func:`make_signal` builds the waveform its test mode flies.
 
 Pure functions and frozen dataclasses, no I/O and no clock: the autopilot's
 test mode calls ``signal.value(t)`` once per control step with the time
@@ -37,7 +39,7 @@ from typing import Protocol, Union, runtime_checkable
 
 import numpy as np
 
-from sil.telemetry import Axis, Injection, Regime, Signal, regime_from_name
+from sil.telemetry import Axis, Injection, Regime, Signal
 
 from .errors import SignalError
 
@@ -330,31 +332,7 @@ def sample(signal: ExcitationSignal, dt: float) -> tuple[np.ndarray, np.ndarray]
     return t, signal.values(t)
 
 
-# -- defaults per mode, axis and injection ------------------------------------
-
-
-def _regime(mode: Regime | str | int) -> Regime:
-    if isinstance(mode, str):
-        try:
-            return regime_from_name(mode)
-        except ValueError as exc:
-            raise SignalError(str(exc)) from None
-    try:
-        return Regime(mode)
-    except ValueError:
-        raise SignalError(f"unknown flight mode {mode!r}: expected quad, transition or fw") from None
-
-
-def _axis(axis: Axis | str | int) -> Axis:
-    if isinstance(axis, str):
-        try:
-            return Axis[axis.strip().upper()]
-        except KeyError:
-            raise SignalError(f"unknown axis {axis!r}: expected roll, pitch or yaw") from None
-    try:
-        return Axis(axis)
-    except ValueError:
-        raise SignalError(f"unknown axis {axis!r}: expected roll, pitch or yaw") from None
+# -- the autopilot's test signals -----------------------------------------------
 
 
 def _signal_kind(kind: Signal | str | int) -> Signal:
@@ -367,18 +345,6 @@ def _signal_kind(kind: Signal | str | int) -> Signal:
     return sig
 
 
-def sweep_amplitude(mode: Regime | str, axis: Axis | str) -> float:
-    """Table 2 sweep amplitude (fraction of full command) for a mode and axis.
-
-    ``mode``: quad | transition | fw (or Regime); ``axis``: roll | pitch.
-    Transition is our choice (see :data:`TABLE2_AMPLITUDE`).
-    """
-    key = (_regime(mode), _axis(axis))
-    if key not in TABLE2_AMPLITUDE:
-        raise SignalError(f"no Table 2 amplitude for axis {key[1].name.lower()}: pass the amplitude")
-    return TABLE2_AMPLITUDE[key]
-
-
 def default_injection(kind: Signal | str) -> Injection:
     """Where a signal goes by default: sweeps and doublets on the controller
     output (the plant input, as the paper flies them), steps on the setpoint
@@ -386,54 +352,31 @@ def default_injection(kind: Signal | str) -> Injection:
     return Injection.SETPOINT if _signal_kind(kind) is Signal.STEP else Injection.OUTPUT
 
 
-def default_amplitude(kind: Signal | str, mode: Regime | str, axis: Axis | str,
-                      injection: Injection | int | None = None) -> float:
-    """Default amplitude of a test: Table 2 on the controller output
-    (normalised), :data:`SETPOINT_STEP_RAD` for a step and
-    :data:`SETPOINT_EXCITATION_RAD` for a sweep or doublet on the setpoint (rad)."""
-    sig = _signal_kind(kind)
-    inj = default_injection(sig) if injection is None else Injection(injection)
-    if inj is Injection.SETPOINT:
-        return SETPOINT_STEP_RAD if sig is Signal.STEP else SETPOINT_EXCITATION_RAD
-    return sweep_amplitude(mode, axis)
+def make_signal(kind: Signal | str | int, amplitude: float, duration_s: float, *,
+                omega_min: float = OMEGA_MIN, omega_max: float = OMEGA_MAX,
+                fade_in_s: float = DEFAULT_FADE_S, fade_out_s: float = DEFAULT_FADE_S,
+                doublet_half_s: float = DEFAULT_DOUBLET_HALF_S) -> Sweep | Doublet | Step:
+    """The waveform of one test over its whole window of ``duration_s`` s
+    (what the autopilot's test mode flies for a MAV_CMD_USER_1 request).
 
-
-def default_duration(kind: Signal | str) -> float:
-    """Default test window of a signal, s."""
-    sig = _signal_kind(kind)
-    return {Signal.SWEEP: DEFAULT_SWEEP_S, Signal.DOUBLET: DEFAULT_DOUBLET_S,
-            Signal.STEP: DEFAULT_STEP_S}[sig]
-
-
-def _unset(x: float | None) -> bool:
-    return x is None or (isinstance(x, float) and math.isnan(x))
-
-
-def make_signal(kind: Signal | str, mode: Regime | str, axis: Axis | str, *,
-                injection: Injection | int | None = None, amplitude: float | None = None,
-                duration_s: float | None = None) -> Sweep | Doublet | Step:
-    """The test signal the autopilot flies for a MAV_CMD_USER_1 request.
-
-    ``amplitude`` and ``duration_s`` of None or NaN take the defaults
-    (:func:`default_amplitude`, :func:`default_duration`). ``duration_s`` is
-    the whole test window: a sweep's T_rec; a doublet's pulses keep their
-    default width and the rest is settling time; a step is held from
-    :data:`DEFAULT_DELAY_S` to the end of the window.
+    ``amplitude`` in the injection unit (normalised command or rad). A
+    sweep's T_rec is the window, with ``omega_min`` .. ``omega_max`` rad/s
+    and the fades (s) inside it; a doublet is :data:`DEFAULT_DELAY_S` of
+    quiet, two pulses of ``doublet_half_s`` s, then settling to the end; a
+    step is held from :data:`DEFAULT_DELAY_S` to the end. SignalError (one
+    line, naming the setting) for a window too short for its signal.
     """
     sig = _signal_kind(kind)
-    a = default_amplitude(sig, mode, axis, injection) if _unset(amplitude) else amplitude
-    d = default_duration(sig) if _unset(duration_s) else _positive(sig.name.lower(), "duration_s",
-                                                                   duration_s, "s")
+    d = _positive(sig.name.lower(), "duration_s", duration_s, "s")
     if sig is Signal.SWEEP:
-        fade = min(DEFAULT_FADE_S, d / 4.0)
-        return Sweep(a, duration_s=d, fade_in_s=fade, fade_out_s=fade)
+        return Sweep(amplitude, duration_s=d, omega_min=omega_min, omega_max=omega_max,
+                     fade_in_s=fade_in_s, fade_out_s=fade_out_s)
     if sig is Signal.DOUBLET:
-        settle = d - DEFAULT_DELAY_S - 2.0 * DEFAULT_DOUBLET_HALF_S
+        settle = d - DEFAULT_DELAY_S - 2.0 * doublet_half_s
         if settle < 0.0:
-            raise SignalError(
-                f"doublet.duration_s must be >= {DEFAULT_DELAY_S + 2 * DEFAULT_DOUBLET_HALF_S} s "
-                f"(delay + two pulses), got {d}")
-        return Doublet(a, settle_s=settle)
+            raise SignalError(f"doublet.duration_s {d:g} s is shorter than the {DEFAULT_DELAY_S:g} s delay "
+                              f"+ two {doublet_half_s:g} s pulses")
+        return Doublet(amplitude, half_period_s=doublet_half_s, delay_s=DEFAULT_DELAY_S, settle_s=settle)
     if d <= DEFAULT_DELAY_S:
-        raise SignalError(f"step.duration_s must exceed the {DEFAULT_DELAY_S} s delay, got {d}")
-    return Step(a, hold_s=d - DEFAULT_DELAY_S)
+        raise SignalError(f"step.duration_s {d:g} s must exceed the {DEFAULT_DELAY_S:g} s delay")
+    return Step(amplitude, delay_s=DEFAULT_DELAY_S, hold_s=d - DEFAULT_DELAY_S)

@@ -106,3 +106,36 @@ def test_sid_axis_and_magnitude_fill_in_for_a_command_without_them():
     tm.stop("x")
     assert tm.start(0.0, Regime.FW, NAN, 3.0, NAN, 0.3, NAN, cfg) == ""
     assert tm.amplitude == pytest.approx(0.3)  # the command's own amplitude wins
+
+
+def waveform_before_make_signal(sig: Signal, a: float, d: float, cfg):
+    """The test mode's own construction of its waveforms, before it called
+    :func:`sysid.signals.make_signal` (kept to prove the flown signals did not change)."""
+    from sysid.signals import DEFAULT_DELAY_S, Step
+
+    if sig is Signal.SWEEP:
+        return Sweep(a, duration_s=d, omega_min=cfg.w_min, omega_max=cfg.w_max,
+                     fade_in_s=cfg.fade_in, fade_out_s=cfg.fade_out)
+    if sig is Signal.DOUBLET:
+        return Doublet(a, half_period_s=cfg.doublet_half, delay_s=DEFAULT_DELAY_S,
+                       settle_s=d - DEFAULT_DELAY_S - 2.0 * cfg.doublet_half)
+    return Step(a, delay_s=DEFAULT_DELAY_S, hold_s=d - DEFAULT_DELAY_S)
+
+
+@pytest.mark.parametrize("settings", [{}, {"w_min": 0.5, "w_max": 9.0, "fade_in": 2.0, "fade_out": 0.5,
+                                           "doublet_half": 0.35}])
+@pytest.mark.parametrize("sig,amplitude,duration", [
+    (Signal.SWEEP, NAN, NAN), (Signal.SWEEP, -0.08, 17.3),
+    (Signal.DOUBLET, NAN, NAN), (Signal.DOUBLET, 0.12, 4.7),
+    (Signal.STEP, NAN, NAN), (Signal.STEP, -0.15, 3.3),
+])
+def test_the_flown_waveforms_are_bit_identical_to_the_test_modes_own(settings, sig, amplitude, duration):
+    cfg = replace(CFG, **settings)
+    tm = TestMode()
+    assert tm.start(2.5, Regime.TRANSITION, 1.0, float(sig), NAN, amplitude, duration, cfg) == ""
+    old = waveform_before_make_signal(sig, tm.amplitude, tm.duration, cfg)
+    assert tm._wave == old and type(tm._wave) is type(old)
+    got = run(tm, 2.5, tm.duration + 0.2)
+    taus = [(2.5 + k * 0.01) - 2.5 for k in range(len(got))]  # the test mode's own clock arithmetic
+    want = [old.value(tau) if tau < tm.duration - 1e-9 else 0.0 for tau in taus]
+    assert got == want  # exactly: same floats, step by step

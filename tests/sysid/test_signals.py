@@ -104,37 +104,41 @@ def test_step_shape():
 
 
 def test_table2_amplitudes():
-    assert sg.sweep_amplitude("quad", "pitch") == 0.10
-    assert sg.sweep_amplitude("quad", "roll") == 0.05
-    assert sg.sweep_amplitude("fw", "pitch") == 0.20
-    assert sg.sweep_amplitude(Regime.FW, Axis.ROLL) == 0.20
-    assert sg.sweep_amplitude("fixed-wing", "roll") == 0.20
-    for axis in ("roll", "pitch"):
-        quad, tran, fw = (sg.sweep_amplitude(m, axis) for m in ("quad", "transition", "fw"))
+    t2 = sg.TABLE2_AMPLITUDE
+    assert t2[(Regime.QUAD, Axis.PITCH)] == 0.10
+    assert t2[(Regime.QUAD, Axis.ROLL)] == 0.05
+    assert t2[(Regime.FW, Axis.PITCH)] == 0.20
+    assert t2[(Regime.FW, Axis.ROLL)] == 0.20
+    for axis in (Axis.ROLL, Axis.PITCH):
+        quad, tran, fw = (t2[(m, axis)] for m in (Regime.QUAD, Regime.TRANSITION, Regime.FW))
         assert quad < tran < fw
         assert tran == pytest.approx(math.sqrt(quad * fw), abs=0.005)
-    with pytest.raises(SignalError, match="yaw"):
-        sg.sweep_amplitude("fw", "yaw")
-    with pytest.raises(SignalError, match="flight mode"):
-        sg.sweep_amplitude("glider", "roll")
+    assert all(axis is not Axis.YAW for _, axis in t2)  # Table 2 excites roll and pitch only
 
 
-def test_make_signal_defaults():
-    sw = sg.make_signal(Signal.SWEEP, "quad", "roll")
+def test_make_signal_builds_the_window():
+    sw = sg.make_signal(Signal.SWEEP, 0.05, 60.0)
     assert isinstance(sw, Sweep) and sw.amplitude == 0.05 and sw.duration == 60.0
-    assert sw.omega_min == 0.3 and sw.omega_max == 12.0
-    st = sg.make_signal("step", "fw", "pitch")
-    assert isinstance(st, Step) and st.amplitude == 0.2 and st.duration == 6.0  # 0.2 rad setpoint step
+    assert sw.omega_min == 0.3 and sw.omega_max == 12.0 and sw.fade_in_s == sw.fade_out_s == 1.0
+    band = sg.make_signal("sweep", 0.1, 20.0, omega_min=0.5, omega_max=8.0, fade_in_s=2.0, fade_out_s=0.5)
+    assert band == Sweep(0.1, duration_s=20.0, omega_min=0.5, omega_max=8.0, fade_in_s=2.0, fade_out_s=0.5)
+    st = sg.make_signal("step", 0.2, 6.0)
+    assert isinstance(st, Step) and st.amplitude == 0.2 and st.duration == 6.0 and st.delay_s == 1.0
     assert sg.default_injection("step") is Injection.SETPOINT
     assert sg.default_injection("sweep") is Injection.OUTPUT
-    d = sg.make_signal("doublet", "transition", "pitch", amplitude=math.nan, duration_s=10.0)
+    d = sg.make_signal("doublet", 0.14, 10.0)
     assert isinstance(d, Doublet) and d.amplitude == 0.14 and d.duration == pytest.approx(10.0)
-    assert sg.make_signal("doublet", "fw", "roll", injection=Injection.SETPOINT).amplitude == 0.1
-    assert sg.make_signal("sweep", "fw", "roll", amplitude=0.05, duration_s=2.0).fade_in_s == 0.5
-    with pytest.raises(SignalError, match="doublet.duration_s"):
-        sg.make_signal("doublet", "fw", "roll", duration_s=1.5)
+    assert d.half_period_s == 0.5 and d.delay_s == 1.0
+    narrow = sg.make_signal("doublet", -0.1, 4.0, doublet_half_s=0.3)
+    assert narrow == Doublet(-0.1, half_period_s=0.3, delay_s=1.0, settle_s=4.0 - 1.0 - 0.6)
+    with pytest.raises(SignalError, match="doublet.duration_s .*shorter"):
+        sg.make_signal("doublet", 0.1, 1.5)
+    with pytest.raises(SignalError, match="step.duration_s"):
+        sg.make_signal("step", 0.1, 1.0)
+    with pytest.raises(SignalError, match="sweep.duration_s"):
+        sg.make_signal("sweep", 0.1, math.nan)
     with pytest.raises(SignalError, match="NONE"):
-        sg.make_signal(Signal.NONE, "fw", "roll")
+        sg.make_signal(Signal.NONE, 0.1, 6.0)
 
 
 @pytest.mark.parametrize("make, field", [
