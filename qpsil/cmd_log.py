@@ -18,8 +18,6 @@ import json
 from pathlib import Path
 from typing import Any
 
-GROUND_SYSID_MIN = 200  # same rule as sil.replay: ids at or above are ground stations
-
 
 def register(p: argparse.ArgumentParser) -> None:
     sub = p.add_subparsers(dest="log_action", metavar="ACTION", required=True)
@@ -82,28 +80,54 @@ def _enum_name(enum: Any, v: int) -> str:
 
 
 def _role(sysid: int, compid: int) -> str:
-    known = {(1, 1): "autopilot", (1, 25): "flight", (1, 26): "logger", (255, 190): "qpsil/gcs"}
+    from sil.logger import LOGGER_COMPONENT, LOGGER_SYSTEM
+    from sil.replay import AUTOPILOT_IDS, FLIGHT_IDS, GROUND_SYSID_MIN
+    from sil.supervisor import GCS_COMPONENT, GCS_SYSTEM
+
+    known = {AUTOPILOT_IDS: "autopilot", FLIGHT_IDS: "flight", (LOGGER_SYSTEM, LOGGER_COMPONENT): "logger",
+             (GCS_SYSTEM, GCS_COMPONENT): "qpsil/gcs"}
     if (sysid, compid) in known:
         return known[(sysid, compid)]
     return "ground station" if sysid >= GROUND_SYSID_MIN else "vehicle"
 
 
+def _flight_modes(reader: Any, t_ctrl: Any, ctrl: Any) -> tuple[list[Any], str]:
+    """The flight modes flown (spans) and where they come from: the ctrl
+    records' mode column, else the vehicle's HEARTBEAT ``custom_mode``
+    (custom mode flag set; ground stations' heartbeats, by system id or
+    type, left out)."""
+    import numpy as np
+
+    from sil.logfile import spans, topic_of
+    from sil.mavlink import mavlink
+    from sil.replay import GROUND_SYSID_MIN
+    from sil.telemetry import ctrl_index
+
+    if t_ctrl.size:
+        return spans(t_ctrl, ctrl[:, ctrl_index("mode")]), "ctrl records"
+    hb = [(r.log_time_ns / 1e9, int(r.data["custom_mode"])) for r in reader.messages(topic_of("HEARTBEAT"))
+          if r.data["_sysid"] < GROUND_SYSID_MIN and r.data["type"] != mavlink.MAV_TYPE_GCS
+          and r.data["base_mode"] & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED]
+    if not hb:
+        return [], "none logged"
+    return spans(np.array([h[0] for h in hb]), np.array([h[1] for h in hb])), "HEARTBEAT custom_mode"
+
+
 def summarise(path: Path) -> dict[str, Any]:
     """Everything ``qpsil log info`` shows, as plain data."""
-    from sil.logfile import LogReader, SequenceTracker, flight_tests, raw_header, spans, topic_of
+    from sil.logfile import LogReader, SequenceTracker, flight_tests, raw_header, topic_of
+    from sil.replay import GROUND_SYSID_MIN
     from sil.telemetry import Axis, FlightMode, Injection, Signal
 
     reader = LogReader(path)
     start_ns, end_ns = reader.time_range_ns()
     topic_of_channel = reader.channel_topics()
-    watch = {cid for cid, t in topic_of_channel.items()
-             if t in (topic_of("HEARTBEAT"), topic_of("SYS_STATUS"))}
+    sys_status_channels = {cid for cid, t in topic_of_channel.items() if t == topic_of("SYS_STATUS")}
     tracker = SequenceTracker()
     per_link: dict[str, dict[str, int]] = {}
     pub_lo, pub_hi = None, None
-    heartbeats: list[tuple[float, int]] = []
     sys_status: dict[str, Any] | None = None
-    for lt, pt, cid, data in reader.raw():
+    for _, pt, cid, data in reader.raw():
         pub_lo = pt if pub_lo is None or pt < pub_lo else pub_lo
         pub_hi = pt if pub_hi is None or pt > pub_hi else pub_hi
         ids = raw_header(data)
@@ -113,25 +137,12 @@ def summarise(path: Path) -> dict[str, Any]:
         counts[link] = counts.get(link, 0) + 1
         if ids:
             tracker.add(*ids)
-        if cid in watch:
+        if cid in sys_status_channels:
             d = json.loads(data)
-            if d["mavpackettype"] == "HEARTBEAT":
-                if d["_sysid"] < GROUND_SYSID_MIN and d["base_mode"] & 1 and d["type"] != 6:
-                    heartbeats.append((lt / 1e9, int(d["custom_mode"])))
-            elif d["_sysid"] < GROUND_SYSID_MIN:
+            if d["_sysid"] < GROUND_SYSID_MIN:
                 sys_status = d
     t_ctrl, ctrl = reader.ctrl()
-    if t_ctrl.size:
-        from sil.telemetry import ctrl_index
-
-        mode_runs = spans(t_ctrl, ctrl[:, ctrl_index("mode")])
-        mode_source = "ctrl records"
-    else:
-        import numpy as np
-
-        hb = np.array(heartbeats) if heartbeats else np.zeros((0, 2))
-        mode_runs = spans(hb[:, 0], hb[:, 1].astype(int)) if hb.size else []
-        mode_source = "HEARTBEAT custom_mode" if hb.size else "none logged"
+    mode_runs, mode_source = _flight_modes(reader, t_ctrl, ctrl)
     sim_s = (end_ns - start_ns) / 1e9
     wall_s = (pub_hi - pub_lo) / 1e9 if pub_lo is not None else 0.0
     meta = reader.metadata()
@@ -388,15 +399,14 @@ _MODE_COLOURS = {
 }
 
 
-def _euler(q: Any) -> tuple[Any, Any, Any]:
-    """Roll, pitch, yaw (rad) of body-to-NED quaternions ``q`` (N, 4) w,x,y,z."""
+def _euler(quaternions: Any) -> Any:
+    """Roll, pitch, yaw (rad, arrays) of body-to-NED quaternions w, x, y, z
+    (one per row), by the messages' own conversion."""
     import numpy as np
 
-    w, x, y, z = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
-    roll = np.arctan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
-    pitch = np.arcsin(np.clip(2 * (w * y - z * x), -1, 1))
-    yaw = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
-    return roll, pitch, yaw
+    from sil.messages import quaternion_to_euler
+
+    return np.array([quaternion_to_euler(*map(float, q)) for q in quaternions]).reshape(-1, 3).T
 
 
 def _plot(args: argparse.Namespace) -> int:
@@ -404,7 +414,7 @@ def _plot(args: argparse.Namespace) -> int:
 
     from sil import channels
     from sil.errors import LogError
-    from sil.logfile import LogReader, flight_tests, spans, topic_of
+    from sil.logfile import LogReader, flight_tests, topic_of
     from sil.telemetry import Axis, Signal, ctrl_index
 
     reader = LogReader(args.file)
@@ -414,12 +424,11 @@ def _plot(args: argparse.Namespace) -> int:
         act_t.append(rec.log_time_ns / 1e9)
         act.append(rec.data["controls"][:channels.N_CHANNELS])
     att: dict[str, Any] = {}
-    modes = []
+    modes, _ = _flight_modes(reader, t_c, ctrl)
     if t_c.size:
         for name in ("roll", "pitch", "yaw", "roll_sp", "pitch_sp", "yaw_sp"):
             att[name] = ctrl[:, ctrl_index(name)]
         att["t"] = att["t_sp"] = t_c
-        modes = spans(t_c, ctrl[:, ctrl_index("mode")])
     else:
         states = [(r.log_time_ns / 1e9, r.data["attitude_quaternion"])
                   for r in reader.messages(topic_of("HIL_STATE_QUATERNION"))]
@@ -427,14 +436,10 @@ def _plot(args: argparse.Namespace) -> int:
                    for r in reader.messages(topic_of("ATTITUDE_TARGET"))]
         if states:
             att["t"] = np.array([s[0] for s in states])
-            att["roll"], att["pitch"], att["yaw"] = _euler(np.array([s[1] for s in states]))
+            att["roll"], att["pitch"], att["yaw"] = _euler(s[1] for s in states)
         if targets:
             att["t_sp"] = np.array([s[0] for s in targets])
-            att["roll_sp"], att["pitch_sp"], att["yaw_sp"] = _euler(np.array([s[1] for s in targets]))
-        hb = [(r.log_time_ns / 1e9, r.data["custom_mode"]) for r in reader.messages(topic_of("HEARTBEAT"))
-              if r.data["_sysid"] < GROUND_SYSID_MIN and r.data["base_mode"] & 1]
-        if hb:
-            modes = spans(np.array([h[0] for h in hb]), np.array([h[1] for h in hb]))
+            att["roll_sp"], att["pitch_sp"], att["yaw_sp"] = _euler(s[1] for s in targets)
     if not att and not act:
         raise LogError(f"{args.file}: nothing to plot (no ctrl, HIL_STATE_QUATERNION or "
                        "HIL_ACTUATOR_CONTROLS messages)")

@@ -107,6 +107,6 @@ def _check(args: argparse.Namespace) -> int:
               + (f", {res.missing} steps without a recorded reply" if res.missing else "")
               + f"; largest difference from the recorded actuator commands: {res.max_diff:.3g}{where}",
               highlight=False)
-    ok = res.max_diff <= args.tolerance and res.steps > 0
-    con.print("replays exactly" if res.max_diff == 0 else ("within tolerance" if ok else "DIFFERS"))
+    ok = res.identical or res.max_diff <= args.tolerance
+    con.print("replays exactly" if res.identical else ("within tolerance" if ok else "DIFFERS"))
     return 0 if ok else 1

@@ -30,7 +30,8 @@ from sil.errors import LogError, SilError
 from sil.link import Link, parse_endpoint
 from sil.logfile import LogReader
 from sil.mavlink import Message, mavlink
-from sil.replay import FLIGHT_IDS, LockstepStep, lockstep_steps
+from sil.replay import FLIGHT_IDS, GROUND_SYSID_MIN, LockstepStep, lockstep_steps
+from sil.supervisor import GCS_COMPONENT, GCS_SYSTEM
 
 # What a ground station waits for after sending each kind of message.
 _ANSWER = {
@@ -91,7 +92,7 @@ class _Rig:
     def __init__(self, workdir: Path, params: dict[str, float], python: str) -> None:
         self.sim = Link("replay-sim", system_id=FLIGHT_IDS[0], component_id=FLIGHT_IDS[1])
         self.sim.fast_decode(mavlink.MAVLink_hil_actuator_controls_message)
-        self.gcs = Link("replay-gcs", system_id=255, component_id=190)
+        self.gcs = Link("replay-gcs", system_id=GCS_SYSTEM, component_id=GCS_COMPONENT)
         params_path = workdir / "params.json"
         _write_params(params_path, params)
         port_file = workdir / "ports.json"
@@ -185,7 +186,7 @@ def check(path: str | os.PathLike[str], *, python: str = sys.executable,
             step: LockstepStep
             for step in lockstep_steps(path):
                 for link, msg in step.received:
-                    if link == "gcs" and msg.get_type() not in _SKIP and msg.get_srcSystem() >= 200:
+                    if link == "gcs" and msg.get_type() not in _SKIP and msg.get_srcSystem() >= GROUND_SYSID_MIN:
                         rig.send_gcs(msg)
                         gcs_sent += 1
                 if len(step.state) < 2:

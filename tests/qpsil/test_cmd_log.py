@@ -102,16 +102,23 @@ def test_recover_and_bad_files(log, tmp_path, capsys):
 
 def test_modes_and_attitude_without_ctrl_records(tmp_path, capsys):
     """A log from an autopilot that sends no ctrl record: modes from
-    HEARTBEAT custom_mode, attitude from the quaternions."""
+    HEARTBEAT custom_mode (not a ground station's, by system id or by type),
+    attitude from the quaternions."""
     import math
 
-    from sil.logfile import LogWriter, RecordEncoder, message_schema
+    import numpy as np
+
+    from qpsil.cmd_log import _euler, _flight_modes
+    from sil.logfile import LogReader, LogWriter, RecordEncoder, message_schema
     from sil.mavlink import mavlink
+    from sil.telemetry import FlightMode
 
     path = tmp_path / "plain.mcap"
     w = LogWriter(path)
     enc = {"sil": RecordEncoder("sil"), "gcs": RecordEncoder("gcs")}
     mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+    gcs_typed = mavlink.MAVLink(None, srcSystem=1, srcComponent=190)  # a ground station by its type
+    gcs_id = mavlink.MAVLink(None, srcSystem=255, srcComponent=190)  # and one by its system id
     channels = {}
     for k in range(400):
         t = k * 10_000
@@ -122,8 +129,12 @@ def test_modes_and_attitude_without_ctrl_records(tmp_path, capsys):
         if k % 100 == 0:
             msgs.append(("gcs", mavlink.MAVLink_heartbeat_message(
                 22, 0, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 2 if k < 200 else 4, 4, 3)))
-        for link, m in msgs:
-            for rec in enc[link].datagram(m.pack(mav)):
+        if k % 100 == 50:
+            for sender in (gcs_typed, gcs_id):
+                msgs.append(("gcs", mavlink.MAVLink_heartbeat_message(
+                    mavlink.MAV_TYPE_GCS, 0, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 7, 4, 3), sender))
+        for link, m, *sender in msgs:
+            for rec in enc[link].datagram(m.pack(sender[0] if sender else mav)):
                 c = channels.get(rec.codec.topic)
                 if c is None:
                     c = channels[rec.codec.topic] = w.add_json_channel(
@@ -135,5 +146,12 @@ def test_modes_and_attitude_without_ctrl_records(tmp_path, capsys):
     assert info["mode_source"] == "HEARTBEAT custom_mode"
     assert [m["mode"] for m in info["modes"]] == ["HOVER", "CRUISE"]
     assert info["tests"] == [] and info["control_steps"] == 0
+    reader = LogReader(path)  # the plot shades the same modes, from the same helper
+    runs, source = _flight_modes(reader, *reader.ctrl())
+    assert source == info["mode_source"]
+    assert [(FlightMode(m.value).name, m.start_s, m.end_s) for m in runs] == [
+        (m["mode"], m["start_s"], m["end_s"]) for m in info["modes"]]
+    roll, pitch, yaw = _euler([[math.cos(0.3), math.sin(0.3), 0, 0], [1, 0, 0, 0]])
+    assert np.allclose(roll, [0.6, 0.0]) and np.allclose(pitch, 0.0) and np.allclose(yaw, 0.0)
     assert qpsil(["log", "plot", str(path)]) == 0
     assert path.with_suffix(".png").read_bytes()[:4] == b"\x89PNG"
