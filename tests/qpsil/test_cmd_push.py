@@ -3,12 +3,12 @@ parameter server with the autopilot's own table over loopback UDP."""
 
 import pytest
 
+from autopilot import config
 from autopilot.param_service import ParamServer
 from autopilot.params import ParamSpec, ParamStore, ParamType, float32, format_value
 from qpsil.cli import main
 from sil.mavlink import mavlink
-
-config = pytest.importorskip("autopilot.config")
+from tuner import gainsfile, profiles
 
 FAST = ["--timeout", "0.2", "--retries", "3", "--heartbeat-timeout", "3"]
 
@@ -152,17 +152,22 @@ PX4_TABLE = (
 def test_px4_profile_converts_and_pushes_byte_wise(tmp_path, capsys):
     text = GAINS.format(fw_kp=1.2).split("[[gains]]\nmode = \"fw\"")[0].replace("kd = 0.07\n", "kd = 0.07\ndamp = 0.12\n")
     text += "[params]\nMAV_SYS_ID = 7\n"
+    path = gains_file(tmp_path, text)
     store = ParamStore(PX4_TABLE, warn=quiet)
+    before = store.values()
     with ParamServer(store, autopilot=mavlink.MAV_AUTOPILOT_PX4, heartbeat_hz=20.0) as srv:
-        rc = main(["push", gains_file(tmp_path, text), *to(srv), *FAST, "--profile", "px4"])
+        rc = main(["push", path, *to(srv), *FAST, "--profile", "px4"])
     out = capsys.readouterr().out
     assert rc == 0, out
     assert "PX4" in out and "bytewise" in out
-    p_ang = 6.5
-    assert store["MC_ROLLRATE_P"] == float32(0.07 + 0.12)
-    assert store["MC_ROLLRATE_I"] == float32(0.25 / p_ang)
-    assert store["MC_ROLLRATE_D"] == 0.0
-    assert store["MC_ROLLRATE_FF"] == float32((1.8 - 0.25 / p_ang) / p_ang - 0.19)
+    # the target holds exactly the profile's conversion (the formula itself is
+    # checked against the cascade's feedback in tests/tuner/test_profiles.py),
+    # read with the target's own angle loop and rate scale
+    context = {"MC_ROLL_P": before["MC_ROLL_P"], "MC_ROLLRATE_K": before["MC_ROLLRATE_K"]}
+    expected = profiles.PX4.convert(gainsfile.load(path).gains, context).values
+    assert sorted(expected) == ["MC_ROLLRATE_D", "MC_ROLLRATE_FF", "MC_ROLLRATE_I", "MC_ROLLRATE_P"]
+    assert {name: store[name] for name in expected} == {name: float32(v) for name, v in expected.items()}
+    assert all(store[name] != before[name] for name in expected)  # every one written
     assert store["MC_ROLL_P"] == 6.5 and store["MAV_SYS_ID"] == 7  # angle loop kept; raw param set
 
 
@@ -211,7 +216,6 @@ def _start_autopilot(tmp_path, params):
 
 @pytest.mark.sil
 def test_push_to_the_autopilot_process_persists_across_restarts(tmp_path, capsys):
-    pytest.importorskip("autopilot.process")
     params = tmp_path / "params.json"
     gains = gains_file(tmp_path)
     proc, gcs = _start_autopilot(tmp_path, params)
