@@ -31,11 +31,12 @@ from sil.errors import ConfigError
 from sil.scenario import FORWARD_TEST_HEIGHT_M, FW_SETTLE_S, TRANSITION_HOLD_MPS, toml_step
 
 from . import __version__
-from .pipeline import Pipeline, Stage, StageRecord, file_digest
+from .pipeline import Pipeline, Stage, StageRecord
 
 MODES = ("quad", "transition", "fw")
 AXES = ("roll", "pitch")
 STAGES = ("collect", "sysid", "tune", "validate", "report")
+_ROOT = Path(__file__).resolve().parent.parent  # the folder of the packages
 
 
 @dataclass(frozen=True)
@@ -77,6 +78,19 @@ class AutotuneOptions:
             if bad:
                 raise ConfigError(f"--force: unknown stage {bad[0]!r} (stages: {', '.join(STAGES)})")
 
+    # ``qpsil sysid`` and ``qpsil tune`` take every mode and axis the data
+    # hold by default (None), which the model file records: autotune passes
+    # them the same way, so the report's commands rewrite the same files.
+    @property
+    def mode_filter(self) -> tuple[str, ...] | None:
+        """``modes`` as ``--mode`` of sysid and tune: None when all are chosen."""
+        return None if self.modes == MODES else self.modes
+
+    @property
+    def axis_filter(self) -> tuple[str, ...] | None:
+        """``axes`` as ``--axis`` of sysid and tune: None when both are chosen."""
+        return None if self.axes == AXES else self.axes
+
 
 def collect_scenario(opts: AutotuneOptions) -> str:
     """The data-collection scenario for the chosen modes and axes (TOML)."""
@@ -116,19 +130,28 @@ def collect_scenario(opts: AutotuneOptions) -> str:
 
 def _model_files() -> list[Path]:
     """The aircraft model: a change to it invalidates collected data."""
-    folder = Path(__file__).resolve().parent.parent / "sil" / "aircraft" / "quadplane"
+    folder = _ROOT / "sil" / "aircraft" / "quadplane"
     return sorted(folder.glob("*.xml"))
 
 
-def _code_digest(*packages: str) -> str:
-    """Digest of the source of ``packages``: a change of the code that made
-    a stage's output is a change of its inputs."""
-    root = Path(__file__).resolve().parent.parent
+#: The packages every stage's code reaches: the collect flight runs sil and
+#: the autopilot, whose excitation comes from sysid.signals; identification
+#: scores through tuner.closedloop and autopilot.pid; tuning and validation
+#: run sysid's models, tuner and the autopilot. Hashing all four for every
+#: stage costs milliseconds and cannot go stale when an import moves.
+LIBRARY = ("sil", "autopilot", "sysid", "tuner")
+
+
+def _code_digest(*qpsil_modules: str) -> str:
+    """Digest of the source of :data:`LIBRARY` and of the named modules of
+    qpsil (file names): a change of the code that made a stage's output is
+    a change of its inputs."""
+    paths = [p for pkg in LIBRARY for p in sorted((_ROOT / pkg).rglob("*.py"))]
+    paths += [_ROOT / "qpsil" / name for name in qpsil_modules]
     h = hashlib.sha256()
-    for pkg in packages:
-        for path in sorted((root / pkg).rglob("*.py")):
-            h.update(str(path.relative_to(root)).encode())
-            h.update(path.read_bytes())
+    for path in paths:
+        h.update(path.relative_to(_ROOT).as_posix().encode())
+        h.update(path.read_bytes())
     return h.hexdigest()
 
 
@@ -140,7 +163,6 @@ class Autotune:
     on_stage_start: Callable[[str], None] | None = None
     on_stage_done: Callable[[StageRecord], None] | None = None
     progress: Callable[[str, float, float, str], None] | None = None  # stage, done, total, label
-    event: Callable[[str, str], None] | None = None  # stage, text
     records: dict[str, StageRecord] = field(default_factory=dict)
 
     # -- paths ---------------------------------------------------------------
@@ -186,11 +208,7 @@ class Autotune:
         def status(s: dict[str, Any]) -> None:
             self._p("collect", s["step"], s["steps"], f"{s['label']} (t = {s['sim_time']:.0f} s, x{s['rtf']:.0f})")
 
-        def event(t: float, text_: str) -> None:
-            if self.event and ("test" in text_ or "mode" in text_):
-                self.event("collect", f"{t:7.2f} s {text_}")
-
-        res = run_session(cfg, status=status, event=event)
+        res = run_session(cfg, status=status)
         if not res.ok:
             raise RuntimeError(f"the collect session failed: {res.reason} (logs in {folder})")
         tests = sum(1 for s in scenario.steps if s.action == "test")
@@ -202,7 +220,7 @@ class Autotune:
     def _sysid(self) -> tuple[str, dict[str, Any]]:
         from . import sysid_report as sr
 
-        options = sr.SysidOptions(modes=self.opts.modes, axes=self.opts.axes, seed=self.opts.seed)
+        options = sr.SysidOptions(modes=self.opts.mode_filter, axes=self.opts.axis_filter, seed=self.opts.seed)
 
         def progress(label: str, done: int, total: int) -> None:
             self._p("sysid", done, total, label)
@@ -222,17 +240,14 @@ class Autotune:
 
     @staticmethod
     def _worst_closed_loop(report: Any) -> str:
-        vals = []
-        for r in report.recommendations:
-            v = report.model(r.key).validation.get(f"{r.mode}/{r.axis}")
-            if v is not None and v.closed_loop.r2 is not None:
-                vals.append(v.closed_loop.r2)
+        vals = [r.closed_loop_r2 for r in report.recommendations if r.closed_loop_r2 is not None]
         return f"{min(vals):.3f}" if vals else "n/a"
 
     def _tune(self) -> tuple[str, dict[str, Any]]:
         from tuner import tuning
         from tuner.de import DESettings
-        from tuner import plots
+
+        from .cmd_tune import write_plots
 
         options = tuning.TuneOptions(de=DESettings(seed=self.opts.seed))
         n_pairs = len(self.opts.modes) * len(self.opts.axes)
@@ -244,16 +259,14 @@ class Autotune:
             done = (len(seen) - 1) + gen / max(generations, 1)
             self._p("tune", done, n_pairs, f"{label} generation {gen}/{generations}, cost {best:.3f}")
 
-        result = tuning.tune_file(self.model, modes=self.opts.modes, axes=self.opts.axes, options=options,
-                                  progress=progress)
+        result = tuning.tune_file(self.model, modes=self.opts.mode_filter, axes=self.opts.axis_filter,
+                                  options=options, progress=progress)
         result.write_gains(self.gains)
-        (self.out / "tune.json").write_text(json.dumps(result.to_json(), indent=1, allow_nan=False))
-        fig_dir = self.out / "figures" / "tune"
-        fig_dir.mkdir(parents=True, exist_ok=True)
-        figs = [plots.convergence(result.axes, fig_dir / "de_convergence.png")]
-        for a in result.axes:
-            figs.append(plots.predicted_steps(a, fig_dir / f"predicted_{a.mode}_{a.axis}.png",
-                                              options.test.amplitude))
+        # What ``qpsil tune model.json -o gains.toml --json tune.json`` run in
+        # the folder writes: the folder's files name each other relative to it.
+        data = {**result.to_json(), "model_file": self.model.name}
+        tuning.write_atomic(self.out / "tune.json", json.dumps(data, indent=1, allow_nan=False) + "\n")
+        figs = write_plots(result, self.out / "figures" / "tune")
         gains = ", ".join(f"{a.mode}/{a.axis} {a.tuned.gains.kp:.2f}/{a.tuned.gains.ki:.2f}/{a.tuned.gains.kd:.2f}"
                           for a in result.axes)
         return f"{gains}", {"figures": [str(f) for f in figs]}
@@ -269,9 +282,8 @@ class Autotune:
         result = validation.validate(self.gains, self.validate_dir, options, status=status)
         figs = validation.figures(result, self.out / "figures" / "validate")
         pushed = sum(len(f.pushed) for f in result.flights if f.name == "tuned")
-        mean = result.mean_improvement
-        parts = [f"{m} {v:+.1f} %" for m in ("overshoot_pct", "rise_time", "peak_time")
-                 if (v := _safe(mean, m)) is not None]
+        parts = [f"{m} {v:+.1f} %" for m in validation.PAPER_METRICS
+                 if (v := result.mean_improvement(m)) is not None]
         verdict = "beats manual everywhere" if result.beats_baseline else "does not beat manual everywhere"
         return (f"pushed {pushed} gains (verified); mean improvement {', '.join(parts) or 'n/a'}; tuned {verdict}",
                 {"pushed": pushed, "figures": [str(f) for f in (figs or [])]})
@@ -294,22 +306,22 @@ class Autotune:
         return [
             Stage("collect",
                   lambda: ({**common, "scenario": scen, "seed": o.seed,
-                            "code": _code_digest("sil", "autopilot")}, _model_files()),
+                            "code": _code_digest("autotune.py")}, _model_files()),
                   self._collect, out(self.log)),
             Stage("sysid",
                   lambda: ({**common, "modes": o.modes, "axes": o.axes, "seed": o.seed,
-                            "code": _code_digest("sysid")}, [self.log]),
+                            "code": _code_digest("autotune.py", "sysid_report.py")}, [self.log]),
                   self._sysid, out(self.model, self.out / "sysid.json")),
             Stage("tune",
                   lambda: ({**common, "modes": o.modes, "axes": o.axes, "seed": o.seed,
-                            "code": _code_digest("tuner")}, [self.model]),
+                            "code": _code_digest("autotune.py", "cmd_tune.py")}, [self.model]),
                   self._tune, out(self.gains, self.out / "tune.json")),
             Stage("validate",
                   lambda: ({**common, "modes": o.modes, "axes": o.axes, "seed": o.seed,
-                            "code": _code_digest("sil", "autopilot", "tuner")}, [self.gains]),
+                            "code": _code_digest("autotune.py")}, [self.gains]),
                   self._validate, out(self.validate_dir / "validation.json")),
             Stage("report",
-                  lambda: ({**common, "code": _code_digest("qpsil")},
+                  lambda: ({**common, "code": _code_digest("autotune.py", "report.py", "_text.py")},
                            [self.out / "sysid.json", self.out / "tune.json", self.validate_dir / "validation.json"]),
                   self._report, out(self.out / "report.md", self.out / "report.html")),
         ]
@@ -320,7 +332,7 @@ class Autotune:
                         on_done=self._done)
         t0 = time.perf_counter()
         for stage in self.stages():
-            self.records[stage.name] = pipe.run(stage)
+            pipe.run(stage)  # the record arrives through _done, run or skipped
         self.total_s = time.perf_counter() - t0
         timing = {name: {"seconds": r.seconds, "skipped": r.skipped, "summary": r.summary}
                   for name, r in self.records.items()}
@@ -334,15 +346,4 @@ class Autotune:
             self.on_stage_done(rec)
 
 
-def _safe(fn: Callable[[str], float | None], metric: str) -> float | None:
-    try:
-        return fn(metric)
-    except Exception:
-        return None
-
-
-def digest(path: Path) -> str:
-    return file_digest(path) if path.exists() else ""
-
-
-__all__ = ["AutotuneOptions", "Autotune", "collect_scenario", "STAGES", "digest"]
+__all__ = ["AutotuneOptions", "Autotune", "collect_scenario", "STAGES", "LIBRARY"]

@@ -22,24 +22,21 @@ def register(p: argparse.ArgumentParser) -> None:
                    help="redo all stages, or the comma-separated ones (collect,sysid,tune,validate,report)")
 
 
-def _split(text: str) -> tuple[str, ...]:
-    return tuple(x.strip() for x in text.split(",") if x.strip())
-
-
 def run(args: argparse.Namespace) -> int:
     from rich.console import Console
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
-    from .autotune import STAGES, Autotune, AutotuneOptions
+    from ._text import split_list
+    from .autotune import Autotune, AutotuneOptions
     from .pipeline import StageRecord
 
     force: bool | tuple[str, ...] = False
     if args.force == "all":
         force = True
     elif args.force:
-        force = _split(args.force)
-    opts = AutotuneOptions(out_dir=args.out, axes=_split(args.axes), modes=_split(args.modes), seed=args.seed,
-                           sweep_s=args.sweep_s, doublet_s=args.doublet_s, force=force)
+        force = split_list(args.force)
+    opts = AutotuneOptions(out_dir=args.out, axes=split_list(args.axes), modes=split_list(args.modes),
+                           seed=args.seed, sweep_s=args.sweep_s, doublet_s=args.doublet_s, force=force)
     console = Console(stderr=True, soft_wrap=True)
     console.print(f"qpsil autotune: modes {','.join(opts.modes)}, axes {','.join(opts.axes)}, seed {opts.seed} "
                   f"-> {opts.out_dir}")

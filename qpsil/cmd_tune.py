@@ -19,18 +19,10 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
-
-def _split(values: Sequence[str] | None) -> list[str] | None:
-    if not values:
-        return None
-    out: list[str] = []
-    for v in values:
-        out += [x.strip() for x in v.split(",") if x.strip()]
-    return out
+from ._text import number, split_list
 
 
 def _bounds(text: str) -> tuple[float, float]:
@@ -106,7 +98,7 @@ def options_from(args: argparse.Namespace) -> Any:
         b = getattr(args, f"{g}_bounds")
         if b is not None:
             de_kw[f"{g}_bounds"] = b
-    compare = () if args.compare.strip() == "none" else tuple(_split([args.compare]) or ())
+    compare = () if args.compare.strip() == "none" else split_list(args.compare)
     from tuner.cost import NOMINAL, Robustness
 
     if args.nominal:
@@ -117,14 +109,6 @@ def options_from(args: argparse.Namespace) -> Any:
         robustness = Robustness(**rb_kw)
     return TuneOptions(de=DESettings(**de_kw), hold=args.hold, prefer=args.prefer,
                        airspeed=dict(args.airspeed), compare=compare, robustness=robustness)
-
-
-def _num(x: float, fmt: str) -> str:
-    if x is None or (isinstance(x, float) and math.isnan(x)):
-        return "-"
-    if isinstance(x, float) and math.isinf(x):
-        return "never"
-    return format(x, fmt)
 
 
 def comparison_table(a: Any) -> Any:
@@ -150,9 +134,9 @@ def comparison_table(a: Any) -> Any:
             flag = "!"
             notes.append(f"{m.method}: {'diverges' if m.prediction.metrics['diverged'] else 'unstable'} "
                          f"on the model (cost ranked below every stable candidate)")
-        table.add_row(m.method + flag, f"{g.kp:.4g}", f"{g.ki:.4g}", f"{g.kd:.4g}", _num(m.cost, ".4g"),
-                      _num(m.metric("overshoot_pct"), ".2f"), _num(m.metric("rise_time"), ".3f"),
-                      _num(m.metric("peak_time"), ".3f"), _num(m.metric("settling_time"), ".3f"),
+        table.add_row(m.method + flag, f"{g.kp:.4g}", f"{g.ki:.4g}", f"{g.kd:.4g}", number(m.cost, ".4g"),
+                      number(m.metric("overshoot_pct"), ".2f"), number(m.metric("rise_time"), ".3f"),
+                      number(m.metric("peak_time"), ".3f"), number(m.metric("settling_time"), ".3f"),
                       style="bold" if m.method == "de" else None)
         if m.method in ("ziegler-nichols", "arx"):
             notes.append(f"{m.method}: {m.note}")
@@ -197,7 +181,8 @@ def run(args: argparse.Namespace) -> int:
     err = Console(stderr=True, highlight=False)
     options = options_from(args)
     mf, digest = tuning.load_model_file(args.model)
-    choices = tuning.select_models(mf, modes=_split(args.mode), axes=_split(args.axis), prefer=options.prefer)
+    choices = tuning.select_models(mf, modes=split_list(args.mode) or None,
+                                   axes=split_list(args.axis) or None, prefer=options.prefer)
     if not args.out.parent.exists():
         raise TunerError(f"{args.out}: the folder {args.out.parent} does not exist")
     err.print(f"tuning {len(choices)} mode/axis on {escape(str(args.model))} "

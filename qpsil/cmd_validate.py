@@ -21,12 +21,11 @@ line, nothing flown) or a failed flight.
 from __future__ import annotations
 
 import argparse
-import math
 import time
 from pathlib import Path
 from typing import Any
 
-from .cmd_tune import _split
+from ._text import number, split_list
 
 UNITS = {"overshoot_pct": ("overshoot", "%", ".2f"), "rise_time": ("rise time", "s", ".3f"),
          "peak_time": ("peak time", "s", ".3f"), "settling_time": ("settling time", "s", ".3f"),
@@ -61,13 +60,7 @@ def register(p: argparse.ArgumentParser) -> None:
 
 
 def _fmt(x: float | None, fmt: str) -> str:
-    if x is None:
-        return "n/a"
-    if isinstance(x, float) and math.isinf(x):
-        return "never"
-    if isinstance(x, float) and math.isnan(x):
-        return "-"
-    return format(x, fmt)
+    return number(x, fmt, none="n/a")
 
 
 def results_table(result: Any) -> Any:
@@ -134,8 +127,7 @@ def run(args: argparse.Namespace) -> int:
     if not out.is_terminal:
         out = Console(highlight=False, width=130)
     err = Console(stderr=True, highlight=False)
-    modes, axes = _split(args.modes), _split(args.axes)
-    options = ValidationOptions(modes=tuple(modes) if modes else None, axes=tuple(axes) if axes else None,
+    options = ValidationOptions(modes=split_list(args.modes) or None, axes=split_list(args.axes) or None,
                                 against=args.against, amplitude=args.amplitude, horizon_s=args.horizon,
                                 seed=args.seed, parallel=not args.sequential, model=args.model,
                                 predict=not args.no_predict)

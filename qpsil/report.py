@@ -13,19 +13,20 @@ from __future__ import annotations
 import base64
 import html
 import json
-import math
 import re
 import time
 from pathlib import Path
-from typing import Any, Mapping
+from typing import TYPE_CHECKING, Any, Callable, Mapping
+
+from tuner.baselines import PAPER_DE
+from tuner.validation import PAPER_IMPROVEMENT_PCT, PAPER_METRICS
 
 from . import __version__
+from ._text import number
 
-PAPER_GAINS = {  # Table 7
-    ("manual", "roll"): (1.50, 0.08, 0.00), ("manual", "pitch"): (0.50, 0.08, 0.00),
-    ("DE", "roll"): (2.39, 0.32, 0.34), ("DE", "pitch"): (1.80, 0.22, 0.01),
-}
-PAPER_IMPROVEMENT = {"overshoot_pct": 58.5, "rise_time": 74.0, "peak_time": 65.0}
+if TYPE_CHECKING:
+    from .autotune import AutotuneOptions
+
 METRIC_LABEL = {"overshoot_pct": "overshoot %", "rise_time": "rise time s", "peak_time": "peak time s",
                 "settling_time": "settling time s"}
 
@@ -37,17 +38,9 @@ def _load(path: Path) -> Any:
         return None
 
 
-def _f(x: Any, spec: str = ".3g") -> str:
-    if x is None or (isinstance(x, float) and not math.isfinite(x)):
-        return "-"
-    if isinstance(x, (int, float)):
-        return format(x, spec)
-    return str(x)
-
-
-def _never(x: Any, spec: str) -> str:
-    """A time metric: None means the response never got there."""
-    return "never" if x is None else _f(x, spec)
+def _pid(gains: Mapping[str, Any], spec: str) -> str:
+    """kp / ki / kd of a gains record."""
+    return " / ".join(number(gains.get(k), spec) for k in ("kp", "ki", "kd"))
 
 
 def _table(header: list[str], rows: list[list[str]]) -> str:
@@ -56,15 +49,19 @@ def _table(header: list[str], rows: list[list[str]]) -> str:
     return "\n".join(out)
 
 
-def _fig(path: Path, out: Path, caption: str) -> str:
-    rel = path.relative_to(out) if path.is_relative_to(out) else path
-    return f"![{caption}]({rel.as_posix()})"
+def _figures(out: Path, stage: str) -> list[str]:
+    """Every PNG of ``out/figures/stage``, captioned with its name."""
+    lines = []
+    for path in sorted((out / "figures" / stage).glob("*.png")):
+        caption = path.stem.replace("_", " ").replace("-", " ")
+        lines += [f"![{caption}]({path.relative_to(out).as_posix()})", ""]
+    return lines
 
 
-def build_markdown(out: Path, opts: Any, records: Mapping[str, Any]) -> str:
-    seed = getattr(opts, "seed", 0)
-    modes = ",".join(getattr(opts, "modes", ()))
-    axes = ",".join(getattr(opts, "axes", ()))
+def build_markdown(out: Path, opts: AutotuneOptions, records: Mapping[str, Any]) -> str:
+    seed = opts.seed
+    modes = ",".join(opts.modes)
+    axes = ",".join(opts.axes)
     lines: list[str] = [
         "# qpsil autotune report", "",
         f"qpsil {__version__}; modes {modes}; axes {axes}; seed {seed}; "
@@ -102,8 +99,7 @@ def build_markdown(out: Path, opts: Any, records: Mapping[str, Any]) -> str:
     sysid_md = out / "sysid.md"
     if sysid_md.exists():
         lines += [sysid_md.read_text().strip(), ""]
-    for p in sorted((out / "figures" / "sysid").glob("*.png")):
-        lines += [_fig(p, out, p.stem.replace("_", " ")), ""]
+    lines += _figures(out, "sysid")
 
     # 3. tuning
     tune = _load(out / "tune.json") or {}
@@ -124,11 +120,10 @@ def build_markdown(out: Path, opts: Any, records: Mapping[str, Any]) -> str:
             by = {m["method"]: m for m in r["methods"]}
             man = by.get("manual", {}).get("gains") or {}
             de = by.get("de", {}).get("gains") or {}
-            paper = PAPER_GAINS.get(("DE", r["axis"]))
+            paper = PAPER_DE.get(r["axis"])
             g_rows.append([f"{r['mode']}/{r['axis']}",
-                           f"{_f(man.get('kp'))} / {_f(man.get('ki'))} / {_f(man.get('kd'))}",
-                           f"{_f(de.get('kp'), '.3f')} / {_f(de.get('ki'), '.3f')} / {_f(de.get('kd'), '.3f')}",
-                           f"{paper[0]} / {paper[1]} / {paper[2]}" if paper else "-",
+                           _pid(man, ".3g"), _pid(de, ".3f"),
+                           f"{paper.kp} / {paper.ki} / {paper.kd}" if paper else "-",
                            r["model"]["key"]])
         lines += ["Gains (kp / ki / kd; normalised command per rad, per rad s, per rad/s):", "",
                   _table(["mode/axis", "manual (Table 7)", "DE (qpsil)", "DE (paper, Table 7)", "model"], g_rows),
@@ -141,15 +136,14 @@ def build_markdown(out: Path, opts: Any, records: Mapping[str, Any]) -> str:
                 g = m.get("gains")
                 met = m.get("metrics") or {}
                 m_rows.append([f"{r['mode']}/{r['axis']}", m["method"],
-                               "-" if not g else f"{_f(g['kp'], '.3f')} / {_f(g['ki'], '.3f')} / {_f(g['kd'], '.3f')}",
-                               _f(m.get("cost"), ".3f"), _f(met.get("overshoot_pct"), ".1f"),
-                               _never(met.get("rise_time"), ".3f"), _f(met.get("peak_time"), ".3f"),
-                               _never(met.get("settling_time"), ".3f") if met else "-",
+                               "-" if not g else _pid(g, ".3f"),
+                               number(m.get("cost"), ".3f"), number(met.get("overshoot_pct"), ".1f"),
+                               number(met.get("rise_time"), ".3f", none="never"), number(met.get("peak_time"), ".3f"),
+                               number(met.get("settling_time"), ".3f", none="never") if met else "-",
                                "" if g else (m.get("note") or "")[:90]])
         lines += [_table(["mode/axis", "method", "kp / ki / kd", "cost", "overshoot %", "rise s", "peak s",
                           "settling s", "note"], m_rows), ""]
-    for p in sorted((out / "figures" / "tune").glob("*.png")):
-        lines += [_fig(p, out, p.stem.replace("_", " ")), ""]
+    lines += _figures(out, "tune")
 
     # 4-5. push and validation
     val = _load(out / "validate" / "validation.json") or {}
@@ -163,35 +157,42 @@ def build_markdown(out: Path, opts: Any, records: Mapping[str, Any]) -> str:
     if val:
         v_rows = []
         for r in val.get("results", []):
-            for m in ("overshoot_pct", "rise_time", "peak_time"):
+            for m in PAPER_METRICS:
                 b = r["baseline"]["metrics"].get(m)
                 t = r["tuned"]["metrics"].get(m)
                 pred = (r.get("predicted_tuned") or {}).get("metrics", {}).get(m)
-                v_rows.append([f"{r['mode']}/{r['axis']}", METRIC_LABEL[m], _never(b, ".3f"), _never(t, ".3f"),
-                               _f(r["improvement_pct"].get(m), "+.1f"), r["verdicts"].get(m, ""),
-                               _f(pred, ".3f")])
+                v_rows.append([f"{r['mode']}/{r['axis']}", METRIC_LABEL[m], number(b, ".3f", none="never"),
+                               number(t, ".3f", none="never"),
+                               number(r["improvement_pct"].get(m), "+.1f"), r["verdicts"].get(m, ""),
+                               number(pred, ".3f")])
         lines += [f"Baseline: {val.get('baseline')} gains; both flown in lockstep with the gains pushed over "
                   f"MAVLink.", "",
                   _table(["mode/axis", "metric", "baseline", "tuned", "improvement %", "verdict",
                           "model predicted (tuned)"], v_rows), ""]
         mean = val.get("mean_improvement_pct", {})
         lines += [_table(["metric", "qpsil mean improvement %", "paper %"],
-                         [[METRIC_LABEL[m], _f(mean.get(m), "+.1f"), f"{PAPER_IMPROVEMENT[m]:.1f}"]
-                          for m in PAPER_IMPROVEMENT]), ""]
+                         [[METRIC_LABEL[m], number(mean.get(m), "+.1f"), f"{PAPER_IMPROVEMENT_PCT[m]:.1f}"]
+                          for m in PAPER_METRICS]), ""]
         lines += [f"Tuned gains beat the baseline on all three metrics in every mode/axis: "
                   f"{'yes' if val.get('beats_baseline') else 'no'}.", ""]
-    for p in sorted((out / "figures" / "validate").glob("*.png")):
-        lines += [_fig(p, out, p.stem.replace("_", " ")), ""]
+    lines += _figures(out, "validate")
 
-    # regeneration
+    # regeneration: the commands write the files autotune wrote, byte for byte
+    # (timings aside), so the selection goes in only where it is not everything
+    pick = "".join(f" --{flag} {','.join(chosen)}" for flag, chosen in
+                   (("mode", opts.mode_filter), ("axis", opts.axis_filter)) if chosen)
     lines += ["## Regenerating every number", "",
-              "From the files in this folder (seed as above):", "", "```sh",
-              f"qpsil run collect/collect.toml --seed {seed} --out collect        # the flight data (deterministic)",
-              f"qpsil log info collect/session.mcap                                 # what was flown",
-              f"qpsil sysid collect/session.mcap -o model.json --seed {seed} --figures figures/sysid   # Table 4",
-              f"qpsil tune model.json -o gains.toml --seed {seed} --plots figures/tune            # gains, methods",
-              f"qpsil validate gains.toml --out validate --reanalyse                 # the validation table, from its logs",
-              f"qpsil validate gains.toml --out validate --seed {seed}                           # or fly it again",
+              "Run in this folder; each command rewrites the files of its stage, and the two that fly "
+              "write to a new folder:", "", "```sh",
+              f"qpsil run collect/collect.toml --seed {seed} --no-gcs --out collect-again   "
+              "# the flight data again (deterministic)",
+              "qpsil log info collect/session.mcap   # what was flown",
+              f"qpsil sysid collect/session.mcap -o model.json --seed {seed}{pick} --figures figures/sysid "
+              "--report sysid.md   # Table 4",
+              f"qpsil tune model.json -o gains.toml --seed {seed}{pick} --json tune.json --plots figures/tune   "
+              "# gains, methods",
+              "qpsil validate gains.toml --out validate --reanalyse   # the validation table, from its logs",
+              f"qpsil validate gains.toml --out validate-again --seed {seed}   # or fly it again",
               "```", "",
               "Timing columns (training, prediction, stage times) are measurements of this machine and vary "
               "from run to run; every other number is a deterministic function of the logs and the seed.", ""]
@@ -199,6 +200,16 @@ def build_markdown(out: Path, opts: Any, records: Mapping[str, Any]) -> str:
 
 
 _IMG = re.compile(r"!\[([^\]]*)\]\(([^)]+)\)")
+#: What starts a block other than a paragraph (and so ends a paragraph).
+_BLOCK_STARTS = ("```", "#", "|", "- ", "![")
+
+
+def _take(lines: list[str], i: int, keep: Callable[[str], bool]) -> tuple[list[str], int]:
+    """``lines`` from ``i`` on while ``keep`` holds: (those lines, index of the next)."""
+    j = i
+    while j < len(lines) and keep(lines[j]):
+        j += 1
+    return lines[i:j], j
 
 
 def markdown_to_html(md: str, base: Path) -> str:
@@ -216,13 +227,9 @@ def markdown_to_html(md: str, base: Path) -> str:
     while i < len(lines):
         line = lines[i]
         if line.startswith("```"):
-            j = i + 1
-            block = []
-            while j < len(lines) and not lines[j].startswith("```"):
-                block.append(lines[j])
-                j += 1
+            block, i = _take(lines, i + 1, lambda s: not s.startswith("```"))
             out.append("<pre>" + html.escape("\n".join(block)) + "</pre>")
-            i = j + 1
+            i += 1  # the closing fence
             continue
         m = re.match(r"^(#+) (.*)", line)
         if m:
@@ -231,11 +238,9 @@ def markdown_to_html(md: str, base: Path) -> str:
             i += 1
             continue
         if line.startswith("|"):
-            rows = []
-            while i < len(lines) and lines[i].startswith("|"):
-                rows.append([c.strip() for c in lines[i].strip().strip("|").split("|")])
-                i += 1
-            head, body = rows[0], [r for r in rows[2:]]
+            table, i = _take(lines, i, lambda s: s.startswith("|"))
+            rows = [[c.strip() for c in r.strip().strip("|").split("|")] for r in table]
+            head, body = rows[0], rows[2:]
             out.append("<table><thead><tr>" + "".join(f"<th>{inline(c)}</th>" for c in head) + "</tr></thead><tbody>"
                        + "".join("<tr>" + "".join(f"<td>{inline(c)}</td>" for c in r) + "</tr>" for r in body)
                        + "</tbody></table>")
@@ -252,21 +257,14 @@ def markdown_to_html(md: str, base: Path) -> str:
             i += 1
             continue
         if line.startswith("- "):
-            items = []
-            while i < len(lines) and lines[i].startswith("- "):
-                items.append(f"<li>{inline(lines[i][2:])}</li>")
-                i += 1
-            out.append("<ul>" + "".join(items) + "</ul>")
+            items, i = _take(lines, i, lambda s: s.startswith("- "))
+            out.append("<ul>" + "".join(f"<li>{inline(x[2:])}</li>" for x in items) + "</ul>")
             continue
         if not line.strip():
             i += 1
             continue
-        para = [line]
-        i += 1
-        while i < len(lines) and lines[i].strip() and not re.match(r"^(#|\||- |```|!\[)", lines[i]):
-            para.append(lines[i])
-            i += 1
-        out.append("<p>" + inline(" ".join(para)) + "</p>")
+        para, i = _take(lines, i + 1, lambda s: bool(s.strip()) and not s.startswith(_BLOCK_STARTS))
+        out.append("<p>" + inline(" ".join([line, *para])) + "</p>")
     style = ("body{font-family:system-ui,sans-serif;max-width:1100px;margin:2em auto;padding:0 1em;color:#222}"
              "table{border-collapse:collapse;margin:1em 0;font-size:90%}td,th{border:1px solid #ccc;"
              "padding:3px 7px;text-align:right}th{background:#f2f2f2}td:first-child,th:first-child{text-align:left}"
@@ -276,7 +274,7 @@ def markdown_to_html(md: str, base: Path) -> str:
             f"<style>{style}</style></head><body>" + "\n".join(out) + "</body></html>\n")
 
 
-def write_report(out: Path, opts: Any, records: Mapping[str, Any]) -> tuple[Path, Path]:
+def write_report(out: Path, opts: AutotuneOptions, records: Mapping[str, Any]) -> tuple[Path, Path]:
     md = build_markdown(out, opts, records)
     md_path = out / "report.md"
     html_path = out / "report.html"

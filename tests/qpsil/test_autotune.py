@@ -4,6 +4,8 @@ signals): the report's numbers against the logs they came from, and resume."""
 from __future__ import annotations
 
 import json
+import shlex
+import shutil
 import subprocess
 import sys
 import tomllib
@@ -12,6 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from qpsil import autotune as at
 from qpsil.autotune import AutotuneOptions, collect_scenario
 from sil.errors import ConfigError
 from sil.logfile import LogReader
@@ -107,8 +110,78 @@ def test_rerun_resumes_and_same_seed_gives_same_gains(run_dir):
     assert "skipped" not in lines["tune"] and "skipped" in lines["validate"], r.stderr
     assert (out / "gains.toml").read_bytes() == gains_before
     r = autotune(out, "--force", "tune")
+    assert r.returncode == 0, r.stderr
     lines = stage_lines(r.stderr)
     assert "skipped" not in lines["tune"] and "skipped" in lines["sysid"]
+
+
+def regeneration_commands(md: str) -> list[list[str]]:
+    """The report's "Regenerating every number" commands, as argument lists."""
+    block = md.split("## Regenerating every number")[1].split("```sh\n")[1].split("```")[0]
+    return [shlex.split(line, comments=True) for line in block.splitlines() if line.strip()]
+
+
+@pytest.mark.sil
+def test_the_reports_commands_rewrite_the_same_files(run_dir, tmp_path):
+    out, _ = run_dir
+    copy = tmp_path / "again"
+    shutil.copytree(out, copy)
+    commands = {c[1]: c for c in regeneration_commands((out / "report.md").read_text())}
+    assert commands["run"][commands["run"].index("--out") + 1] != "collect"  # the original log stays
+    writes = {"sysid": ("model.json", "sysid.md"), "tune": ("gains.toml", "tune.json")}
+    for verb, files in writes.items():
+        args = commands[verb]
+        assert args[args.index("--mode") + 1] == "quad" and args[args.index("--axis") + 1] == "roll"
+        for name in files:
+            (copy / name).unlink()
+        shutil.rmtree(copy / "figures" / verb)
+        r = subprocess.run([sys.executable, "-m", "qpsil.cli", *args[1:]], cwd=copy,
+                           capture_output=True, text=True, timeout=600)
+        assert r.returncode == 0, r.stderr
+        if verb == "sysid":
+            made, original = (copy / "model.json").read_bytes(), (out / "model.json").read_bytes()
+            again = json.loads(made)
+            if again["meta"].get("ranges") == []:  # a `qpsil sysid` that records an empty --range list
+                del again["meta"]["ranges"]
+                assert again == json.loads(original)
+                shutil.copy(out / "model.json", copy / "model.json")  # tune the same bytes
+            else:
+                assert made == original
+    for name in ("gains.toml", "tune.json"):
+        assert (copy / name).read_bytes() == (out / name).read_bytes(), name
+    assert (copy / "sysid.md").exists()
+    for stage in ("sysid", "tune"):
+        names = sorted(p.name for p in (out / "figures" / stage).glob("*.png"))
+        assert names and names == sorted(p.name for p in (copy / "figures" / stage).glob("*.png")), stage
+
+
+def test_every_stage_fingerprints_all_the_code(tmp_path, monkeypatch):
+    """Each stage's code digest covers sil, autopilot, sysid and tuner (the
+    collect flight's signals live in sysid, identification scores through
+    tuner and the autopilot's PID) and the qpsil modules it runs."""
+    for pkg in (*at.LIBRARY, "qpsil"):
+        shutil.copytree(Path(at.__file__).resolve().parent.parent / pkg, tmp_path / pkg,
+                        ignore=shutil.ignore_patterns("__pycache__"))
+    monkeypatch.setattr(at, "_ROOT", tmp_path)
+    job = at.Autotune(AutotuneOptions(out_dir=tmp_path / "out"))
+
+    def codes() -> dict[str, str]:
+        return {s.name: s.inputs()[0]["code"] for s in job.stages()}
+
+    before = codes()
+    assert list(before) == list(at.STAGES)
+    for module in ("sysid/signals.py", "tuner/closedloop.py", "autopilot/pid.py", "sil/link.py"):
+        with open(tmp_path / module, "a") as f:
+            f.write("\n# changed\n")
+        now = codes()
+        assert all(now[s] != before[s] for s in before), (module, now, before)
+        before = now
+    for module, stage in (("sysid_report.py", "sysid"), ("cmd_tune.py", "tune"), ("report.py", "report")):
+        with open(tmp_path / "qpsil" / module, "a") as f:
+            f.write("\n# changed\n")
+        now = codes()
+        assert [s for s in now if now[s] != before[s]] == [stage], module
+        before = now
 
 
 @pytest.mark.sil
