@@ -38,9 +38,9 @@ from sysid.signals import (DEFAULT_DELAY_S, DEFAULT_DOUBLET_HALF_S, DEFAULT_DOUB
                            SETPOINT_STEP_RAD, TABLE2_AMPLITUDE)
 
 from .attitude import AxisGains, RegimeGains
-from .errors import AutopilotError
+from .errors import AutopilotError, ParamError
 from .guidance import ClimbGains, FixedWingGains, PositionGains
-from .params import ParamSpec, ParamType
+from .params import Number, ParamSpec, ParamStore, ParamType, format_value
 
 _DEG = math.pi / 180.0
 #: Default yaw test amplitude on the controller output in every regime (not
@@ -296,9 +296,8 @@ def _fail(message: str) -> AutopilotError:
 def build_config(values: Mapping[str, float]) -> AutopilotConfig:
     """The configuration for a {name: value} snapshot (missing names take
     their defaults). Cross-parameter rules are checked here; a violation
-    raises AutopilotError naming the parameters (the process checks a
-    candidate snapshot before accepting a write: ``CheckedParamStore`` in
-    :mod:`autopilot.process`)."""
+    raises AutopilotError naming the parameters (:class:`CheckedParamStore`
+    checks a candidate snapshot before accepting a write)."""
     v = {s.name: float(values.get(s.name, s.default)) for s in PARAMS}
 
     def gains(regime: Regime) -> RegimeGains:
@@ -368,6 +367,48 @@ def build_config(values: Mapping[str, float]) -> AutopilotConfig:
         failsafe=FailsafeSettings(gcs_action=int(v["FS_GCS_ACT"]), gcs_timeout=v["FS_GCS_TMO"],
                                   sil_timeout=v["FS_SIL_TMO"]),
     )
+
+
+class CheckedParamStore(ParamStore):
+    """A ParamStore with the table's cross-parameter rules
+    (:func:`build_config` decides: T_BLEND_LO below T_BLEND_HI, trims inside
+    their limits, ...): a write that breaks one is refused with the rule as
+    its reason, as a rejected PARAM_SET must be, and a parameter file that
+    breaks one is not loaded (the store's ``load`` keeps the defaults and
+    moves the file aside to ``.rejected``).
+
+    :meth:`config` is the configuration of the current values; the one a
+    write or a load was checked with is kept, so an accepted write builds it
+    once.
+    """
+
+    _checked: tuple[dict[str, Number], AutopilotConfig] | None = None
+
+    def check_table(self, values: Mapping[str, Number]) -> None:  # type: ignore[override]
+        try:
+            cfg = build_config(values)
+        except AutopilotError as exc:
+            raise ParamError(str(exc).removeprefix("parameters inconsistent: ")) from None
+        self._checked = (dict(values), cfg)
+
+    def set(self, name: str, value: object) -> Number:  # type: ignore[override]
+        v = self.check(name, value)
+        trial = self.values()
+        trial[name] = v
+        try:
+            self.check_table(trial)
+        except ParamError as exc:
+            raise ParamError(f"{name} = {format_value(v)}: {exc}") from None
+        return super().set(name, value)
+
+    def config(self) -> AutopilotConfig:
+        """The configuration of the current values (built only if no check
+        has built it for exactly these values)."""
+        values = self.values()
+        checked = self._checked
+        if checked is None or checked[0] != values:
+            checked = self._checked = (values, build_config(values))
+        return checked[1]
 
 
 def default_config() -> AutopilotConfig:

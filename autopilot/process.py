@@ -63,13 +63,11 @@ from sil.state import euler_to_quaternion
 from sil.telemetry import CTRL_ARRAY_ID, CTRL_NAME, FlightMode, Regime
 
 from sil import __version__ as _version
-from .config import PARAMS, build_config
+from .config import PARAMS, CheckedParamStore
 from .control import Autopilot
-from .errors import AutopilotError, ParamError
 from .mission import MissionRunner, MissionServer, command_name, int_params
 from .modes import CRITICAL, INFO, WARNING
 from .param_service import MAV_TYPE_VTOL_FIXEDROTOR, ParamService, statustext_messages
-from .params import ParamStore, format_value
 
 EXIT_OK, EXIT_ERROR, EXIT_USAGE, EXIT_SIL_LOST = 0, 1, 2, 3
 
@@ -169,34 +167,6 @@ def parse_args(argv: Sequence[str]) -> ProcessConfig:
                          control_rate_hz=a.control_rate, port_file=a.port_file, stats_path=a.stats)
 
 
-# -- parameters ---------------------------------------------------------------------
-
-
-class CheckedParamStore(ParamStore):
-    """A ParamStore with the table's cross-parameter rules
-    (:func:`autopilot.config.build_config` decides: T_BLEND_LO below
-    T_BLEND_HI, trims inside their limits, ...): a write that breaks one is
-    refused with the rule as its reason, as a rejected PARAM_SET must be, and
-    a parameter file that breaks one is not loaded (the store's ``load``
-    keeps the defaults and moves the file aside to ``.rejected``)."""
-
-    def check_table(self, values):  # type: ignore[override]
-        try:
-            build_config(values)
-        except AutopilotError as exc:
-            raise ParamError(str(exc).removeprefix("parameters inconsistent: ")) from None
-
-    def set(self, name: str, value: object):  # type: ignore[override]
-        v = self.check(name, value)
-        trial = self.values()
-        trial[name] = v
-        try:
-            self.check_table(trial)
-        except ParamError as exc:
-            raise ParamError(f"{name} = {format_value(v)}: {exc}") from None
-        return super().set(name, value)
-
-
 # -- the process ------------------------------------------------------------------------
 
 
@@ -225,7 +195,7 @@ class AutopilotProcess:
         self.store = CheckedParamStore(PARAMS, path=cfg.params_path)
         self.load_report = self.store.load() if cfg.params_path is not None else None
         self._applied_version = self.store.version
-        self.ap = Autopilot(build_config(self.store.values()), self.dt)
+        self.ap = Autopilot(self.store.config(), self.dt)
         sil_host = cfg.sim[0]
         sil_bind = ("127.0.0.1", 0) if sil_host.startswith("127.") or sil_host == "localhost" else ("0.0.0.0", 0)
         self.sil = Link("sil", sil_bind, peers=[cfg.sim], system_id=SYSTEM_ID, component_id=COMPONENT_ID,
@@ -366,7 +336,7 @@ class AutopilotProcess:
         self._states_flowing = True
         if self.store.version != self._applied_version:
             self._applied_version = self.store.version
-            self.ap.set_config(build_config(self.store.values()))
+            self.ap.set_config(self.store.config())  # the one the accepted write was checked with
         try:
             state = StateSample.decode(msg)
         except (ValueError, OverflowError):

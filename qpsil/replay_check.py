@@ -75,8 +75,7 @@ def _recorded_params(log: LogReader) -> dict[str, float]:
 
 
 def _write_params(path: Path, values: dict[str, float]) -> None:
-    from autopilot.config import PARAMS
-    from autopilot.process import CheckedParamStore
+    from autopilot.config import PARAMS, CheckedParamStore
 
     store = CheckedParamStore(PARAMS, path=path)
     known = {spec.name for spec in PARAMS}

@@ -4,6 +4,7 @@ import pytest
 
 from autopilot.config import (
     PARAMS,
+    CheckedParamStore,
     attitude_param_names,
     build_config,
     default_config,
@@ -11,7 +12,6 @@ from autopilot.config import (
 )
 from autopilot.errors import AutopilotError, ParamError
 from autopilot.params import ParamStore
-from autopilot.process import CheckedParamStore
 from sil.telemetry import Axis, Regime
 from sysid.signals import TABLE2_AMPLITUDE
 
@@ -99,3 +99,20 @@ def test_angles_are_radians():
     q = {s.name: s for s in PARAMS}
     assert q["Q_ANG_MAX"].units == "rad"
     assert q["Q_ANG_MAX"].default == pytest.approx(math.radians(25.0), rel=1e-6)
+
+
+def test_an_accepted_write_builds_the_configuration_once(monkeypatch):
+    import autopilot.config as config
+
+    real = config.build_config
+    calls = []
+    monkeypatch.setattr(config, "build_config", lambda values: calls.append(1) or real(values))
+    store = CheckedParamStore(PARAMS)
+    store.set("Q_RLL_P", 1.25)
+    cfg = store.config()
+    assert len(calls) == 1 and cfg.attitude[Regime.QUAD].roll.kp == 1.25
+    assert store.config() is cfg
+    with pytest.raises(ParamError, match="T_BLEND_LO"):
+        store.set("T_BLEND_LO", 20.0)
+    assert store.config() is cfg and len(calls) == 2  # the refused write changed nothing
+    assert store.config() == real(store.values())
