@@ -32,7 +32,7 @@ import math
 from dataclasses import dataclass
 from typing import Mapping
 
-from sil.telemetry import Axis, Regime
+from sil.telemetry import Axis, Regime, regime_from_name
 from sysid.signals import (DEFAULT_DELAY_S, DEFAULT_DOUBLET_HALF_S, DEFAULT_DOUBLET_S, DEFAULT_FADE_S,
                            DEFAULT_STEP_S, DEFAULT_SWEEP_S, OMEGA_MAX, OMEGA_MIN, SETPOINT_EXCITATION_RAD,
                            SETPOINT_STEP_RAD, TABLE2_AMPLITUDE)
@@ -60,6 +60,18 @@ _REGIME_PREFIX = {Regime.QUAD: "Q", Regime.TRANSITION: "T", Regime.FW: "F"}
 _REGIME_TEXT = {Regime.QUAD: "quad", Regime.TRANSITION: "transition", Regime.FW: "fixed-wing"}
 _AXIS_CODE = {Axis.ROLL: "RLL", Axis.PITCH: "PIT", Axis.YAW: "YAW"}
 
+
+def param_base(regime: Regime | str, axis: Axis | str) -> str:
+    """The stem of one attitude loop's parameter names, ``<Q|T|F>_<RLL|PIT|YAW>``:
+    its gains are ``<stem>_P``, ``_I``, ``_D``, ``_DAMP``, its test amplitude
+    ``SID_<stem>_A``. ``regime`` a Regime or its name (quad, transition,
+    fw); ``axis`` an Axis or its name (roll, pitch, yaw)."""
+    if isinstance(regime, str):
+        regime = regime_from_name(regime)
+    if isinstance(axis, str):
+        axis = Axis[axis.strip().upper()]
+    return f"{_REGIME_PREFIX[Regime(regime)]}_{_AXIS_CODE[Axis(axis)]}"
+
 #: Default attitude gains (kp, ki, kd, damp) per regime and axis. The
 #: tuner's job is to improve roll and pitch; these fly the acceptance tests.
 DEFAULT_ATTITUDE: dict[Regime, dict[Axis, tuple[float, float, float, float]]] = {
@@ -83,8 +95,8 @@ DEFAULT_ATTITUDE: dict[Regime, dict[Axis, tuple[float, float, float, float]]] = 
 
 def _attitude_specs() -> list[ParamSpec]:
     specs = []
-    for regime, prefix in _REGIME_PREFIX.items():
-        for axis, code in _AXIS_CODE.items():
+    for regime in _REGIME_PREFIX:
+        for axis in _AXIS_CODE:
             kp, ki, kd, damp = DEFAULT_ATTITUDE[regime][axis]
             what = f"{_REGIME_TEXT[regime]} {axis.name.lower()}"
             if regime is Regime.FW and axis is Axis.YAW:
@@ -93,7 +105,7 @@ def _attitude_specs() -> list[ParamSpec]:
                 err = "heading error"
             else:
                 err = f"{axis.name.lower()} angle error"
-            base = f"{prefix}_{code}"
+            base = param_base(regime, axis)
             specs += [
                 _p(f"{base}_P", kp, 0.0, 10.0, "norm/rad", f"{what} PID proportional gain on the {err}"),
                 _p(f"{base}_I", ki, 0.0, 10.0, "norm/(rad s)", f"{what} PID integral gain"),
@@ -301,10 +313,9 @@ def build_config(values: Mapping[str, float]) -> AutopilotConfig:
     v = {s.name: float(values.get(s.name, s.default)) for s in PARAMS}
 
     def gains(regime: Regime) -> RegimeGains:
-        pre = _REGIME_PREFIX[regime]
         trio = []
         for axis in (Axis.ROLL, Axis.PITCH, Axis.YAW):
-            b = f"{pre}_{_AXIS_CODE[axis]}"
+            b = param_base(regime, axis)
             trio.append(AxisGains(v[b + "_P"], v[b + "_I"], v[b + "_D"], v[b + "_DAMP"]))
         return RegimeGains(*trio)
 
@@ -330,9 +341,9 @@ def build_config(values: Mapping[str, float]) -> AutopilotConfig:
         raise _fail(f"SID_DBL_WIN is shorter than {DEFAULT_DELAY_S:g} s + two SID_DBL_T pulses")
 
     amp = {}
-    for regime, pre in _REGIME_PREFIX.items():
-        for axis, code in _AXIS_CODE.items():
-            amp[(regime, axis)] = v[f"SID_{pre}_{code}_A"]
+    for regime in _REGIME_PREFIX:
+        for axis in _AXIS_CODE:
+            amp[(regime, axis)] = v[f"SID_{param_base(regime, axis)}_A"]
 
     return AutopilotConfig(
         attitude={r: gains(r) for r in (Regime.QUAD, Regime.TRANSITION, Regime.FW)},
@@ -419,7 +430,7 @@ def default_config() -> AutopilotConfig:
 def attitude_param_names(regime: Regime, axis: Axis) -> tuple[str, str, str]:
     """The ``(kp, ki, kd)`` parameter names of one attitude loop, e.g.
     ``("Q_RLL_P", "Q_RLL_I", "Q_RLL_D")`` (for ``qpsil push`` and the tuner)."""
-    base = f"{_REGIME_PREFIX[Regime(regime)]}_{_AXIS_CODE[Axis(axis)]}"
+    base = param_base(regime, axis)
     return (base + "_P", base + "_I", base + "_D")
 
 

@@ -50,11 +50,11 @@ import math
 from dataclasses import dataclass, field
 from typing import Mapping, Protocol, Sequence
 
+from autopilot.config import param_base
+
 from .errors import TunerError
 from .gainsfile import Gains
 
-_REGIME_PREFIX = {"quad": "Q", "transition": "T", "fw": "F"}
-_AXIS_CODE = {"roll": "RLL", "pitch": "PIT", "yaw": "YAW"}
 _TERM_CODE = {"kp": "P", "ki": "I", "kd": "D"}
 ARDUPLANE_OUT_SCALE = (180.0 / math.pi) / 45.0  # AP_FW_Controller: degrees of deflection, +-45 = full
 _FF_TOL = 1e-9
@@ -91,12 +91,12 @@ class Profile(Protocol):
 
 def qpsil_name(mode: str, axis: str, term: str) -> str:
     """qpsil autopilot parameter name: ``<Q|T|F>_<RLL|PIT|YAW>_<P|I|D>``."""
-    return f"{_REGIME_PREFIX[mode]}_{_AXIS_CODE[axis]}_{_TERM_CODE[term]}"
+    return f"{param_base(mode, axis)}_{_TERM_CODE[term]}"
 
 
 def qpsil_damp_name(mode: str, axis: str) -> str:
     """The rate damper of that loop on qpsil's autopilot: ``<Q|T|F>_<AX>_DAMP``."""
-    return f"{_REGIME_PREFIX[mode]}_{_AXIS_CODE[axis]}_DAMP"
+    return f"{param_base(mode, axis)}_DAMP"
 
 
 @dataclass(frozen=True)

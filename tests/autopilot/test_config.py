@@ -8,6 +8,7 @@ from autopilot.config import (
     attitude_param_names,
     build_config,
     default_config,
+    param_base,
     params_markdown,
 )
 from autopilot.errors import AutopilotError, ParamError
@@ -116,3 +117,13 @@ def test_an_accepted_write_builds_the_configuration_once(monkeypatch):
         store.set("T_BLEND_LO", 20.0)
     assert store.config() is cfg and len(calls) == 2  # the refused write changed nothing
     assert store.config() == real(store.values())
+
+
+def test_param_base_names_every_attitude_loop_once():
+    assert param_base(Regime.QUAD, Axis.ROLL) == "Q_RLL" == param_base("quad", "roll")
+    assert param_base("transition", "PITCH") == "T_PIT" and param_base(Regime.FW, Axis.YAW) == "F_YAW"
+    names = {s.name for s in PARAMS}
+    bases = {param_base(r, a) for r in Regime for a in (Axis.ROLL, Axis.PITCH, Axis.YAW)}
+    assert len(bases) == 9
+    for b in bases:
+        assert {f"{b}_P", f"{b}_I", f"{b}_D", f"{b}_DAMP", f"SID_{b}_A"} <= names
