@@ -103,7 +103,7 @@ def run(args: argparse.Namespace) -> int:
     from rich.markup import escape
 
     from qpsil import sysid_report as sr
-    from sysid.dataset import TimeRange, load
+    from sysid.dataset import TimeRange
 
     console = Console(highlight=False)
     if not console.is_terminal:  # a file or pipe: the whole table, not squeezed into 80 columns
@@ -111,7 +111,6 @@ def run(args: argparse.Namespace) -> int:
     err = Console(stderr=True, highlight=False, width=None if console.is_terminal else 200)
     options = options_from(args)
     ranges = [TimeRange.parse(r) for r in args.ranges]
-    dataset = load(args.logs, ranges=ranges)
 
     def progress(label: str, done: int, total: int) -> None:
         if not args.quiet and sys.stderr.isatty():
@@ -119,9 +118,11 @@ def run(args: argparse.Namespace) -> int:
             print(f"\rfitting {done + 1 if done < total else total}/{total}: {label:<28}", end=end,
                   file=sys.stderr, flush=True)
 
-    report = sr.identify(dataset, options, progress=progress)
-    path = report.save(args.out, {"ranges": [str(r) for r in ranges]})
-    figures = sr.write_figures(report, args.figures) if args.figures is not None else []
+    # No extra meta without ranges: the same logs and options then give the
+    # model file qpsil autotune's sysid stage writes, byte for byte.
+    meta = {"ranges": [str(r) for r in ranges]} if ranges else None
+    report, path, figures = sr.run(args.logs, args.out, options, ranges=ranges, figures=args.figures,
+                                   progress=progress, meta=meta)
 
     console.print(_table(report))
     console.print("[dim]R2 and RMSE (rad) on the validation doublets. closed: the recorded setpoint and "

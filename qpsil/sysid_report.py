@@ -65,7 +65,7 @@ from sysid import modelfile
 from sysid.arx import fit_arx
 from sysid.dataset import AXES, MODES, Dataset, Segment
 from sysid.errors import DataError, SysidError
-from sysid.metrics import r2, rmse
+from sysid.metrics import predictions, r2, rmse
 from sysid.narx import RegressorLayout, free_run, layout_of
 from sysid.rbf import RbfStructure
 from sysid.training import CtSettings, train_rbf
@@ -413,43 +413,41 @@ def closed_loop(model: Any, seg: Segment) -> tuple[np.ndarray, bool]:
 
 def validate(model: Any, segments: Sequence[Segment], mode: str, axis: str) -> Validation:
     """Scores of ``model`` on the validation ``segments`` of ``mode``/``axis``
-    (pooled over segments on the samples t >= lag of each)."""
-    lay = layout_of(model)
-    p = lay.lag
+    (pooled over segments on the samples t >= lag of each).
+
+    One step ahead, free run and persistence are :func:`sysid.metrics.predictions`;
+    the closed loop is :func:`closed_loop`. A simulation is "diverged" (no
+    R2) when the test axis leaves :data:`DIVERGED_RAD`, the closed loop's
+    bound, in any segment: an attitude, so a bound in rad, where
+    :func:`sysid.metrics.score` (any unit) flags one beyond a multiple of
+    the measured range and still scores it.
+    """
     j = model.output_names.index(axis)
-    meas, osa, cl, fr, pers, traces = [], [], [], [], [], []
+    pr = predictions(model, [seg.data(model.output_names, model.input_names) for seg in segments])
+    cl, traces = [], []
     notes: list[str] = []
-    cl_div = fr_div = False
-    for seg in segments:
-        y, u = seg.data(model.output_names, model.input_names)
-        phi, target = lay.build(y, u)
+    cl_div = False
+    for k, seg in enumerate(segments):
         with np.errstate(over="ignore", invalid="ignore"):
-            pred = model.predict(phi)[:, j]
             sim_cl, div = closed_loop(model, seg)
-            sim_fr = free_run(model, y, u)[p:, j]
         cl_div |= div
-        if not np.all(np.abs(sim_fr) <= DIVERGED_RAD):  # also NaN
-            fr_div = True
-        meas.append(target[:, j])
-        osa.append(pred)
         cl.append(sim_cl[:, j])
-        fr.append(sim_fr)
-        pers.append(y[p - 1:-1, j])
         if not seg.gains_constant:
             notes.append(f"{seg.label}: the gains changed during the test; the closed loop flies those at its start")
-        traces.append(MappingProxyType({"t": seg.t[p:], "measured": target[:, j], "one_step": pred,
-                                        "closed_loop": sim_cl[:, j], "free_run": sim_fr}))
-    y_all = np.concatenate(meas)
+        traces.append(MappingProxyType({"t": seg.t[layout_of(model).lag:], "measured": pr.measured[k][:, j],
+                                        "one_step": pr.one_step[k][:, j], "closed_loop": sim_cl[:, j],
+                                        "free_run": pr.free_run[k][:, j]}))
+    fr_div = any(not np.all(np.abs(f[:, j]) <= DIVERGED_RAD) for f in pr.free_run)  # also NaN
+    y_all = pr.pooled("measured", j)
     applies = mode in FREE_RUN_MODES
     fr_note = "" if applies else INTEGRATING
     cl_m = Metric(None, None, "diverged") if cl_div else Metric.of(y_all, np.concatenate(cl))
     if fr_div:
         fr_m = Metric(None, None, "; ".join(x for x in (fr_note, "diverged") if x))
     else:
-        fr_m = Metric.of(y_all, np.concatenate(fr), fr_note)
-    # Persistence y(t) = y(t-1) on the same samples t >= lag, pooled.
-    pers_r2 = float(r2(y_all, np.concatenate(pers)))
-    return Validation(mode, axis, Metric.of(y_all, np.concatenate(osa)), cl_m, fr_m, applies, pers_r2,
+        fr_m = Metric.of(y_all, pr.pooled("free_run", j), fr_note)
+    pers_r2 = float(r2(y_all, pr.pooled("persistence", j)))
+    return Validation(mode, axis, Metric.of(y_all, pr.pooled("one_step", j)), cl_m, fr_m, applies, pers_r2,
                       len(y_all), tuple(s.label for s in segments), tuple(notes), tuple(traces))
 
 

@@ -125,6 +125,42 @@ class Scores:
                 "free_run": self.free_run.to_dict(), "persistence": self.persistence.to_dict()}
 
 
+@dataclass(frozen=True, eq=False)
+class Predictions:
+    """A model's predictions on each segment of some data, on the samples
+    t >= lag: per segment, (N - lag, m) arrays of the measured output, the
+    one-step-ahead prediction (measured regressors), the free run (from the
+    first ``lag`` measured samples and the recorded input alone; carried on
+    as inf/NaN if it diverges) and the persistence predictor y(t-1)."""
+
+    measured: tuple[np.ndarray, ...]
+    one_step: tuple[np.ndarray, ...]
+    free_run: tuple[np.ndarray, ...]
+    persistence: tuple[np.ndarray, ...]
+
+    def pooled(self, kind: str, column: int | None = None) -> np.ndarray:
+        """The segments of ``kind`` ("measured", "one_step", "free_run",
+        "persistence") joined: (N, m), or (N,) of output ``column``."""
+        parts = getattr(self, kind)
+        return np.concatenate(parts if column is None else [a[:, column] for a in parts])
+
+
+def predictions(model: NarxModel, data: DataLike, *, where: str = "validation data") -> Predictions:
+    """One-step, free-run and persistence predictions of ``model`` on each
+    segment of ``data`` (see :class:`Predictions`)."""
+    lay = layout_of(model)
+    p = lay.lag
+    meas, osa, fr, pers = [], [], [], []
+    for y, u in lay.segments(data, where):
+        phi, target = lay.build(y, u)
+        with np.errstate(over="ignore", invalid="ignore"):
+            osa.append(model.predict(phi))
+            fr.append(free_run(model, y, u)[p:])
+        meas.append(target)
+        pers.append(y[p - 1:-1])
+    return Predictions(tuple(meas), tuple(osa), tuple(fr), tuple(pers))
+
+
 def score(model: NarxModel, data: DataLike, *, where: str = "validation data") -> Scores:
     """Score ``model`` on ``data`` (one (y, u) pair or a list of segments).
 
@@ -132,22 +168,15 @@ def score(model: NarxModel, data: DataLike, *, where: str = "validation data") -
     measured samples of each segment and the recorded input alone (an
     unstable mode, such as hover attitude, drifts; the score says so).
     Persistence: y(t) = y(t-1). All three are pooled over the segments on
-    the same samples t >= lag.
+    the same samples t >= lag (:func:`predictions`).
     """
-    lay = layout_of(model)
-    p = lay.lag
-    meas, osa, fr, pers = [], [], [], []
+    pr = predictions(model, data, where=where)
     diverged = False
-    for y, u in lay.segments(data, where):
-        phi, target = lay.build(y, u)
-        meas.append(target)
-        osa.append(model.predict(phi))
-        sim = free_run(model, y, u)[p:]
+    for target, sim in zip(pr.measured, pr.free_run):
         with np.errstate(invalid="ignore"):
             if not np.all(np.abs(sim) <= DIVERGED * np.abs(target).max(axis=0)):
                 diverged = True
-        fr.append(sim)
-        pers.append(y[p - 1:-1])
-    y_all = np.concatenate(meas)
-    return Scores(lay.output_names, Fit.of(y_all, np.concatenate(osa)), Fit.of(y_all, np.concatenate(fr)),
-                  Fit.of(y_all, np.concatenate(pers)), len(y_all), diverged)
+    y_all = pr.pooled("measured")
+    return Scores(layout_of(model).output_names, Fit.of(y_all, pr.pooled("one_step")),
+                  Fit.of(y_all, pr.pooled("free_run")), Fit.of(y_all, pr.pooled("persistence")),
+                  len(y_all), diverged)

@@ -47,6 +47,7 @@ from typing import Any, Iterable, Mapping
 from autopilot.errors import ParamError
 from autopilot.params import check_name
 
+from . import closedloop
 from .errors import TunerError
 
 FORMAT = "qpsil-gains"
@@ -77,6 +78,11 @@ class Gains:
     @property
     def key(self) -> tuple[str, str]:
         return (self.mode, self.axis)
+
+    @property
+    def pid(self) -> closedloop.Gains:
+        """The (kp, ki, kd) as the tuner's :class:`tuner.closedloop.Gains`."""
+        return closedloop.Gains(self.kp, self.ki, self.kd)
 
     @property
     def label(self) -> str:

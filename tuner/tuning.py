@@ -49,6 +49,7 @@ from typing import Any, Callable, Mapping, Sequence
 import numpy as np
 
 from sil.files import write_text_atomic
+from sil.scenario import TRANSITION_HOLD_MPS
 from sysid import modelfile
 from sysid.narx import layout_of, outside_ranges
 
@@ -66,7 +67,8 @@ HOLD = ("manual", "current")
 #: Airspeed (m/s) a unified model is held at when tuning each mode: hover;
 #: the held-transition test point of the step scenarios (step-roll,
 #: step-pitch hold 11 m/s); the autopilot's cruise airspeed F_ASPD.
-OPERATING_AIRSPEED: Mapping[str, float] = MappingProxyType({"quad": 0.0, "transition": 11.0, "fw": 18.0})
+OPERATING_AIRSPEED: Mapping[str, float] = MappingProxyType({"quad": 0.0, "transition": TRANSITION_HOLD_MPS,
+                                                            "fw": 18.0})
 #: Modes whose gains file entries carry ``airspeed_mps`` (profiles that scale
 #: gains with airspeed need it).
 AIRSPEED_MODES = ("transition", "fw")

@@ -56,13 +56,21 @@ from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
+from autopilot.attitude import OUT_LIMIT
 from sil.files import write_text_atomic
+from sil.scenario import FORWARD_TEST_HEIGHT_M, FW_SETTLE_S, TRANSITION_HOLD_MPS, toml_step
+from sysid.signals import DEFAULT_DELAY_S
 
 from . import baselines, gainsfile, profiles
 from .closedloop import Gains
 from .cost import CostWeights, StepTest
 from .errors import TunerError
 from .stepmetrics import step_metrics
+from .tuning import OPERATING_AIRSPEED
+
+#: The autopilot's cruise airspeed (F_ASPD), m/s: a fixed-wing step at
+#: another tuned airspeed sets it in the scenario.
+CRUISE_MPS = OPERATING_AIRSPEED["fw"]
 
 VALIDATE_AXES = ("roll", "pitch")
 MODE_ORDER = ("quad", "transition", "fw")
@@ -72,9 +80,6 @@ PAPER_IMPROVEMENT_PCT: Mapping[str, float] = MappingProxyType(
 #: The metrics compared (the paper's three first), lower is better for each.
 COMPARED = ("overshoot_pct", "rise_time", "peak_time", "settling_time", "steady_state_error")
 PAPER_METRICS = ("overshoot_pct", "rise_time", "peak_time")
-DEFAULT_TRANSITION_MPS = 11.0
-DEFAULT_CRUISE_MPS = 18.0  # the autopilot's F_ASPD
-_TEST_DELAY_S = 1.0  # the step test's quiet second before the step (sysid.signals)
 #: Steady hover or cruise before each step, s. After a 0.2 rad step the
 #: outer loops take 6-8 s to bring the vehicle back to steady flight (a quad
 #: slides sideways and the position hold brings it back; in cruise the
@@ -83,10 +88,6 @@ _TEST_DELAY_S = 1.0  # the step test's quiet second before the step (sysid.signa
 #: started from that transient (measured in the SIL: |roll| 0.03-0.06 rad
 #: and the airspeed still moving), differently in each flight.
 SETTLE_S = 10.0
-#: Cruise after the full transition before the first fixed-wing step, s.
-POST_TRANSITION_S = 20.0
-#: Height of the forward-flight steps above home, m (as qpsil autotune's collect flight).
-FORWARD_HEIGHT_M = 30.0
 
 
 class ValidationError(TunerError):
@@ -227,7 +228,7 @@ def baseline_gains(against: str, steps: Sequence[tuple[str, str]], *, relative_t
     if missing:
         raise ValidationError(f"{path}: the baseline gains file has no {', '.join(missing)} gains "
                               f"(it has {', '.join(g.label for g in other.gains)})")
-    return path.name, {k: Gains(have[k].kp, have[k].ki, have[k].kd) for k in steps}, other
+    return path.name, {k: have[k].pid for k in steps}, other
 
 
 def gain_params(gains: Mapping[tuple[str, str], Gains]) -> dict[str, float]:
@@ -245,25 +246,23 @@ def damper_params(entries: Mapping[tuple[str, str], gainsfile.Gains]) -> dict[st
 
 
 def validation_scenario(steps: Sequence[tuple[str, str]], *, amplitude: float = 0.2, horizon_s: float = 3.0,
-                        settle_s: float = SETTLE_S, transition_mps: float = DEFAULT_TRANSITION_MPS,
-                        cruise_mps: float = DEFAULT_CRUISE_MPS, seed: int = 0) -> str:
+                        settle_s: float = SETTLE_S, transition_mps: float = TRANSITION_HOLD_MPS,
+                        cruise_mps: float = CRUISE_MPS, seed: int = 0) -> str:
     """Scenario TOML flying a step on each (mode, axis) of ``steps`` (see the module doc).
 
-    The test window is the 1 s quiet lead-in, the step held for the horizon,
+    The test window is the step test's quiet lead-in
+    (:data:`sysid.signals.DEFAULT_DELAY_S`), the step held for the horizon,
     and one second more (whole seconds: the mission item carries them so).
     """
     modes = [m for m in MODE_ORDER if any(s[0] == m for s in steps)]
-    window = int(math.ceil(_TEST_DELAY_S + horizon_s + 1.0))
-    lines = ["[scenario]", 'name = "validate"',
-             f'description = "qpsil validate: {amplitude:g} rad steps on '
-             f'{", ".join(f"{m}/{a}" for m, a in steps)}"', f"seed = {int(seed)}", ""]
+    window = int(math.ceil(DEFAULT_DELAY_S + horizon_s + 1.0))
+    head = ["[scenario]", 'name = "validate"',
+            f'description = "qpsil validate: {amplitude:g} rad steps on '
+            f'{", ".join(f"{m}/{a}" for m, a in steps)}"', f"seed = {int(seed)}"]
+    parts: list[str] = []
 
     def step(action: str, **kw: Any) -> None:
-        lines.append("[[step]]")
-        lines.append(f'action = "{action}"')
-        for k, v in kw.items():
-            lines.append(f'{k} = "{v}"' if isinstance(v, str) else f"{k} = {v!r}")
-        lines.append("")
+        parts.append(toml_step(action, **kw))
 
     def tests(mode: str, hold: str) -> None:
         # Every step starts after settle_s of steady hover or cruise: the one
@@ -285,7 +284,7 @@ def validation_scenario(steps: Sequence[tuple[str, str]], *, amplitude: float = 
     if "transition" in modes or "fw" in modes:
         # as the collect flight: forward-flight tests 30 m up (margin for a
         # stall or a gust in a pitch test)
-        step("climb", height_m=FORWARD_HEIGHT_M)
+        step("climb", height_m=FORWARD_TEST_HEIGHT_M)
         if "transition" in modes:
             step("transition", hold_airspeed_mps=float(transition_mps))
             step("cruise", duration_s=settle)
@@ -295,13 +294,13 @@ def validation_scenario(steps: Sequence[tuple[str, str]], *, amplitude: float = 
             # the transition ends at T_ASPD with the pusher at T_THR: airspeed and
             # trim still creep for ~20 s (measured: 18.5 -> 18.1 m/s in the 4 s
             # before a step flown 10 s after it)
-            hold = max(settle, POST_TRANSITION_S)
-            if abs(cruise_mps - DEFAULT_CRUISE_MPS) > 1e-6:
+            hold = max(settle, FW_SETTLE_S)
+            if abs(cruise_mps - CRUISE_MPS) > 1e-6:
                 step("cruise", duration_s=hold, airspeed_mps=float(cruise_mps))
             else:
                 step("cruise", duration_s=hold)
             tests("fw", "cruise")
-    return "\n".join(lines)
+    return "\n".join(head) + "\n\n" + "".join(parts).rstrip("\n") + "\n"
 
 
 def plan(tuned: gainsfile.GainsFile, options: ValidationOptions = ValidationOptions()) -> Plan:
@@ -316,7 +315,7 @@ def plan(tuned: gainsfile.GainsFile, options: ValidationOptions = ValidationOpti
         horizon = float(v) if isinstance(v, (int, float)) and not isinstance(v, bool) and 0.1 <= v <= 60 else 3.0
     used = {k: entries[k] for k in steps}
     dampers = damper_params(used)
-    tuned_params = {**dampers, **gain_params({k: Gains(g.kp, g.ki, g.kd) for k, g in used.items()}),
+    tuned_params = {**dampers, **gain_params({k: g.pid for k, g in used.items()}),
                     **dict(tuned.params)}
     baseline_params = dict(dampers) if name == "current" else {**dampers, **gain_params(base)}
 
@@ -325,8 +324,8 @@ def plan(tuned: gainsfile.GainsFile, options: ValidationOptions = ValidationOpti
         return float(vals[0]) if vals else default
 
     text = validation_scenario(steps, amplitude=options.amplitude, horizon_s=horizon, settle_s=options.settle_s,
-                               transition_mps=airspeed("transition", DEFAULT_TRANSITION_MPS),
-                               cruise_mps=airspeed("fw", DEFAULT_CRUISE_MPS), seed=options.seed)
+                               transition_mps=airspeed("transition", TRANSITION_HOLD_MPS),
+                               cruise_mps=airspeed("fw", CRUISE_MPS), seed=options.seed)
     return Plan(steps, MappingProxyType(used), MappingProxyType(base), name,
                 MappingProxyType(tuned_params), MappingProxyType(baseline_params), text, float(horizon),
                 float(options.amplitude))
@@ -402,7 +401,7 @@ def extract_steps(t: np.ndarray, ctrl: np.ndarray, *, horizon_s: float = 3.0,
         y = angle - reference
         u = col(f"{axis}_cmd")[k:end]
         tt = t[k:end] - t[k]
-        m = step_metrics(tt, y, amplitude, u=u, saturated=np.abs(u) >= 1.0 - 1e-9, tail=tail).as_dict()
+        m = step_metrics(tt, y, amplitude, u=u, saturated=np.abs(u) >= OUT_LIMIT - 1e-9, tail=tail).as_dict()
         gains = Gains(*(float(col(f"{axis}_{g}")[k]) for g in ("kp", "ki", "kd")))
         trim = float(col(f"{axis}_cmd")[k - 1]) if k > 0 else 0.0
         out.append(FlownStep(mode, axis, ft.test_id, float(t[k]), amplitude, reference, float(y[0]), tt,
@@ -583,8 +582,7 @@ def compare(plan_: Plan, baseline_steps: Sequence[FlownStep], tuned_steps: Seque
     for mode, axis in plan_.steps:
         b = pick(baseline_steps, mode, axis, "baseline")
         t = pick(tuned_steps, mode, axis, "tuned")
-        tg = plan_.tuned[(mode, axis)]
-        _check_flown(t, Gains(tg.kp, tg.ki, tg.kd), "tuned")
+        _check_flown(t, plan_.tuned[(mode, axis)].pid, "tuned")
         _check_flown(b, plan_.baseline[(mode, axis)], "baseline")
         imp = {m: improvement(b.metrics[m], t.metrics[m]) for m in COMPARED if m != "steady_state_error"}
         imp["steady_state_error"] = improvement(abs(b.metrics["steady_state_error"]),
@@ -661,7 +659,7 @@ class Predictor:
         try:
             hb = {other: plan_.baseline[(mode, other)]} if (mode, other) in plan_.baseline else {}
             tg = plan_.tuned.get((mode, other))
-            ht = {other: Gains(tg.kp, tg.ki, tg.kd)} if tg is not None else {}
+            ht = {other: tg.pid} if tg is not None else {}
             pb = self.predict(baseline, hb, airspeed)
             pt = self.predict(tuned, ht, airspeed)
         except TunerError as exc:

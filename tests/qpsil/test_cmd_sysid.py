@@ -60,6 +60,26 @@ def test_mode_axis_lags_neurons_and_seed(logs, tmp_path, capsys):
     assert mf["fw/roll"].training["seed"] == 7 and "selection" not in mf["fw/roll"].training
 
 
+def test_the_model_file_is_the_one_autotune_writes(logs, tmp_path, capsys):
+    """``qpsil sysid LOG -o model.json --seed N`` and qpsil autotune's sysid
+    stage (every mode and axis) write the same file, byte for byte: the
+    report's commands regenerate the pipeline's files."""
+    import shutil
+
+    from qpsil.autotune import Autotune, AutotuneOptions
+
+    log, _ = logs
+    at = Autotune(AutotuneOptions(out_dir=tmp_path / "at", seed=2))
+    at.log.parent.mkdir(parents=True)
+    shutil.copyfile(log, at.log)
+    at._sysid()
+    out = tmp_path / "cli.json"
+    code = main(["sysid", str(at.log), "-o", str(out), "--seed", "2", "--quiet"])
+    assert code == 0, capsys.readouterr().err
+    assert modelfile.load(out).meta["options"]["seed"] == 2
+    assert out.read_bytes() == at.model.read_bytes()
+
+
 def test_a_time_range_adds_data(logs, tmp_path, capsys):
     log, _ = logs
     out = tmp_path / "r.json"
@@ -67,8 +87,10 @@ def test_a_time_range_adds_data(logs, tmp_path, capsys):
     code = main(["sysid", str(log), "-o", str(out), "--mode", "quad", "--range", "quad:roll:11.5:16.4:validation",
                  "--no-unified", "--no-joint", "--quiet"])
     assert code == 0, capsys.readouterr().err
-    segs = modelfile.load(out)["quad/roll"].scores["validation"]["quad/roll"]["segments"]
+    mf = modelfile.load(out)
+    segs = mf["quad/roll"].scores["validation"]["quad/roll"]["segments"]
     assert len(segs) == 2 and "range" in segs[1]
+    assert mf.meta["ranges"] == ["quad:roll:11.5:16.4:validation"]   # the file says what it was fitted on
 
 
 def test_strict_exits_1_on_warnings(logs, tmp_path, capsys):

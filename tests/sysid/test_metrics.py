@@ -3,7 +3,7 @@ import pytest
 
 from sysid.arx import ArxModel
 from sysid.errors import DataError
-from sysid.metrics import Fit, fit_percent, persistence_r2, r2, rmse, score
+from sysid.metrics import Fit, fit_percent, persistence_r2, predictions, r2, rmse, score
 from sysid.narx import RegressorLayout
 
 
@@ -34,7 +34,10 @@ def test_persistence():
     t = np.arange(1000) * 0.01
     y = np.sin(t)
     assert persistence_r2(y) > 0.999          # 100 Hz: repeating the last sample is "excellent"
-    assert persistence_r2(y, lag=2) == pytest.approx(r2(y[2:], y[1:-1]))
+    # a ramp 0..9: y(t) - y(t-1) = 1, so R2 = 1 - N / (N (N^2 - 1) / 12) over the N = 10 - lag samples scored
+    ramp = np.arange(10.0)
+    assert persistence_r2(ramp) == pytest.approx(1 - 12 / 80)
+    assert persistence_r2(ramp, lag=2) == pytest.approx(1 - 12 / 63)
     noise = np.random.default_rng(0).standard_normal(1000)
     assert persistence_r2(noise) < 0
 
@@ -60,6 +63,24 @@ def test_score_one_step_free_run_persistence():
     d = su.to_dict()
     assert d["free_run"]["r2"] == [None] and d["diverged"] is True
     assert d["one_step"]["r2"][0] is not None
+
+
+def test_predictions_per_segment_on_the_samples_a_model_predicts():
+    lay = RegressorLayout(("y", "z"), ("u",), ny=2, nu=1, dt=0.1)
+    model = ArxModel(lay, a=[[[-0.5, 0.0], [0.0, 0.0]], [[0.0, 0.0], [-0.2, 0.0]]], b=[[[1.0]], [[0.0]]],
+                     c=[0.0, 0.0])
+    rng = np.random.default_rng(2)
+    segs = [(rng.standard_normal((n, 2)), rng.standard_normal((n, 1))) for n in (6, 9)]
+    pr = predictions(model, segs)
+    assert [a.shape for a in pr.measured] == [(4, 2), (7, 2)]   # t >= lag = 2
+    for (y, u), meas, osa, pers in zip(segs, pr.measured, pr.one_step, pr.persistence):
+        np.testing.assert_array_equal(meas, y[2:])
+        np.testing.assert_array_equal(pers, y[1:-1])
+        # y(t) = 0.5 y(t-1) + u(t-1); z(t) = 0.2 z(t-1)
+        np.testing.assert_allclose(osa, np.column_stack([0.5 * y[1:-1, 0] + u[1:-1, 0], 0.2 * y[1:-1, 1]]))
+    np.testing.assert_array_equal(pr.pooled("measured", 1), np.concatenate([segs[0][0][2:, 1], segs[1][0][2:, 1]]))
+    assert pr.pooled("free_run").shape == (11, 2)
+    np.testing.assert_allclose(pr.free_run[0][:, 1], segs[0][0][1, 1] * 0.2 ** np.arange(1, 5))
 
 
 def test_fit_of():

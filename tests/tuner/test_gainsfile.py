@@ -2,6 +2,7 @@
 
 import pytest
 
+from tuner import closedloop
 from tuner.gainsfile import Gains, GainsFileError, dumps, load
 
 GOOD = """\
@@ -46,6 +47,8 @@ def test_good_file(tmp_path):
     assert dict(f.params) == {"Q_RLL_DAMP": 0.12}
     assert dict(f.provenance) == {"tool": "qpsil tune", "seed": 3, "cost": 0.125}
     assert f.axes == {"roll", "pitch"} and f.modes == {"quad"}
+    # the PID gains alone, as the tuner flies them
+    assert f.gains[1].pid == closedloop.Gains(0.5, 0.08, 0.01)
 
 
 def test_dumps_round_trips(tmp_path):

@@ -13,7 +13,7 @@ import pytest
 
 from sil.logfile import LogWriter, RecordEncoder, message_schema
 from sil.mavlink import mavlink
-from sil.scenario import parse_scenario
+from sil.scenario import FORWARD_TEST_HEIGHT_M, FW_SETTLE_S, parse_scenario
 from sil.telemetry import CTRL_ARRAY_ID, CTRL_FIELDS, CTRL_NAME, Axis, FlightMode, Injection, Regime, Signal, ctrl_index
 from tuner import gainsfile, tuning, validation
 from tuner.baselines import PAPER_MANUAL
@@ -177,13 +177,13 @@ def test_every_step_starts_from_settled_flight():
     sc = parse_scenario(validation.validation_scenario(steps), "v.toml")
     before = [sc.steps[i - 1] for i, s in enumerate(sc.steps) if s.action == "test"]
     assert [(s.action, s.duration_s) for s in before] == [("hover", validation.SETTLE_S)] * 2 + [
-        ("cruise", validation.SETTLE_S), ("cruise", validation.POST_TRANSITION_S)]
+        ("cruise", validation.SETTLE_S), ("cruise", FW_SETTLE_S)]
     assert validation.SETTLE_S >= 8.0  # the outer loops' recovery after a step (module doc)
-    assert [s.height_m for s in sc.steps if s.action == "climb"] == [validation.FORWARD_HEIGHT_M]
+    assert [s.height_m for s in sc.steps if s.action == "climb"] == [FORWARD_TEST_HEIGHT_M]
     assert [s.action for s in parse_scenario(validation.validation_scenario(steps[:2]), "q.toml").steps
             ].count("climb") == 0  # hover steps stay at the takeoff height
     short = parse_scenario(validation.validation_scenario(steps, settle_s=2.0), "v.toml")
-    assert {s.duration_s for s in short.steps if s.action in ("hover", "cruise")} == {2.0, validation.POST_TRANSITION_S}
+    assert {s.duration_s for s in short.steps if s.action in ("hover", "cruise")} == {2.0, FW_SETTLE_S}
 
 
 def test_transition_is_flown_at_the_tuned_airspeed():
