@@ -206,6 +206,29 @@ def statustext_messages(severity: int, text: str, chunk_id: int = 0) -> list[Mes
     ]
 
 
+class ChunkIds:
+    """The STATUSTEXT chunk ids of one link: 1..65535, then round again.
+
+    Every sender of texts on a link (the process's events, the parameter
+    service's replies) takes its ids from the link's one counter, so two
+    long texts in flight never share an id and a ground station never
+    joins the chunks of two texts.
+    """
+
+    __slots__ = ("last",)
+
+    def __init__(self) -> None:
+        self.last = 0
+
+    def next(self) -> int:
+        self.last = self.last % 0xFFFF + 1
+        return self.last
+
+    def messages(self, severity: int, text: str) -> list[Message]:
+        """The STATUSTEXT message(s) for ``text``, a fresh id only if it is chunked."""
+        return statustext_messages(severity, text, self.next() if len(text) > STATUSTEXT_LEN else 0)
+
+
 @dataclass
 class ParamServiceStats:
     """Counters of a parameter service (for the process's ``--stats``)."""
@@ -241,6 +264,9 @@ class ParamService:
     broadcast_changes:
         Also send the PARAM_VALUE of an accepted change to the link's other
         peers.
+    chunk_ids:
+        The link's STATUSTEXT chunk-id counter, shared with whatever else
+        sends texts on it (default: one of its own, for a link it has alone).
     """
 
     def __init__(
@@ -253,6 +279,7 @@ class ParamService:
         burst: int = 20,
         broadcast_changes: bool = True,
         max_streams: int = 8,
+        chunk_ids: ChunkIds | None = None,
     ) -> None:
         if not rate_hz > 0 or burst < 1:
             raise ParamError(f"parameter stream pacing: rate_hz {rate_hz} and burst {burst} must be > 0")
@@ -269,7 +296,7 @@ class ParamService:
         self._streams: dict[Address, int] = {}  # address -> next index to send
         self._tokens = float(burst)
         self._last_tick: float | None = None
-        self._chunk_id = 0
+        self.chunk_ids = chunk_ids if chunk_ids is not None else ChunkIds()
 
     @property
     def capabilities(self) -> int:
@@ -421,9 +448,7 @@ class ParamService:
         self.stats.values_sent += 1
 
     def _statustext(self, severity: int, text: str, addr: Address) -> None:
-        if len(text) > STATUSTEXT_LEN:
-            self._chunk_id = self._chunk_id % 0xFFFF + 1
-        for m in statustext_messages(severity, text, self._chunk_id):
+        for m in self.chunk_ids.messages(severity, text):
             self.link.send(m, to=addr)
 
 

@@ -67,7 +67,7 @@ from .config import PARAMS, CheckedParamStore
 from .control import Autopilot
 from .mission import MissionRunner, MissionServer, command_name, int_params
 from .modes import CRITICAL, INFO, WARNING
-from .param_service import MAV_TYPE_VTOL_FIXEDROTOR, ParamService, statustext_messages
+from .param_service import MAV_TYPE_VTOL_FIXEDROTOR, ChunkIds, ParamService
 
 EXIT_OK, EXIT_ERROR, EXIT_USAGE, EXIT_SIL_LOST = 0, 1, 2, 3
 
@@ -207,7 +207,8 @@ class AutopilotProcess:
         except QpsilError:
             self.sil.close()
             raise
-        self.params = ParamService(self.gcs, self.store)
+        self._chunk_ids = ChunkIds()  # the ground link's STATUSTEXT ids, for events and the parameter service
+        self.params = ParamService(self.gcs, self.store, chunk_ids=self._chunk_ids)
         self.runner = MissionRunner(self.ap)
         self.missions = MissionServer(self.runner.replace, SYSTEM_ID, COMPONENT_ID)
         self.exit_code: int | None = None
@@ -230,7 +231,6 @@ class AutopilotProcess:
         self._gcs_seen = 0.0
         self._gcs_lost = False
         self._cmd_cache: dict[tuple, tuple[float, int]] = {}
-        self._chunk = 0
 
     # -- lifetime --------------------------------------------------------------
     @property
@@ -450,8 +450,7 @@ class AutopilotProcess:
         msgs: list[Message] = []
         for severity, text in events:
             self.log(f"[t={t:8.2f}] {text}")
-            self._chunk = self._chunk % 0xFFFF + 1
-            msgs += statustext_messages(severity, text, self._chunk)
+            msgs += self._chunk_ids.messages(severity, text)
         events.clear()
         self.counters.statustexts += len(msgs)
         for m in msgs:

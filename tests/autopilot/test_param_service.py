@@ -3,11 +3,14 @@ pymavlink's mavutil as an independent client."""
 
 import math
 import struct
+import time
 
 import pytest
 
+from autopilot.config import PARAMS, CheckedParamStore
 from autopilot.errors import ParamError
 from autopilot.param_service import (
+    ChunkIds,
     Encoding,
     ParamServer,
     ParamService,
@@ -80,6 +83,28 @@ def test_statustext_chunks_long_texts():
         (9, 0, 50), (9, 1, 50), (9, 2, 20)]
     exact = statustext_messages(4, "z" * 100, chunk_id=3)
     assert [len(param_id_text(p.text)) for p in exact] == [50, 50, 0]
+
+
+def test_one_chunk_id_counter_per_link():
+    ids = ChunkIds()
+    (short,) = ids.messages(4, "short")
+    assert short.id == 0 and ids.last == 0  # a text that fits takes no id
+    assert {m.id for m in ids.messages(4, "a" * 60)} == {1}
+    ids.last = 0xFFFF
+    assert ids.next() == 1  # 1..65535, then round again
+    with Link("srv") as srv, Link("cli") as cli:
+        service = ParamService(srv, CheckedParamStore(PARAMS), chunk_ids=ids)
+        assert service.chunk_ids is ids
+        taken = ids.next()  # another sender on the link (the process's events)
+        for name, value in (("T_BLEND_LO", 20.0), ("F_ASPD", 30.0)):  # long rejections
+            service.handle(mavlink.MAVLink_param_set_message(1, 1, name.encode(), value,
+                                                             mavlink.MAV_PARAM_TYPE_REAL32), cli.address)
+        texts = []
+        end = time.monotonic() + 2.0
+        while time.monotonic() < end and len({m.id for m in texts}) < 2:
+            texts += [m for m in cli.recv(0.05) if m.get_type() == "STATUSTEXT"]
+        chunked = sorted({m.id for m in texts})
+        assert chunked == [taken + 1, taken + 2] and ids.last == taken + 2
 
 
 # -- pacing (no sockets' timing involved: the clock is ours) -----------------------

@@ -395,6 +395,22 @@ def test_sequence_numbers_advance_per_frame(rig):
     assert seqs[1] == (seqs[0] + 1) & 0xFF  # one step's frames, numbered one after another
 
 
+def test_long_texts_from_the_process_and_the_parameter_service_never_share_a_chunk_id(rig):
+    rig.state(sample(0))
+    # a refused command (an event of the process) and a refused write (the
+    # parameter service), both longer than one STATUSTEXT, one after the other
+    assert rig.command(M.MAV_CMD_USER_1, 0, 1, 0, 0.2, 6) == M.MAV_RESULT_DENIED
+    set_param(rig, "T_BLEND_LO", 20.0)
+    assert rig.expect(lambda m: m.get_type() == "STATUSTEXT" and "T_BLEND_LO" in m.text) is not None
+    assert rig.command(M.MAV_CMD_DO_VTOL_TRANSITION, 4) == M.MAV_RESULT_DENIED
+    set_param(rig, "F_ASPD", 30.0)
+    assert rig.expect(lambda m: m.get_type() == "STATUSTEXT" and "F_ASPD" in m.text) is not None
+    chunked = [m for m in rig.seen if m.get_type() == "STATUSTEXT" and m.id]
+    assert len(chunked) >= 3, [m.text for m in chunked]
+    assert len({m.id for m in chunked}) == len(chunked)  # one id per text
+    assert any("refused" in m.text for m in chunked) and any("rejected" in m.text for m in chunked)
+
+
 def test_command_int_and_set_mode_messages(rig):
     rig.state(sample(0, alt=20.0))
     rig.gcs.send(M.MAVLink_command_int_message(1, 1, M.MAV_FRAME_MISSION, M.MAV_CMD_COMPONENT_ARM_DISARM,
