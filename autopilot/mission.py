@@ -292,7 +292,7 @@ class MissionRunner:
         self.items = list(items)
         self.current = 0
         self.state = _M.MISSION_STATE_NOT_STARTED if items else _M.MISSION_STATE_NO_MISSION
-        self._send_current()
+        self.send_current()
         return ""
 
     def start(self, first: float, last: float) -> Outcome:
@@ -318,9 +318,11 @@ class MissionRunner:
         self.running = False
         self.pending_start = None
         self.state = _M.MISSION_STATE_PAUSED if self.items else _M.MISSION_STATE_NO_MISSION
-        self._send_current()
+        self.send_current()
 
-    def _send_current(self) -> None:
+    def send_current(self) -> None:
+        """Queue MISSION_CURRENT (the current item, the mission's size and
+        state) in :attr:`outbox`."""
         n = len(self.items)
         seq = min(self.current, max(n - 1, 0))
         self.outbox.append(_M.MAVLink_mission_current_message(seq, n, self.state, 0))
@@ -335,11 +337,11 @@ class MissionRunner:
             self._started = False
             self.state = _M.MISSION_STATE_ACTIVE
             self.ap.modes.event(INFO, f"mission start: items {self.current}..{self.last}")
-            self._send_current()
+            self.send_current()
         if not self.running:
             if self.items and t - self._last_current_t >= 1.0:
                 self._last_current_t = t
-                self._send_current()
+                self.send_current()
             return
         for _ in range(len(self.items) + 1):  # instant items run in the same step
             item = self.items[self.current]
@@ -360,15 +362,15 @@ class MissionRunner:
                 self.running = False
                 self.state = _M.MISSION_STATE_COMPLETE
                 self.ap.modes.event(INFO, "mission complete")
-                self._send_current()
+                self.send_current()
                 return
             self.current += 1
             self._started = False
-            self._send_current()
+            self.send_current()
             self._last_current_t = t
         if t - self._last_current_t >= 1.0:
             self._last_current_t = t
-            self._send_current()
+            self.send_current()
 
     def _begin(self, item: Item, t: float) -> str:
         self._t0 = t

@@ -22,8 +22,10 @@ every step ATTITUDE_TARGET and the ``ctrl`` DEBUG_FLOAT_ARRAY
 (:data:`sil.telemetry.CTRL_FIELDS`); ATTITUDE and LOCAL_POSITION_NED at
 10 Hz, VFR_HUD at 5 Hz (these three only from a valid, finite state: after
 a non-finite one they wait for the next valid state), SYS_STATUS at 1 Hz
-(sensors unhealthy while the state is not finite); HEARTBEAT once per simulated or
-wall second, whichever comes first, and at once on a mode or arming change;
+(sensors unhealthy while the state is not finite); HEARTBEAT once per simulated
+second and at once on a mode or arming change, and once a wall second has
+passed since the last one of either kind (before states flow, or while the
+flight is slower than real time): one schedule, never two heartbeats for one;
 STATUSTEXT for every event (also printed on stderr with the simulated time).
 
 Failsafes:
@@ -49,7 +51,7 @@ import select
 import signal
 import sys
 import time
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any, Sequence
 
@@ -401,6 +403,7 @@ class AutopilotProcess:
         mode_key = (ap.modes.mode, ap.modes.armed)
         if t - self._hb_sim >= 1.0 or mode_key != self._last_mode:
             self._hb_sim = t
+            self._hb_wall = time.monotonic()  # the wall schedule counts from this one too
             self._last_mode = mode_key
             parts.append(self.gcs.pack(self._heartbeat_msg()))
             n += 1
@@ -546,7 +549,7 @@ class AutopilotProcess:
         elif msg_id == _M.MAVLINK_MSG_ID_SYS_STATUS:
             self.gcs.send_raw(self._sys_status(), to=addr, msgs=1)
         elif msg_id == _M.MAVLINK_MSG_ID_MISSION_CURRENT:
-            self.runner._send_current()
+            self.runner.send_current()
             self.gcs.send(*self.runner.outbox, to=addr)
             self.runner.outbox.clear()
 
@@ -568,7 +571,7 @@ class AutopilotProcess:
             "wall_time_s": wall,
             "cpu_time_s": time.process_time() - self._cpu_start,
             "mode": self.ap.modes.mode.name,
-            "counters": self.counters.__dict__.copy(),
+            "counters": asdict(self.counters),
             "links": {"sil": self.sil.stats.as_dict(), "gcs": self.gcs.stats.as_dict()},
             "params": self.params.stats.as_dict(),
             "missions": dict(self.missions.stats),

@@ -228,6 +228,19 @@ def test_a_nan_attitude_at_the_first_state_holds_the_failsafe_without_crashing(r
     assert code == 0 and stats["mode"] == "FAILSAFE" and stats["counters"]["bad_states"] == 2
 
 
+def test_one_heartbeat_schedule_while_states_flow_faster_than_real_time(rig):
+    assert rig.expect(lambda m: m.get_type() == "HEARTBEAT") is not None  # before states: the wall schedule
+    t0 = time.monotonic()
+    for k in range(50):  # 5 simulated seconds in about 1.5 wall seconds
+        rig.state(sample(k * 100_000))
+        time.sleep(0.02)
+    rig.gcs_msgs(0.3)
+    assert time.monotonic() - t0 > 1.0  # long enough for a second, independent wall heartbeat
+    start = next(i for i, m in enumerate(rig.seen) if m.get_type() == "ATTITUDE_TARGET")
+    beats = [m for m in rig.seen[start:] if m.get_type() == "HEARTBEAT"]
+    assert len(beats) == 5  # simulated t = 0, 1, 2, 3, 4 s, none extra on the wall clock
+
+
 def test_ground_link_loss_lands_once_a_gcs_was_seen(tmp_path):
     r = Rig(tmp_path, params={"FS_GCS_ACT": 2, "FS_GCS_TMO": 1.0})
     try:
