@@ -106,7 +106,8 @@ def test_time_ranges(quad_log):
     assert extra.duration_s == pytest.approx(5.0, abs=0.02)
     # Inside a test, the 1 s before the range is taken as it is (same regime).
     assert extra.pre_samples == 100
-    assert str(rng) == f"quad:roll:{first.start_s + 1:.2f}:{first.start_s + 6:.2f}:validation".replace(".00:", ":") or True
+    assert TimeRange.parse(str(rng)) == rng   # the text form reads back as the same range
+    assert str(TimeRange.parse("quad:roll:11.50:16.40:val")) == "quad:roll:11.5:16.4:validation"
 
 
 @pytest.mark.parametrize("text, match", [

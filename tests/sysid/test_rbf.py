@@ -284,4 +284,3 @@ def test_model_is_immutable():
     m = random_model(STRUCTURES["default"])
     with pytest.raises(ValueError):
         m.centres[0, 0] = 1.0
-    assert isinstance(CtSettings(), CtSettings)

@@ -3,7 +3,7 @@ import pytest
 
 from sysid.arx import fit_arx
 from sysid.errors import DataError
-from sysid.metrics import persistence_r2, r2, score
+from sysid.metrics import persistence_r2, score
 from sysid.narx import RegressorLayout
 from sysid.rbf import RbfStructure
 from sysid.signals import Doublet, Sweep
@@ -222,7 +222,9 @@ def test_simulation_fine_tuning_lowers_the_window_error(fw_roll):
     y, u = fw_roll["train"]
     model = train_rbf((y, u), RbfStructure(ROLL), rng=0).model
     tuned, before, after = refine_simulation(model, (y, u), horizon=100, max_nfev=5)
-    assert after <= before
+    # refine_simulation hands back the model unchanged (after == before) when it cannot improve it
+    assert after < before
+    assert not np.array_equal(tuned.theta, model.theta)
     res = train_rbf((y, u), RbfStructure(ROLL), rng=0, settings=CtSettings(sim_horizon=100, sim_iters=5))
     assert res.history.stages[-1] == "simulation"
 
@@ -267,4 +269,3 @@ def test_metrics_baseline_on_attitude_data(fw_roll):
     # at 100 Hz persisting the last sample already scores ~1 one step ahead
     y, _ = fw_roll["val"][0]
     assert persistence_r2(y, lag=2)[0] > 0.99
-    assert r2(y[2:], y[1:-1])[0] == pytest.approx(persistence_r2(y, lag=2)[0])

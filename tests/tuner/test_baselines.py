@@ -3,6 +3,8 @@ import math
 import numpy as np
 import pytest
 
+from sysid.arx import fit_arx
+from sysid.narx import RegressorLayout
 from tests.tuner.plants import JointPlant, LinearNarx, lagged_plant, rate_integrator_plant, roll_plant
 from tuner.baselines import (PAPER_DE, PAPER_MANUAL, ArxDesign, arx_coefficients, arx_design, manual,
                              ultimate_gain, ziegler_nichols)
@@ -15,7 +17,8 @@ def test_paper_table_7():
     assert PAPER_MANUAL["roll"] == Gains(1.50, 0.08, 0.00)
     assert PAPER_MANUAL["pitch"] == Gains(0.50, 0.08, 0.00)
     assert PAPER_DE["roll"] == Gains(2.39, 0.32, 0.34) and PAPER_DE["pitch"] == Gains(1.80, 0.22, 0.01)
-    assert manual("pitch").gains == PAPER_MANUAL["pitch"]
+    b = manual("pitch")
+    assert (b.method, b.axis, b.gains) == ("manual", "pitch", Gains(0.50, 0.08, 0.00)) and "Table 7" in b.note
     with pytest.raises(TunerError, match="not 'yaw'"):
         manual("yaw")
 
@@ -165,15 +168,13 @@ def test_arx_design_settings_are_validated(kwargs, message):
 
 
 def test_closed_loop_and_designs_on_a_sysid_arx_model():
-    arx = pytest.importorskip("sysid.arx")
-    narx = pytest.importorskip("sysid.narx")
     plant = roll_plant()
     rng = np.random.default_rng(5)
     u = np.repeat(rng.uniform(-0.3, 0.3, 300), 10)[:, None]  # steps held 0.1 s
     y = np.zeros((len(u), 1))
     for t in range(2, len(u)):
         y[t] = plant.predict(np.array([y[t - 1, 0], y[t - 2, 0], u[t - 1, 0], u[t - 2, 0]]))
-    model = arx.fit_arx((y, u), narx.RegressorLayout(("roll",), ("roll_cmd",), ny=2, nu=2, dt=0.01))
+    model = fit_arx((y, u), RegressorLayout(("roll",), ("roll_cmd",), ny=2, nu=2, dt=0.01))
     g = np.array([[1.5, 0.08, 0.0], [2.39, 0.32, 0.34]])
     fitted = ClosedLoop(model).step(g, 0.2, 3.0)
     truth = ClosedLoop(plant).step(g, 0.2, 3.0)

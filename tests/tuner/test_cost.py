@@ -164,7 +164,6 @@ def test_the_nominal_block_of_a_robust_objective_is_the_plain_step():
     plain = StepObjective(loop, robustness=NOMINAL).evaluate(g)
     np.testing.assert_allclose(robust.trajectory.y, plain.trajectory.y, rtol=0, atol=1e-12)
     np.testing.assert_allclose(robust.metrics.overshoot_pct, plain.metrics.overshoot_pct, atol=1e-9)
-    assert (robust.worst_overshoot >= robust.metrics.overshoot_pct - 1e-12).all()
     assert (robust.load_overshoot > 0).all() and (plain.load_overshoot == 0).all()
     assert (robust.costs > plain.costs).all()  # worse plants and a load only add
 

@@ -18,14 +18,16 @@ def objective():
 
 
 class Spy:
-    """Wraps an objective and records the population sizes it is called with."""
+    """Wraps an objective and records the populations it is called with and the costs it returned."""
 
     def __init__(self, inner):
-        self.inner, self.calls = inner, []
+        self.inner, self.calls, self.costs = inner, [], []
 
     def __call__(self, gains):
         self.calls.append(np.array(gains))
-        return self.inner(gains)
+        out = self.inner(gains)
+        self.costs.append(np.array(out, dtype=float))
+        return out
 
     def evaluate(self, gains):
         return self.inner.evaluate(gains)
@@ -90,14 +92,26 @@ def test_same_seed_same_gains_and_history(objective):
     assert not np.array_equal(a.history.best_gains, c.history.best_gains)
 
 
-def test_history_is_monotone_and_ends_at_the_result(objective):
-    res = tune(objective, DESettings(generations=10))
+def test_history_is_what_the_objective_saw_and_ends_at_the_result(objective):
+    spy = Spy(objective)
+    res = tune(spy, DESettings(generations=10))
     h = res.history
-    assert len(h.best_cost) == 11 and h.best_gains.shape == (11, 3)
-    assert np.all(np.diff(h.best_cost) <= 0)
+    assert len(h.best_cost) == len(spy.costs) == 11 and h.best_gains.shape == (11, 3)
+    energies = None
+    for g, (pop, costs) in enumerate(zip(spy.calls, spy.costs)):
+        # Generation g: the best cost of every candidate evaluated so far, the
+        # first candidate that reached it, and the median over the population,
+        # where a trial replaces its parent (same index) when it is no worse
+        # (deferred updating).
+        seen = np.concatenate(spy.costs[:g + 1])
+        assert h.best_cost[g] == seen.min()
+        k = int(np.argmin(seen))
+        assert np.array_equal(h.best_gains[g], np.concatenate(spy.calls[:g + 1])[k])
+        energies = costs if energies is None else np.minimum(energies, costs)
+        assert h.median_cost[g] == np.median(energies)
+    assert h.best_cost[-1] < h.best_cost[0]   # the run improved on the initial population
     assert h.best_cost[-1] == pytest.approx(res.cost, rel=1e-12)
     assert np.array_equal(h.best_gains[-1], res.gains.as_array())
-    assert (h.median_cost >= h.best_cost).all()
     assert h.generations.tolist() == list(range(11))
 
 

@@ -316,10 +316,10 @@ def test_integer_encoding_round_trips(server_kw, expected):
 
 def test_c_cast_refuses_integers_it_cannot_carry(server):
     with connect(server.address) as client:
-        result = None
         with pytest.raises(PushError, match="not exact as a C-cast"):
-            result = push(client, {"BIG_COUNT": 2**24 + 1})
-        assert result is None and client.sent_sets == 0
+            push(client, {"BIG_COUNT": 2**24 + 1})
+        assert client.sent_sets == 0
+    assert server.store.values() == defaults()
 
 
 def test_list_all_reads_every_parameter(server):
@@ -349,28 +349,39 @@ def _lossy_push(seed: int, request: dict):
     return (result, final), relay
 
 
-@pytest.mark.parametrize("seed", range(12))
-def test_push_under_20_percent_loss_is_verified_or_rolled_back(seed):
-    out, relay = _lossy_push(seed, NEW_GAINS)
-    assert sum(relay.dropped) > 0  # the relay really dropped packets
-    if out is None:
-        return
-    result, final = out
-    assert result.outcome in (Outcome.APPLIED, Outcome.ROLLED_BACK), (seed, result.message)
-    if result.outcome is Outcome.APPLIED:
-        assert all(values_equal(final[n], v, ParamType.REAL32) for n, v in NEW_GAINS.items())
-    else:
-        assert final == defaults(), (seed, result.message)
+# A push may abort before writing anything (its reads lost 13 times): allowed
+# for a seed, but most must get through, or these tests would pass on
+# nothing (measured: every seed does).
 
 
-@pytest.mark.parametrize("seed", range(6))
-def test_rejection_under_20_percent_loss_rolls_back(seed):
-    out, _ = _lossy_push(seed, dict(NEW_GAINS, SYSID_THISMAV=999))  # above max 255
-    if out is None:
-        return
-    result, final = out
-    assert result.outcome is Outcome.ROLLED_BACK, (seed, result.message)
-    assert final == defaults()
+def test_push_under_20_percent_loss_is_verified_or_rolled_back():
+    done = 0
+    for seed in range(12):
+        out, relay = _lossy_push(seed, NEW_GAINS)
+        assert sum(relay.dropped) > 0, seed  # the relay really dropped packets
+        if out is None:
+            continue
+        done += 1
+        result, final = out
+        assert result.outcome in (Outcome.APPLIED, Outcome.ROLLED_BACK), (seed, result.message)
+        if result.outcome is Outcome.APPLIED:
+            assert all(values_equal(final[n], v, ParamType.REAL32) for n, v in NEW_GAINS.items()), seed
+        else:
+            assert final == defaults(), (seed, result.message)
+    assert done >= 6, f"only {done} of 12 lossy pushes got through"
+
+
+def test_rejection_under_20_percent_loss_rolls_back():
+    done = 0
+    for seed in range(6):
+        out, _ = _lossy_push(seed, dict(NEW_GAINS, SYSID_THISMAV=999))  # above max 255
+        if out is None:
+            continue
+        done += 1
+        result, final = out
+        assert result.outcome is Outcome.ROLLED_BACK, (seed, result.message)
+        assert final == defaults(), seed
+    assert done >= 3, f"only {done} of 6 lossy rejected pushes got through"
 
 
 @pytest.mark.parametrize("seed", range(3))

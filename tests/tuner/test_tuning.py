@@ -10,6 +10,7 @@ import math
 import numpy as np
 import pytest
 
+from autopilot.config import PARAMS
 from sysid import modelfile
 from sysid.arx import ArxModel
 from sysid.errors import ModelFileError
@@ -22,6 +23,8 @@ from tuner.de import DESettings
 from tuner.errors import TunerError
 
 from .synthmodels import write_model_file
+
+DEFAULTS = {p.name: p.default for p in PARAMS}
 
 FAST = tuning.TuneOptions(de=DESettings(population=8, generations=6, seed=3))
 
@@ -168,8 +171,11 @@ def test_every_method_on_the_same_model_and_cost(tuned):
     assert [a.label for a in tuned.axes] == ["quad/roll", "quad/pitch", "fw/roll"]
     for a in tuned.axes:
         assert [m.method for m in a.methods] == ["manual", "current", "ziegler-nichols", "arx", "de"]
-        assert a.method("manual").gains == PAPER_MANUAL[a.axis]
-        assert a.method("current").gains == tuning.current_gains(a.mode, a.axis)[0]
+        # the paper's Table 7, and the autopilot's parameter defaults (<Q|F>_<RLL|PIT>_<P|I|D>)
+        assert a.method("manual").gains == {"roll": Gains(1.5, 0.08, 0.0), "pitch": Gains(0.5, 0.08, 0.0)}[a.axis]
+        base = a.mode[0].upper() + "_" + {"roll": "RLL", "pitch": "PIT"}[a.axis]
+        current = a.method("current").gains
+        assert np.array_equal(np.float32(current.as_array()), [np.float32(DEFAULTS[f"{base}_{t}"]) for t in "PID"])
         for m in a.methods:
             if m.gains is None:
                 assert m.prediction is None and m.note  # says why not
@@ -192,8 +198,10 @@ def test_arx_design_uses_the_arx_model_or_says_it_linearised(tuned):
 def test_tuned_gains_are_float32_and_scored_as_rounded(tuned):
     for a in tuned.axes:
         g = a.tuned.gains
-        for v in (g.kp, g.ki, g.kd):
-            assert float(str(np.float32(v))) == v  # the shortest float32 text: what the autopilot stores
+        raw = a.de.gains
+        for v, r in zip((g.kp, g.ki, g.kd), (raw.kp, raw.ki, raw.kd)):
+            assert np.float32(v) == np.float32(r)   # the float32 of DE's optimum: what the autopilot stores
+            assert repr(v) == str(np.float32(v))    # written as that float32's shortest text
         assert a.tuned.cost == pytest.approx(a.de.cost, rel=1e-5, abs=1e-6)
         lo, hi = FAST.de.bounds[:, 0], FAST.de.bounds[:, 1]
         assert np.all(g.as_array() >= lo) and np.all(g.as_array() <= hi + 1e-6)
@@ -286,7 +294,7 @@ def test_bad_options_are_one_line():
 def test_robust_overshoots_are_reported_and_nominal_robustness_is_the_model_alone(model_path, tuned):
     de = tuned.axis("quad", "roll").tuned
     p = de.prediction
-    assert p.worst_overshoot_pct >= p.metrics["overshoot_pct"] and p.load_overshoot_pct > 0
+    assert p.load_overshoot_pct > 0   # the worst plant's overshoot: tests/tuner/test_cost.py
     doc = de.to_json()["robust_overshoot_pct"]
     assert doc == {"worst_plant": p.worst_overshoot_pct, "with_load": p.load_overshoot_pct}
     plain = tuning.tune_file(model_path, modes=["quad"], axes=["roll"],

@@ -258,12 +258,12 @@ def test_improvement_and_a_prediction_that_matches_its_own_flight(tuned_files, t
     predictor = validation.Predictor(tuned_files[0], gf)
     r = validation.compare(p, b, t, predictor=predictor, gains_path=gf.path)
     (a,) = r.axes
-    for m in validation.COMPARED[:3]:
+    expect = {}
+    for m in ("overshoot_pct", "rise_time", "peak_time"):
         bm, tm = a.baseline.metrics[m], a.tuned.metrics[m]
-        assert a.improvement_pct[m] == pytest.approx(validation.improvement(bm, tm))
-    assert a.improvement_pct["overshoot_pct"] == pytest.approx(
-        100 * (a.baseline.metrics["overshoot_pct"] - a.tuned.metrics["overshoot_pct"])
-        / a.baseline.metrics["overshoot_pct"])
+        assert math.isfinite(bm) and math.isfinite(tm) and bm > 0
+        expect[m] = 100 * (bm - tm) / bm
+        assert a.improvement_pct[m] == pytest.approx(expect[m])
     # these "flights" were flown by the surrogate: the prediction is the flight (to float32)
     assert a.predicted_tuned.rms_error < 1e-6 and a.predicted_baseline.rms_error < 1e-6
     for m in ("overshoot_pct", "rise_time", "peak_time"):
@@ -271,8 +271,11 @@ def test_improvement_and_a_prediction_that_matches_its_own_flight(tuned_files, t
     assert "model quad/roll of model.json" in a.prediction_note
     doc = json.loads(json.dumps(r.to_json(), allow_nan=False))
     assert doc["paper_improvement_pct"] == {"overshoot_pct": 58.5, "rise_time": 74.0, "peak_time": 65.0}
-    assert doc["results"][0]["beats_baseline"] == a.beats_baseline
-    assert doc["mean_improvement_pct"]["rise_time"] == pytest.approx(a.improvement_pct["rise_time"])
+    # tuned better on the paper's three metrics (an overshoot as low as the baseline's counts)
+    flown = {m: (a.baseline.metrics[m], a.tuned.metrics[m]) for m in expect}
+    beats = all(tm < bm or (m == "overshoot_pct" and tm == bm) for m, (bm, tm) in flown.items())
+    assert doc["results"][0]["beats_baseline"] is beats and a.beats_baseline is beats
+    assert doc["mean_improvement_pct"]["rise_time"] == pytest.approx(expect["rise_time"])   # one axis
     png = validation.figures(r, tmp_path / "fig")
     assert [x.name for x in png] == ["step-roll.png"] and png[0].read_bytes()[:4] == b"\x89PNG"
 
