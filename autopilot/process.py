@@ -27,9 +27,17 @@ from kernel.errors import ConfigError, QpsilError
 from kernel.files import write_json_atomic
 from kernel.state import euler_to_quaternion
 from kernel.telemetry import CTRL_ARRAY_ID, CTRL_NAME, FlightMode, Regime
-from sil.wire.ids import AP_COMPONENT, AP_SYSTEM
+from sil.wire.ids import AP_COMPONENT, AP_SYSTEM, FLIGHT_COMPONENT, VEHICLE_SYSTEM
 from sil.wire.link import Address, Link, format_endpoint
-from sil.wire.messages import ARMED_FLAG, HIL_ACTUATORS, HIL_STATE, LOCKSTEP_FLAG, StateSample
+from sil.wire.messages import (
+    ARMED_FLAG,
+    HIL_ACTUATORS,
+    HIL_SENSOR,
+    HIL_STATE,
+    LOCKSTEP_FLAG,
+    SensorSample,
+    StateSample,
+)
 from sil.wire.params import ChunkIds
 from sil.wire.signing import Signing, load_key
 
@@ -55,8 +63,8 @@ _PAD = (0.0,) * (16 - N_CHANNELS)
 _M = mavlink
 _CAPABILITIES = (_M.MAV_PROTOCOL_CAPABILITY_MISSION_INT | _M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
                  | _M.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | _M.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT)
-_SIL_IDS = (_M.MAVLINK_MSG_ID_HIL_STATE_QUATERNION, _M.MAVLINK_MSG_ID_HEARTBEAT,
-            _M.MAVLINK_MSG_ID_COMMAND_ACK)
+_SIL_IDS = (_M.MAVLINK_MSG_ID_HIL_STATE_QUATERNION, _M.MAVLINK_MSG_ID_HIL_SENSOR,
+            _M.MAVLINK_MSG_ID_HEARTBEAT, _M.MAVLINK_MSG_ID_COMMAND_ACK)
 _MISSION_KINDS = frozenset({"MISSION_COUNT", "MISSION_ITEM_INT", "MISSION_ITEM", "MISSION_REQUEST_LIST",
                             "MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_CLEAR_ALL"})
 _COMMAND_CACHE_S = 2.0
@@ -86,6 +94,7 @@ class Counters:
     states: int = 0
     steps: int = 0
     repeated_states: int = 0
+    sensors_missing: int = 0
     stale_states: int = 0
     bad_states: int = 0
     foreign_sil: int = 0  # SIL-link messages not from the flight process, dropped
@@ -121,7 +130,7 @@ class AutopilotProcess:
         sil_bind = ("127.0.0.1", 0) if sil_host.startswith("127.") or sil_host == "localhost" else ("0.0.0.0", 0)
         self.sil = Link("sil", sil_bind, peers=[cfg.sim], system_id=AP_SYSTEM, component_id=AP_COMPONENT,
                         tap=cfg.tap_sil, tap_rx=True, accept_ids=_SIL_IDS)
-        self.sil.fast_decode(HIL_STATE)
+        self.sil.fast_decode(HIL_STATE, HIL_SENSOR)
         self._flight: Address = self.sil.peers[0]  # resolved: what recvfrom reports
         self._signing = Signing(key) if key is not None else None
         self.gcs_fallback_from: int | None = None  # the port asked for, when it was taken
@@ -155,6 +164,10 @@ class AutopilotProcess:
         self._last_usec = -1
         self._reply = b""
         self._sil_seen = 0.0  # wall time of the last message from the flight (0 = never)
+        self._sensor: Message | None = None  # the latest HIL_SENSOR
+        self._t_complete: float | None = None  # simulated time the mission completed
+        self._ended = False
+        self._release_at = 0.0  # wall time the release was (re)sent while states do not flow
         self._states_flowing = False
         # telemetry schedules (simulated time)
         self._next = {"attitude": 0.0, "position": 0.0, "hud": 0.0, "sys": 0.0}
@@ -240,6 +253,8 @@ class AutopilotProcess:
         if not self._states_flowing and now - self._sil_hb_wall >= 1.0:
             self._sil_hb_wall = now
             self.sil.send(self._heartbeat_msg())
+        if self._release_at and not self._states_flowing and now - self._release_at >= 1.0:
+            self._release(now)
         if self.params.streaming:
             self.params.tick(now)
         if self.missions.uploading:
@@ -258,6 +273,12 @@ class AutopilotProcess:
             if action != "continue":
                 self.runner.stop(f"ground link lost: {action}", WARNING)
             self._flush_events()
+
+    def _release(self, now: float) -> None:
+        """Tell the paused flight to run (again after a wall second without states)."""
+        self._release_at = now
+        self.sil.send(_M.MAVLink_command_long_message(
+            VEHICLE_SYSTEM, FLIGHT_COMPONENT, _M.MAV_CMD_DO_PAUSE_CONTINUE, 0, 1, 0, 0, 0, 0, 0, 0))
 
     def _sil_lost(self, silent: float) -> None:
         ap = self.ap
@@ -279,8 +300,11 @@ class AutopilotProcess:
                 self.counters.foreign_sil += 1
                 continue
             seen = True
-            if msg.id == _M.MAVLINK_MSG_ID_HIL_STATE_QUATERNION:
+            mid = msg.get_msgId()  # not msg.id: HIL_SENSOR has a field of that name
+            if mid == _M.MAVLINK_MSG_ID_HIL_STATE_QUATERNION:
                 self._on_state(msg)
+            elif mid == _M.MAVLINK_MSG_ID_HIL_SENSOR:
+                self._sensor = msg
         if seen:
             self._sil_seen = time.monotonic()
 
@@ -314,8 +338,18 @@ class AutopilotProcess:
         except (ValueError, OverflowError):
             c.bad_states += 1
             return
+        sensor = self._sensor
+        if sensor is not None and sensor.time_usec == t_us:
+            try:
+                sample = SensorSample.decode(sensor)
+            except (ValueError, OverflowError):
+                sample = None
+        else:
+            sample = None
+        if sample is None:
+            c.sensors_missing += 1
         ap = self.ap
-        u = ap.step(state)
+        u = ap.step(state, sample)
         if not ap.nav.valid:
             c.bad_states += 1
         self.runner.step(ap.nav.t)
@@ -324,10 +358,31 @@ class AutopilotProcess:
         sil = self.sil
         reply = sil.pack_fields(HIL_ACTUATORS, t_us, (u[0], u[1], u[2], u[3], u[4], u[5], u[6], u[7]) + _PAD,
                                 ARMED_FLAG if armed else 0, LOCKSTEP_FLAG if self.cfg.lockstep else 0)
+        end = self._end_of_session(ap.nav.t)
+        if end:
+            reply = end + reply  # the pause first: the flight holds before the next step
         self._reply = reply
         self._last_usec = t_us
-        sil.send_raw(reply, msgs=1)
+        sil.send_raw(reply, msgs=2 if end else 1)
         self._telemetry(t_us)
+
+    def _end_of_session(self, t: float) -> bytes:
+        """The pause command that ends a lockstep session, once, when due."""
+        after = self.cfg.end_after_mission_s
+        if after is None or not self.cfg.lockstep or self._ended:
+            return b""
+        if self._t_complete is None:
+            if self.runner.state == _M.MISSION_STATE_COMPLETE:
+                self._t_complete = t
+            else:
+                return b""
+        if t < self._t_complete + after - 1e-9:
+            return b""
+        self._ended = True
+        self.ap.modes.event(INFO, f"end of session: simulation paused at t = {t:.2f} s, "
+                                  f"{after:g} s after the mission")
+        return self.sil.pack(_M.MAVLink_command_long_message(
+            VEHICLE_SYSTEM, FLIGHT_COMPONENT, _M.MAV_CMD_DO_PAUSE_CONTINUE, 0, 0, 0, 0, 0, 0, 0, 0))
 
     # -- telemetry -------------------------------------------------------------------
     def _pack(self, cls, *args: Any) -> bytes:
@@ -569,6 +624,8 @@ class AutopilotProcess:
             return
         if cmd == _M.MAV_CMD_MISSION_START:
             out = self.runner.start(p[0], p[1])
+            if out.ok and self.cfg.release_on_mission and not self._states_flowing:
+                self._release(now)
         else:
             out = self.ap.command(cmd, p)
         self._cmd_cache = {k: v for k, v in self._cmd_cache.items() if now - v[0] < _COMMAND_CACHE_S}

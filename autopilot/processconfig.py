@@ -35,10 +35,15 @@ class ProcessConfig:
     stats_path: Path | None = None
     signing_key: Path | None = None
     gcs_allow: tuple[int, ...] = DEFAULT_ALLOW
+    end_after_mission_s: float | None = None
+    release_on_mission: bool = False
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.control_rate_hz) and 1.0 <= self.control_rate_hz <= 2000.0):
             raise ConfigError(f"--control-rate {self.control_rate_hz!r} Hz is outside 1..2000")
+        e = self.end_after_mission_s
+        if e is not None and not (math.isfinite(e) and 0.0 <= e <= 3600.0):
+            raise ConfigError(f"--end-after-mission {e!r} s is outside 0..3600")
 
 
 def _endpoint(what: str):
@@ -74,6 +79,11 @@ def build_parser() -> argparse.ArgumentParser:
     clock.add_argument("--realtime", dest="lockstep", action="store_false")
     p.add_argument("--control-rate", type=float, default=100.0, metavar="HZ",
                    help="control rate = the flight's state rate (default 100)")
+    p.add_argument("--end-after-mission", type=float, default=None, metavar="S", dest="end_after",
+                   help="lockstep: pause the flight S simulated seconds after the mission completes "
+                        "(the session's deterministic end)")
+    p.add_argument("--release-on-mission", action="store_true",
+                   help="release the paused flight (MAV_CMD_DO_PAUSE_CONTINUE) when a mission starts")
     p.add_argument("--port-file", type=Path, default=None, help='write {"gcs": ..., "sil": ...} here after binding')
     p.add_argument("--stats", type=Path, default=None, help="write JSON counters here at exit")
     p.add_argument("--signing-key", type=Path, default=None, metavar="FILE",
@@ -100,6 +110,7 @@ def parse_args(argv: Sequence[str]) -> ProcessConfig:
                          gcs_targets=targets, tap_sil=a.tap_sil,
                          tap_gcs=a.tap_gcs, params_path=a.params, lockstep=a.lockstep,
                          control_rate_hz=a.control_rate, port_file=a.port_file, stats_path=a.stats,
-                         signing_key=a.signing_key, gcs_allow=allow)
+                         signing_key=a.signing_key, gcs_allow=allow,
+                         end_after_mission_s=a.end_after, release_on_mission=a.release_on_mission)
 
 

@@ -31,8 +31,17 @@ def register(p: argparse.ArgumentParser) -> None:
     clock.add_argument("--realtime", dest="lockstep", action="store_false",
                        help="physics paced to the wall clock")
     p.add_argument("--speed", type=float, default=1.0, metavar="X", help="real-time speed factor (with --realtime)")
-    p.add_argument("--seed", type=int, default=None, metavar="N", help="random seed (turbulence, noise); "
-                   "default: the scenario's, else 0")
+    p.add_argument("--seed", type=int, default=None, metavar="N",
+                   help="random seed of the turbulence, the sensor errors and the airframe's variation; "
+                        "default: the scenario's, else 0")
+    p.add_argument("--turbulence", choices=("none", "light", "moderate", "severe"), default=None,
+                   help="MIL-F-8785C turbulence (default: the scenario's [wind] table)")
+    p.add_argument("--wind", metavar="N,E,D", default=None,
+                   help="steady wind towards N, E, D in m/s (default: the scenario's [wind] table)")
+    p.add_argument("--sensors", choices=("typical", "ideal"), default="typical",
+                   help="a small autopilot's sensors, the estimator flying on them (default), or the truth")
+    p.add_argument("--airframe", choices=("varied", "nominal"), default="varied",
+                   help="mass, CG and thrust drawn from the seed within their spread (default), or nominal")
     p.add_argument("--gcs", type=_gcs, default=("127.0.0.1", GCS_PORT), metavar="[HOST:]PORT",
                    help=f"the autopilot's ground link (default 127.0.0.1:{GCS_PORT}; a free port if another "
                         "session holds it; port 0 = any free port; HOST 0.0.0.0 in a container)")
@@ -88,6 +97,24 @@ def _parse_sets(items: list[str]) -> dict[str, float]:
     return out
 
 
+def with_weather(scenario: Any, wind: str | None, turbulence: str | None) -> Any:
+    """The scenario with its [wind] replaced by the command line's."""
+    import dataclasses
+
+    from kernel.errors import ConfigError
+    from kernel.state import Wind
+
+    if wind is None and turbulence is None:
+        return scenario
+    old = scenario.wind
+    try:
+        new = Wind.from_arg(wind, turbulence or old.turbulence) if wind is not None else \
+            dataclasses.replace(old, turbulence=turbulence)
+    except ConfigError as exc:
+        raise ConfigError(f"--wind: {exc}") from None
+    return dataclasses.replace(scenario, wind=new)
+
+
 def run(args: argparse.Namespace) -> int:
     from rich.live import Live
     from rich.table import Table
@@ -96,7 +123,7 @@ def run(args: argparse.Namespace) -> int:
     from sil.scenario import load_scenario
     from sil.supervisor import SessionConfig, run_session
 
-    scenario = load_scenario(args.scenario)
+    scenario = with_weather(load_scenario(args.scenario), args.wind, args.turbulence)
     seed = args.seed if args.seed is not None else (scenario.seed or 0)
     out = args.out or Path("logs") / f"{scenario.name}-{time.strftime('%Y%m%d-%H%M%S')}"
     from kernel.files import out_dir
@@ -109,7 +136,7 @@ def run(args: argparse.Namespace) -> int:
                         foxglove_live=None if args.live is None else f"udp:127.0.0.1:{args.live}",
                         extra_params=_parse_sets(args.set), live=not args.quiet,
                         autopilot=args.autopilot, ardupilot_bin=args.ardupilot_bin,
-                        signing_key=args.signing_key)
+                        signing_key=args.signing_key, sensors=args.sensors, airframe=args.airframe)
     if args.autopilot == "ardupilot":
         from sil.ardupilot.session import check_scenario
         from sil.ardupilot.sitl import find_binary

@@ -65,33 +65,39 @@ from sysid import modelfile
 from sysid.arx import fit_arx
 from sysid.dataset import AXES, MODES, Dataset, Segment
 from sysid.errors import DataError, SysidError
-from sysid.metrics import predictions, r2, rmse
+from sysid.metrics import r2
 from sysid.narx import RegressorLayout, free_run, layout_of
+from sysid.prefilter import DEFAULT_HIGHPASS_RAD_S, highpass
 from sysid.rbf import RbfStructure
 from sysid.training import CtSettings, train_rbf
+
+from .sysid_scores import (
+    FREE_RUN_MODES,
+    INTEGRATING,
+    Metric,
+    Validation,
+    closed_loop,
+    prediction_time_us,
+    validate,
+)
 
 #: Candidate (ny, nu) of the per-mode and unified models when none is given.
 DEFAULT_ORDERS: tuple[tuple[int, int], ...] = ((2, 1), (2, 2), (3, 2))
 #: The paper's lags (Table 3), used by the joint model unless told otherwise.
 PAPER_ORDER = (2, 1)
-#: Modes whose attitude dynamics are stable on their own: a free run applies.
-FREE_RUN_MODES = ("fw",)
-#: A simulated attitude beyond this (rad) has diverged (the closed loop's own bound).
-DIVERGED_RAD = 3.0
 #: Window of the training free runs in the lag selection, s (a doublet's length).
 SELECT_WINDOW_S = 6.0
 #: A trim that moves by more than this fraction of the command's spread, or
 #: by more than this airspeed (m/s), during a test gets a note.
 DRIFT_NOTE = 0.02
 DRIFT_NOTE_AIRSPEED = 0.5
-INTEGRATING = "n/a: integrating"
 #: The paper's Table 4 (one step ahead): (R2, RMSE rad, mean computing time s).
 PAPER_TABLE4: Mapping[tuple[str, str], tuple[float, float, float]] = MappingProxyType({
     ("quad", "pitch"): (0.956, 0.0046, 4.96e-3), ("quad", "roll"): (0.988, 0.0056, 4.96e-3),
     ("transition", "pitch"): (0.975, 0.0064, 4.97e-3), ("transition", "roll"): (0.957, 0.0116, 4.97e-3),
     ("fw", "pitch"): (0.996, 0.0032, 4.99e-3), ("fw", "roll"): (0.936, 0.0080, 4.99e-3)})
 #: Order of preference on a tie in the recommendation (the simpler surrogate first).
-SCOPE_RANK = {"per-mode": 0, "unified": 1, "joint": 2, "arx": 3}
+SCOPE_RANK = {"per-mode": 0, "unified": 1, "joint": 2, "arx": 3, "paper": 4}
 #: Closed-loop R2 closer than this count as a tie in the recommendation.
 TIE = 0.002
 
@@ -125,9 +131,11 @@ class SysidOptions:
     joint: bool = True
     unified: bool = True
     arx: bool = True
+    paper: bool = True
     ct: CtSettings = CtSettings()
     warn_r2: float = 0.9
     timing_steps: int = 2000
+    prefilter_rad_s: float = DEFAULT_HIGHPASS_RAD_S
 
     def __post_init__(self) -> None:
         for name, allowed in (("modes", MODES), ("axes", AXES)):
@@ -158,6 +166,9 @@ class SysidOptions:
         w = self.warn_r2
         if isinstance(w, bool) or not isinstance(w, (int, float)) or not math.isfinite(w):
             raise SysidError(f"sysid warn_r2 must be a number, got {w!r}")
+        f = self.prefilter_rad_s
+        if isinstance(f, bool) or not isinstance(f, (int, float)) or not (math.isfinite(f) and 0 <= f <= 10):
+            raise SysidError(f"sysid prefilter_rad_s must be 0 (off) .. 10 rad/s, got {f!r}")
 
     def candidate_orders(self) -> tuple[tuple[int, int], ...]:
         """The (ny, nu) to try: the given ones (a missing one filled from
@@ -174,63 +185,8 @@ class SysidOptions:
         return {"modes": list(self.modes) if self.modes else None, "axes": list(self.axes) if self.axes else None,
                 "n_hidden": self.n_hidden, "ny": self.ny, "nu": self.nu, "orders": [list(o) for o in self.orders],
                 "seed": self.seed, "joint": self.joint, "unified": self.unified, "arx": self.arx,
-                "ct": self.ct.to_dict(), "warn_r2": self.warn_r2}
-
-
-# -- scores ---------------------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class Metric:
-    """R2 and RMSE (rad) of one prediction; None where it does not apply
-    or the simulation diverged (``note`` says which)."""
-
-    r2: float | None
-    rmse: float | None
-    note: str = ""
-
-    @classmethod
-    def of(cls, y: np.ndarray, yhat: np.ndarray, note: str = "") -> "Metric":
-        a, b = float(r2(y, yhat)), float(rmse(y, yhat))
-        if not (math.isfinite(a) and math.isfinite(b)):
-            return cls(None, None, note or "diverged")
-        return cls(a, b, note)
-
-    def to_dict(self) -> dict[str, Any]:
-        return {"r2": self.r2, "rmse": self.rmse, "note": self.note}
-
-
-@dataclass(frozen=True, eq=False)
-class Validation:
-    """Scores of one model on the validation doublets of one mode/axis.
-
-    ``free_run_applies``: the mode is in :data:`FREE_RUN_MODES` (else the
-    free-run figure is for information only); ``traces``: time (s) and the
-    measured and predicted test-axis output (rad) of each prediction, per
-    segment, for figures.
-    """
-
-    mode: str
-    axis: str
-    one_step: Metric
-    closed_loop: Metric
-    free_run: Metric
-    free_run_applies: bool
-    persistence_r2: float
-    n_samples: int
-    segments: tuple[str, ...]
-    notes: tuple[str, ...] = ()
-    traces: tuple[Mapping[str, np.ndarray], ...] = ()
-
-    @property
-    def label(self) -> str:
-        return f"{self.mode}/{self.axis}"
-
-    def to_dict(self) -> dict[str, Any]:
-        return {"one_step": self.one_step.to_dict(), "closed_loop": self.closed_loop.to_dict(),
-                "free_run": self.free_run.to_dict(), "free_run_applies": self.free_run_applies,
-                "persistence_r2": self.persistence_r2, "n_samples": self.n_samples,
-                "segments": list(self.segments), "notes": list(self.notes)}
+                "paper": self.paper,
+                "ct": self.ct.to_dict(), "warn_r2": self.warn_r2, "prefilter_rad_s": self.prefilter_rad_s}
 
 
 @dataclass(frozen=True, eq=False)
@@ -290,6 +246,7 @@ class FittedModel:
             "gains_flown": {s.label: {a: dict(zip(("kp", "ki", "kd"), s.gains[i].tolist()))
                                       for i, a in enumerate(AXES)} for s in segs},
             "damp": damp, "airspeed_mps": airspeed,
+            "prefilter_rad_s": 0.0 if self.scope == "paper" else options.prefilter_rad_s,
         }
         if ct is not None:
             rec["settings"] = ct.to_dict()
@@ -364,7 +321,7 @@ class SysidReport:
         for m in self.models:
             if m.key not in self.stored_keys:
                 continue
-            ct = None if m.kind == "arx" else self.options.ct
+            ct = None if m.kind == "arx" else (CtSettings.paper() if m.scope == "paper" else self.options.ct)
             used = {s.log for s in m.training_segments}
             out[m.key] = modelfile.ModelEntry(
                 m.model, m.training_record(self.options, ct),
@@ -376,109 +333,33 @@ class SysidReport:
         return modelfile.save(path, self.entries(), meta=self.meta(meta))
 
 
-# -- scoring --------------------------------------------------------------------------
-
-
-def closed_loop(model: Any, seg: Segment) -> tuple[np.ndarray, bool]:
-    """Closed-loop simulation of ``seg`` around ``model``: (outputs (N - lag, m)
-    rad for samples t >= lag, diverged).
-
-    Every loop of the model (an output ``x`` with an input ``x_cmd``) is
-    flown by the autopilot's PID with the gains that flew, tracking the
-    recorded setpoint, the recorded output injection added to its command;
-    ``airspeed`` follows the recorded airspeed; the first ``lag`` samples
-    are the measured history, the integrators start at their estimate.
-    """
-    from tuner.closedloop import ClosedLoop, exogenous_names, loop_names
-    from tuner.errors import TunerError
-    from tuner.tuning import autopilot_pid_options
-
-    lay = layout_of(model)
-    p = lay.lag
-    loops = loop_names(model)
-    idx = [AXES.index(n) for n in loops]
-    exo = {n: seg.signal_array(n)[p:] for n in exogenous_names(model)}
-    tuned = seg.axis if seg.axis in loops else loops[0]
-    y, u = seg.data(model.output_names, model.input_names)
-    try:
-        loop = ClosedLoop(model, tuned=tuned, hold={n: seg.gains[AXES.index(n)] for n in loops if n != tuned},
-                          scheduling={k: float(v[0]) for k, v in exo.items()},
-                          pid=autopilot_pid_options().shifted(seg.trim.u[AXES.index(tuned)]))
-        traj = loop.simulate(seg.gains[idx], seg.setpoint[p:, idx], injection=seg.injection[p:, idx],
-                             exogenous=exo, y_past=y[:p], u_past=u[:p], integrator=seg.integrator[idx])
-    except TunerError as exc:
-        raise SysidError(f"closed-loop simulation of {seg.label}: {exc}") from None
-    return traj.y[0], bool(traj.diverged[0])
-
-
-def validate(model: Any, segments: Sequence[Segment], mode: str, axis: str) -> Validation:
-    """Scores of ``model`` on the validation ``segments`` of ``mode``/``axis``
-    (pooled over segments on the samples t >= lag of each).
-
-    One step ahead, free run and persistence are :func:`sysid.metrics.predictions`;
-    the closed loop is :func:`closed_loop`. A simulation is "diverged" (no
-    R2) when the test axis leaves :data:`DIVERGED_RAD`, the closed loop's
-    bound, in any segment: an attitude, so a bound in rad, where
-    :func:`sysid.metrics.score` (any unit) flags one beyond a multiple of
-    the measured range and still scores it.
-    """
-    j = model.output_names.index(axis)
-    pr = predictions(model, [seg.data(model.output_names, model.input_names) for seg in segments])
-    cl, traces = [], []
-    notes: list[str] = []
-    cl_div = False
-    for k, seg in enumerate(segments):
-        with np.errstate(over="ignore", invalid="ignore"):
-            sim_cl, div = closed_loop(model, seg)
-        cl_div |= div
-        cl.append(sim_cl[:, j])
-        if not seg.gains_constant:
-            notes.append(f"{seg.label}: the gains changed during the test; the closed loop flies those at its start")
-        traces.append(MappingProxyType({"t": seg.t[layout_of(model).lag:], "measured": pr.measured[k][:, j],
-                                        "one_step": pr.one_step[k][:, j], "closed_loop": sim_cl[:, j],
-                                        "free_run": pr.free_run[k][:, j]}))
-    fr_div = any(not np.all(np.abs(f[:, j]) <= DIVERGED_RAD) for f in pr.free_run)  # also NaN
-    y_all = pr.pooled("measured", j)
-    applies = mode in FREE_RUN_MODES
-    fr_note = "" if applies else INTEGRATING
-    cl_m = Metric(None, None, "diverged") if cl_div else Metric.of(y_all, np.concatenate(cl))
-    if fr_div:
-        fr_m = Metric(None, None, "; ".join(x for x in (fr_note, "diverged") if x))
-    else:
-        fr_m = Metric.of(y_all, pr.pooled("free_run", j), fr_note)
-    pers_r2 = float(r2(y_all, pr.pooled("persistence", j)))
-    return Validation(mode, axis, Metric.of(y_all, pr.pooled("one_step", j)), cl_m, fr_m, applies, pers_r2,
-                      len(y_all), tuple(s.label for s in segments), tuple(notes), tuple(traces))
-
-
-def prediction_time_us(model: Any, seg: Segment, steps: int) -> float:
-    """Wall time of one prediction step, us: ``model.predict`` on one
-    regression vector at a time, over up to ``steps`` regressors of ``seg``
-    (median of 3 passes; what a sequential simulation pays per step)."""
-    lay = layout_of(model)
-    phi, _ = lay.build(*seg.data(model.output_names, model.input_names))
-    rows = [phi[i] for i in range(min(steps, len(phi)))]
-    predict = model.predict
-    times = []
-    for _ in range(3):
-        t0 = time.perf_counter()
-        for row in rows:
-            predict(row)
-        times.append(time.perf_counter() - t0)
-    return float(np.median(times)) / len(rows) * 1e6
-
-
 # -- fitting --------------------------------------------------------------------------
 
 
-def _data(segs: Sequence[Segment], outputs: tuple[str, ...], inputs: tuple[str, ...]) -> list[tuple[np.ndarray, np.ndarray]]:
-    return [s.data(outputs, inputs) for s in segs]
+def _data(segs: Sequence[Segment], outputs: tuple[str, ...], inputs: tuple[str, ...],
+          prefilter_rad_s: float = 0.0) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Training data of each segment; with ``prefilter_rad_s`` the outputs
+    and plant inputs (not the scheduling input) through the same zero-phase
+    high-pass (:func:`sysid.prefilter.highpass`): the fit then explains what
+    the excitation caused, not the trim that gusts move slowly."""
+    out = [s.data(outputs, inputs) for s in segs]
+    if prefilter_rad_s <= 0.0:
+        return out
+    cmd = [j for j, n in enumerate(inputs) if n.endswith("_cmd")]
+    filtered = []
+    for (y, u), s in zip(out, segs):
+        u = u.copy()
+        u[:, cmd] = highpass(u[:, cmd], s.dt, prefilter_rad_s)
+        filtered.append((highpass(y, s.dt, prefilter_rad_s), u))
+    return filtered
 
 
 def _train(kind: str, layout: RegressorLayout, segs: Sequence[Segment], options: SysidOptions,
-           structure: Callable[[RegressorLayout], RbfStructure] | None = None) -> tuple[Any, float, int]:
+           structure: Callable[[RegressorLayout], RbfStructure] | None = None,
+           ct: CtSettings | None = None, prefilter_rad_s: float | None = None) -> tuple[Any, float, int]:
     """(model, training wall time s, samples) for one layout."""
-    data = _data(segs, layout.output_names, layout.input_names)
+    data = _data(segs, layout.output_names, layout.input_names,
+                 options.prefilter_rad_s if prefilter_rad_s is None else prefilter_rad_s)
     t0 = time.perf_counter()
     try:
         if kind == "arx":
@@ -486,7 +367,7 @@ def _train(kind: str, layout: RegressorLayout, segs: Sequence[Segment], options:
             n = sum(len(y) - layout.lag for y, _ in data)
         else:
             st = structure(layout) if structure else RbfStructure(layout, options.n_hidden)
-            res = train_rbf(data, st, options.seed, options.ct)
+            res = train_rbf(data, st, options.seed, ct or options.ct)
             model, n = res.model, res.n_samples
     except DataError as exc:
         raise DataError(f"{layout.output_names} from {', '.join(s.label for s in segs)}: {exc}") from None
@@ -599,6 +480,21 @@ def identify(dataset: Dataset, options: SysidOptions = SysidOptions(), *,
                                timing(model, [(mode, axis)]), n, segs, sel, val_of(model, [(mode, axis)]))
         return run
 
+    def paper(mode: str, axis: str) -> Callable[[], FittedModel]:
+        # The paper's literal network and training (Table 3, Eq. 25): raw
+        # lags in, absolute output, no linear term, one online CT pass in
+        # time order from zero output weights; beside the default for comparison.
+        def run() -> FittedModel:
+            segs = dataset.select(mode, axis, "train")
+            ny, nu = options.joint_order()
+            lay = RegressorLayout((axis,), (axis + "_cmd",), ny, nu, dt)
+            model, secs, n = _train("rbf", lay, segs, options,
+                                    lambda lay: RbfStructure.paper(lay, options.n_hidden), CtSettings.paper(),
+                                    prefilter_rad_s=0.0)
+            return FittedModel(_key(mode, axis, "paper"), "rbf", "paper", mode, model, secs,
+                               timing(model, [(mode, axis)]), n, segs, (), val_of(model, [(mode, axis)]))
+        return run
+
     def arx(mode: str, axis: str) -> Callable[[], FittedModel]:
         def run() -> FittedModel:
             segs = dataset.select(mode, axis, "train")
@@ -644,6 +540,8 @@ def identify(dataset: Dataset, options: SysidOptions = SysidOptions(), *,
         jobs.append((f"{mode}/{axis} RBF", per_mode(mode, axis)))
         if options.arx:
             jobs.append((f"{mode}/{axis} ARX", arx(mode, axis)))
+        if options.paper:
+            jobs.append((f"{mode}/{axis} RBF paper", paper(mode, axis)))
     if options.joint:
         for mode in modes:
             if all(dataset.select(mode, a, "train") for a in AXES) and any((mode, a) in pairs for a in AXES):
@@ -676,7 +574,8 @@ def identify(dataset: Dataset, options: SysidOptions = SysidOptions(), *,
         notes.append(f"not stored in the model file (it takes one model per MODE/AXIS key): {', '.join(dropped)}; "
                      f"their scores are in this report")
     recs = tuple(_recommend(models, mode, axis, stored) for mode, axis in pairs)
-    warnings = tuple(w for m in models for w in _warnings(m, options.warn_r2))
+    # the paper-literal models are there for comparison: their scores are in the table
+    warnings = tuple(w for m in models if m.scope != "paper" for w in _warnings(m, options.warn_r2))
     return SysidReport(dataset, options, pairs, models, recs, warnings, stored, tuple(notes))
 
 
@@ -740,7 +639,8 @@ def _fmt(x: float | None, spec: str) -> str:
 
 def _model_label(m: FittedModel) -> str:
     ny, nu = m.order
-    base = {"per-mode": "RBF", "joint": "RBF joint", "unified": "RBF unified", "arx": "ARX"}[m.scope]
+    base = {"per-mode": "RBF", "joint": "RBF joint", "unified": "RBF unified", "arx": "ARX",
+            "paper": "RBF paper-literal"}[m.scope]
     return f"{base} {ny}/{nu}"
 
 

@@ -124,6 +124,7 @@ class ValidationOptions:
     physics_rate_hz: float = 400.0
     control_rate_hz: float = 100.0
     signing_key: Path | None = None  # the sessions' ground-link key (supervisor, autopilot, push)
+    sensors: str = "typical"  # the flights' sensors: "typical" (the estimator flies) or "ideal" (the truth)
 
     def __post_init__(self) -> None:
         for name, one, allowed in (("modes", "mode", MODE_ORDER), ("axes", "axis", VALIDATE_AXES)):
@@ -388,7 +389,7 @@ def fly(plan_: Plan, out_dir: Path, options: ValidationOptions = ValidationOptio
     for name, values in flights:
         cfg = SessionConfig(scenario=scenario, out_dir=out_dir / name, lockstep=True, seed=options.seed,
                             physics_rate_hz=options.physics_rate_hz, control_rate_hz=options.control_rate_hz,
-                            gcs_targets=(), live=False, signing_key=options.signing_key)
+                            gcs_targets=(), live=False, signing_key=options.signing_key, sensors=options.sensors)
         key = load_key(options.signing_key) if options.signing_key is not None else None
         kw: dict[str, Any] = {"before_release": push_hook(values, pushed[name], signing_key=key)}
         if status is not None:

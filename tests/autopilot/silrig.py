@@ -19,7 +19,7 @@ from kernel.dialect import mavlink as M
 from kernel.telemetry import CTRL_FIELDS, ctrl_index
 from sil.mission import MissionItem, scenario_items
 from sil.scenario import parse_scenario
-from sil.wire.link import Link, parse_endpoint
+from sil.wire.link import Link, format_endpoint, parse_endpoint
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -118,15 +118,17 @@ class SilRig(Expecting):
         self.flight_log = open(self.dir / "flight.log", "w")
         self.ap_log = open(self.dir / "autopilot.log", "w")
         clock = ["--lockstep"] if realtime_speed is None else ["--realtime", "--speed", f"{realtime_speed:g}"]
+        # the rig's ground station releases the paused flight, as the supervisor
+        # may: the flight takes pause/continue from it (--control) and the autopilot
+        self.gcs = Link("gcs", system_id=255, component_id=190, accept_ids=_WATCH)
+        self.gcs.fast_decode(M.MAVLink_debug_float_array_message)
         self.flight = subprocess.Popen(
             [sys.executable, "-m", "sil.flight", "--bind", "udp:127.0.0.1:0", "--ic", ic, *clock,
-             "--paused", *flight_args, "--port-file", str(self.dir / "flight.ports"),
-             "--stats", str(self.dir / "flight.stats.json")],
+             "--paused", "--control", format_endpoint(self.gcs.address), *flight_args,
+             "--port-file", str(self.dir / "flight.ports"), "--stats", str(self.dir / "flight.stats.json")],
             stderr=self.flight_log, stdout=subprocess.DEVNULL, cwd=REPO)
         self.sim = _wait_file(self.dir / "flight.ports", self.flight)["sil"]
         self.flight_addr = parse_endpoint(self.sim)
-        self.gcs = Link("gcs", system_id=255, component_id=190, accept_ids=_WATCH)
-        self.gcs.fast_decode(M.MAVLink_debug_float_array_message)
         self.ap = subprocess.Popen(
             [sys.executable, "-m", "autopilot", "--sim", self.sim, "--gcs-bind", "udp:127.0.0.1:0",
              "--gcs-target", f"udp:127.0.0.1:{self.gcs.address[1]}", "--params", str(self.params_path),

@@ -20,6 +20,7 @@ from pathlib import Path
 
 import pytest
 
+from autopilot.config import PARAMS
 from autopilot.modenames import install, mode_names
 from tests.autopilot.silrig import SilRig
 
@@ -92,7 +93,7 @@ def test_mavproxy_flies_the_quadplane_by_mode_names(tmp_path):
         try:
             # connected, the mode shown by name, the whole parameter list read
             assert mp.wait_for("Mode DISARMED", 60), mp.text
-            assert mp.wait_for("Received 112 parameters", 90), mp.text
+            assert mp.wait_for(f"Received {len(PARAMS)} parameters", 90), mp.text
             mp.type("mode", "Available modes")
             assert all(name in mp.lines[-1] for name in mode_names().values()), mp.lines[-1]
             mp.type("arm throttle", "Mode HOVER")
