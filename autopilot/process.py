@@ -1,108 +1,75 @@
 """The autopilot process: ``python -m autopilot``.
 
 Two :class:`sil.wire.link.Link` endpoints around the pure control law
-(:class:`autopilot.control.Autopilot`):
-
-* the **SIL link** to the flight process (``--sim udp:HOST:PORT``): every
-  ``HIL_STATE_QUATERNION`` is answered with one datagram holding
-  ``HIL_ACTUATOR_CONTROLS`` whose ``time_usec`` echoes the state's; a
-  repeated state (same ``time_usec``: a resend) gets the cached reply without
-  running the controller again, so a resend never changes the flight. The
-  process's clock is the simulation time of the states (PX4 lockstep style).
-  Until states flow it sends HEARTBEAT there once per wall second;
-* the **GCS link** (``--gcs-bind``, default udp:127.0.0.1:14600; with
-  ``--gcs-bind-fallback`` a port taken by another session gives way to a
-  free one, said on stderr and in the port file): telemetry to
-  every ``--gcs-target`` (default udp:127.0.0.1:14550, as PX4 SITL) and to
-  whoever writes to it; the parameter microservice
-  (:mod:`autopilot.param_service`), COMMAND_LONG / COMMAND_INT / SET_MODE with
-  COMMAND_ACK, the mission protocol (:mod:`autopilot.mission`),
-  AUTOPILOT_VERSION on request.
-
-Telemetry (simulated-time rates; ``time_boot_ms`` is simulated time):
-every step ATTITUDE_TARGET and the ``ctrl`` DEBUG_FLOAT_ARRAY
-(:data:`kernel.telemetry.CTRL_FIELDS`); ATTITUDE, LOCAL_POSITION_NED and
-GLOBAL_POSITION_INT at 10 Hz, VFR_HUD and GPS_RAW_INT at 5 Hz (these only
-from a valid, finite state: after a non-finite one they wait for the next
-valid state), SYS_STATUS (with the battery of :mod:`autopilot.battery`;
-sensors unhealthy while the state is not finite), BATTERY_STATUS and
-EXTENDED_SYS_STATE (VTOL and landed state; also at once on a mode change)
-at 1 Hz, HOME_POSITION once and on request (:mod:`autopilot.groundstatus`);
-HEARTBEAT once per simulated
-second and at once on a mode or arming change, and once a wall second has
-passed since the last one of either kind (before states flow, or while the
-flight is slower than real time): one schedule, never two heartbeats for one;
-STATUSTEXT for every event (also printed on stderr with the simulated time).
-
-Every COMMAND_LONG / COMMAND_INT addressed to the vehicle is answered by one
-COMMAND_ACK. A refusal with a reason is also a WARNING STATUSTEXT, once per
-command and reason in :data:`REFUSAL_REPEAT_S` wall seconds (a ground station
-retrying a command every second gets its ACKs, not a screenful of text); a
-command the autopilot does not know gets MAV_RESULT_UNSUPPORTED and a line
-in the process log, no STATUSTEXT. MAV_CMD_REQUEST_MESSAGE and
-MAV_CMD_GET_HOME_POSITION answer the ACK, then the message.
-
-Failsafes:
-
-* a state that is not finite: FAILSAFE, motors off (the flight keeps being
-  answered, with SAFE channels);
-* the flight process silent for ``FS_SIL_TMO`` wall seconds after it began
-  sending (no state, no heartbeat): FAILSAFE, a CRITICAL STATUSTEXT, and the
-  process exits with code 3 (``exit_reason`` "sil link lost");
-* the ground link silent (no GCS HEARTBEAT) for ``FS_GCS_TMO`` wall seconds
-  once a GCS was seen: ``FS_GCS_ACT`` (0 continue, 1 hover, 2 land); a running
-  mission is stopped unless the action is "continue".
-
-Exit codes: 0 on SIGTERM / SIGINT (stats written), 1 a start-up error
-(bind, parameter file), 2 a bad command line, 3 SIL link lost.
+(:class:`autopilot.control.Autopilot`): the SIL link to the flight process
+(each state answered with the actuators, lockstep) and the ground link
+(telemetry, parameters, commands, missions, under :mod:`autopilot.gcsguard`'s
+trust rules). Rates, failsafes, trust and exit codes: docs/autopilot.md,
+"The autopilot process". Its command line: :mod:`autopilot.processconfig`.
 """
 
 from __future__ import annotations
 
-import argparse
+import collections
 import math
 import select
 import signal
 import sys
 import time
 from dataclasses import asdict, dataclass
-from pathlib import Path
 from typing import Any, Sequence
 
 from autopilot.param_service import MAV_TYPE_VTOL_FIXEDROTOR, ParamService
 from kernel import __version__ as _version
-from kernel.channels import N_CHANNELS
 from kernel.dialect import Message, mavlink
 from kernel.errors import ConfigError, QpsilError
 from kernel.files import write_json_atomic
 from kernel.state import euler_to_quaternion
 from kernel.telemetry import CTRL_ARRAY_ID, CTRL_NAME, FlightMode, Regime
-from sil.wire.ids import AP_COMPONENT, AP_SYSTEM, GCS_PORT
-from sil.wire.link import Address, Link, format_endpoint, parse_endpoint
-from sil.wire.messages import ARMED_FLAG, HIL_ACTUATORS, HIL_STATE, LOCKSTEP_FLAG, StateSample
+from sil.wire.ids import AP_COMPONENT, AP_SYSTEM, FLIGHT_COMPONENT, VEHICLE_SYSTEM
+from sil.wire.link import Address, Link, format_endpoint
+from sil.wire.messages import (
+    HIL_ACTUATORS,
+    HIL_SENSOR,
+    HIL_STATE,
+    SensorSample,
+    StateSample,
+)
 from sil.wire.params import ChunkIds
+from sil.wire.signing import Signing, load_key
 
 from . import groundstatus as status
 from .battery import Battery, electrical_power
 from .config import PARAMS, CheckedParamStore
 from .control import Autopilot
+from .gcsguard import GroundGuard, refusal
 from .mission import MissionRunner, MissionServer, command_name, int_params
 from .modes import CRITICAL, INFO, WARNING
+from .paramsaver import ParamSaver
+from .processconfig import EXIT_USAGE, ProcessConfig, parse_args
+from .step import control_step
 
-EXIT_OK, EXIT_ERROR, EXIT_USAGE, EXIT_SIL_LOST = 0, 1, 2, 3
+EXIT_OK, EXIT_ERROR, EXIT_SIL_LOST = 0, 1, 3
 
 
 _POLL_MAX_S = 0.05
-_PAD = (0.0,) * (16 - N_CHANNELS)
+# Ground-link work is done in slices between control steps, so a burst of
+# PARAM_SETs (or any flood) never holds a state back by more than a slice.
+_GCS_SLICE_S = 0.002
+_GCS_BACKLOG = 256  # messages read ahead at most; the socket buffer holds the rest
 _M = mavlink
 _CAPABILITIES = (_M.MAV_PROTOCOL_CAPABILITY_MISSION_INT | _M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
                  | _M.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | _M.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT)
-_SIL_IDS = (_M.MAVLINK_MSG_ID_HIL_STATE_QUATERNION, _M.MAVLINK_MSG_ID_HEARTBEAT,
-            _M.MAVLINK_MSG_ID_COMMAND_ACK)
+_SIL_IDS = (_M.MAVLINK_MSG_ID_HIL_STATE_QUATERNION, _M.MAVLINK_MSG_ID_HIL_SENSOR,
+            _M.MAVLINK_MSG_ID_HEARTBEAT, _M.MAVLINK_MSG_ID_COMMAND_ACK)
 _MISSION_KINDS = frozenset({"MISSION_COUNT", "MISSION_ITEM_INT", "MISSION_ITEM", "MISSION_REQUEST_LIST",
                             "MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_CLEAR_ALL"})
 _COMMAND_CACHE_S = 2.0
 REFUSAL_REPEAT_S = 30.0
+#: The latest simulated time a state may carry: telemetry's time_boot_ms is a
+#: uint32 of ms (49.7 days), and a state from further on would make every
+#: later state stale.
+_MAX_STATE_USEC = 0xFFFFFFFF * 1000
 _REQUESTABLE = frozenset({_M.MAVLINK_MSG_ID_AUTOPILOT_VERSION, _M.MAVLINK_MSG_ID_HEARTBEAT,
                           _M.MAVLINK_MSG_ID_SYS_STATUS, _M.MAVLINK_MSG_ID_MISSION_CURRENT,
                           _M.MAVLINK_MSG_ID_HOME_POSITION, _M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
@@ -116,97 +83,6 @@ def _version_word() -> int:
     return (parts[0] << 24) | (parts[1] << 16) | (parts[2] << 8) | _M.FIRMWARE_VERSION_TYPE_OFFICIAL
 
 
-# -- configuration ---------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class ProcessConfig:
-    """The command line, validated once."""
-
-    sim: Address
-    gcs_bind: Address = ("127.0.0.1", GCS_PORT)
-    gcs_bind_fallback: bool = False
-    gcs_targets: tuple[Address, ...] = (("127.0.0.1", 14550),)
-    tap_sil: Address | None = None
-    tap_gcs: Address | None = None
-    params_path: Path | None = None
-    lockstep: bool = True
-    control_rate_hz: float = 100.0
-    port_file: Path | None = None
-    stats_path: Path | None = None
-
-    def __post_init__(self) -> None:
-        if not (math.isfinite(self.control_rate_hz) and 1.0 <= self.control_rate_hz <= 2000.0):
-            raise ConfigError(f"--control-rate {self.control_rate_hz!r} Hz is outside 1..2000")
-
-
-def _endpoint(what: str):
-    def parse(text: str) -> Address:
-        try:
-            return parse_endpoint(text, what=what)
-        except ConfigError as exc:
-            raise argparse.ArgumentTypeError(str(exc)) from None
-    return parse
-
-
-def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m autopilot",
-                                description="qpsil's PID autopilot: flies the SIL over MAVLink.")
-    p.add_argument("--sim", type=_endpoint("--sim"), required=True, metavar="udp:HOST:PORT",
-                   help="the flight process's SIL link")
-    p.add_argument("--gcs-bind", type=_endpoint("--gcs-bind"), default=("127.0.0.1", GCS_PORT),
-                   metavar="udp:HOST:PORT",
-                   help=f"ground link address (default udp:127.0.0.1:{GCS_PORT}; port 0 = any)")
-    p.add_argument("--gcs-bind-fallback", action="store_true",
-                   help="if the --gcs-bind port is taken, bind a free one instead (and say so)")
-    p.add_argument("--gcs-target", type=_endpoint("--gcs-target"), action="append", default=None,
-                   metavar="udp:HOST:PORT", help="send telemetry here (repeatable; default udp:127.0.0.1:14550)")
-    p.add_argument("--tap-sil", type=_endpoint("--tap-sil"), default=None, metavar="udp:HOST:PORT",
-                   help="copy every SIL-link datagram here (the logger)")
-    p.add_argument("--tap-gcs", type=_endpoint("--tap-gcs"), default=None, metavar="udp:HOST:PORT",
-                   help="copy every ground-link datagram here (the logger)")
-    p.add_argument("--params", type=Path, default=None, metavar="FILE",
-                   help="parameter file: loaded at start, every accepted change saved atomically")
-    clock = p.add_mutually_exclusive_group()
-    clock.add_argument("--lockstep", dest="lockstep", action="store_true", default=True,
-                       help="answer states with the lockstep flag (default)")
-    clock.add_argument("--realtime", dest="lockstep", action="store_false")
-    p.add_argument("--control-rate", type=float, default=100.0, metavar="HZ",
-                   help="control rate = the flight's state rate (default 100)")
-    p.add_argument("--port-file", type=Path, default=None, help='write {"gcs": ..., "sil": ...} here after binding')
-    p.add_argument("--stats", type=Path, default=None, help="write JSON counters here at exit")
-    return p
-
-
-def parse_args(argv: Sequence[str]) -> ProcessConfig:
-    """Parse the command line; ConfigError with a one-line reason."""
-    parser = build_parser()
-
-    def error(message: str) -> None:
-        raise ConfigError(message)
-
-    parser.error = error  # type: ignore[assignment]
-    a = parser.parse_args(list(argv))
-    targets = tuple(a.gcs_target) if a.gcs_target else (("127.0.0.1", 14550),)
-    return ProcessConfig(sim=a.sim, gcs_bind=a.gcs_bind, gcs_bind_fallback=a.gcs_bind_fallback,
-                         gcs_targets=targets, tap_sil=a.tap_sil,
-                         tap_gcs=a.tap_gcs, params_path=a.params, lockstep=a.lockstep,
-                         control_rate_hz=a.control_rate, port_file=a.port_file, stats_path=a.stats)
-
-
-# -- one control step, without I/O (the process and qpsil.batchsil both run it) --------
-
-
-def control_step(ap: Autopilot, runner: MissionRunner, state: StateSample, lockstep: bool = True) -> tuple:
-    """The control law on ``state``, then the mission at its time: the
-    ``HIL_ACTUATOR_CONTROLS`` constructor arguments of the reply (its
-    ``time_usec`` echoing the state's, the armed and lockstep flags)."""
-    u = ap.step(state)
-    runner.step(ap.nav.t)
-    return (state.time_usec, (u[0], u[1], u[2], u[3], u[4], u[5], u[6], u[7]) + _PAD,
-            ARMED_FLAG if ap.modes.armed else 0, LOCKSTEP_FLAG if lockstep else 0)
-
-
 # -- the process ------------------------------------------------------------------------
 
 
@@ -215,14 +91,20 @@ class Counters:
     states: int = 0
     steps: int = 0
     repeated_states: int = 0
+    sensors_missing: int = 0
     stale_states: int = 0
     bad_states: int = 0
+    foreign_sil: int = 0  # SIL-link messages not from the flight process, dropped
     commands: int = 0
     commands_refused: int = 0
     command_retries: int = 0
     statustexts: int = 0
     gcs_heartbeats: int = 0
     gcs_failsafes: int = 0
+    gcs_refused: int = 0  # driving messages from an untrusted sender (by type: stats "guard")
+    worst_step_ms: float = 0.0  # wall time of the longest control step (state in, reply and telemetry out)
+    worst_gcs_slice_ms: float = 0.0  # the longest ground-link slice: the most a state waited behind it
+    worst_gcs_slice_cpu_ms: float = 0.0  # its CPU time: the work itself, without the scheduler's delays
 
 
 class AutopilotProcess:
@@ -232,7 +114,12 @@ class AutopilotProcess:
         self.cfg = cfg
         self.counters = Counters()
         self.dt = 1.0 / cfg.control_rate_hz
+        key = load_key(cfg.signing_key) if cfg.signing_key is not None else None
         self.store = CheckedParamStore(PARAMS, path=cfg.params_path)
+        self.saver: ParamSaver | None = None
+        if cfg.params_path is not None:
+            self.saver = ParamSaver(self.store)
+            self.store.save_hook = self.saver.request
         self.load_report = self.store.load() if cfg.params_path is not None else None
         self._applied_version = self.store.version
         self.ap = Autopilot(self.store.config(), self.dt)
@@ -240,7 +127,9 @@ class AutopilotProcess:
         sil_bind = ("127.0.0.1", 0) if sil_host.startswith("127.") or sil_host == "localhost" else ("0.0.0.0", 0)
         self.sil = Link("sil", sil_bind, peers=[cfg.sim], system_id=AP_SYSTEM, component_id=AP_COMPONENT,
                         tap=cfg.tap_sil, tap_rx=True, accept_ids=_SIL_IDS)
-        self.sil.fast_decode(HIL_STATE)
+        self.sil.fast_decode(HIL_STATE, HIL_SENSOR)
+        self._flight: Address = self.sil.peers[0]  # resolved: what recvfrom reports
+        self._signing = Signing(key) if key is not None else None
         self.gcs_fallback_from: int | None = None  # the port asked for, when it was taken
         try:
             self.gcs = self._gcs_link(cfg.gcs_bind)
@@ -256,6 +145,9 @@ class AutopilotProcess:
             self.gcs_fallback_from = cfg.gcs_bind[1]
             self.log(f"ground link port {cfg.gcs_bind[1]} is taken (another session?): "
                      f"bound {format_endpoint(self.gcs.address)} instead")
+        self.guard = GroundGuard(cfg.gcs_allow, signed=key is not None)
+        self._gcs_backlog: collections.deque[tuple[Message, Address]] = collections.deque()
+        self._next_expiry = 0.0
         self._chunk_ids = ChunkIds()  # the ground link's STATUSTEXT ids, for events and the parameter service
         self.params = ParamService(self.gcs, self.store, chunk_ids=self._chunk_ids)
         self.runner = MissionRunner(self.ap)
@@ -269,6 +161,10 @@ class AutopilotProcess:
         self._last_usec = -1
         self._reply = b""
         self._sil_seen = 0.0  # wall time of the last message from the flight (0 = never)
+        self._sensor: Message | None = None  # the latest HIL_SENSOR
+        self._t_complete: float | None = None  # simulated time the mission completed
+        self._ended = False
+        self._release_at = 0.0  # wall time the release was (re)sent while states do not flow
         self._states_flowing = False
         # telemetry schedules (simulated time)
         self._next = {"attitude": 0.0, "position": 0.0, "hud": 0.0, "sys": 0.0}
@@ -287,7 +183,7 @@ class AutopilotProcess:
     def _gcs_link(self, bind: Address) -> Link:
         cfg = self.cfg
         return Link("gcs", bind, peers=list(cfg.gcs_targets), learn_peers=True, system_id=AP_SYSTEM,
-                    component_id=AP_COMPONENT, tap=cfg.tap_gcs, tap_rx=True)
+                    component_id=AP_COMPONENT, tap=cfg.tap_gcs, tap_rx=True, signing=self._signing)
 
     # -- lifetime --------------------------------------------------------------
     @property
@@ -298,6 +194,8 @@ class AutopilotProcess:
         self._stop = reason
 
     def close(self) -> None:
+        if self.saver is not None:
+            self.saver.close()  # what is pending reaches the disk before we go
         self.sil.close()
         self.gcs.close()
 
@@ -317,20 +215,27 @@ class AutopilotProcess:
                  f"{', '.join(format_endpoint(t) for t in self.cfg.gcs_targets)}, "
                  f"{self.cfg.control_rate_hz:g} Hz {'lockstep' if self.cfg.lockstep else 'real time'}, "
                  f"{len(self.store)} parameters")
+        if self.saver is not None:
+            # The writer thread's Python work (a ms per save) must not keep the
+            # GIL from the control loop for the default 5 ms switch interval.
+            sys.setswitchinterval(0.0005)
+            self.saver.start()
         socks = [self.sil.sock, self.gcs.sock]
         sil_sock = self.sil.sock
+        gcs_sock = self.gcs.sock
+        backlog = self._gcs_backlog
         while self._stop is None:
             now = time.monotonic()
             self._wall_tasks(now)
             if self._stop is not None:
                 break
-            ready, _, _ = select.select(socks, [], [], _POLL_MAX_S)
-            if not ready:
-                continue
+            ready, _, _ = select.select(socks, [], [], 0.0 if backlog else _POLL_MAX_S)
             if sil_sock in ready:
-                self._on_sil(self.sil.recv(0.0))
-            if self.gcs.sock in ready:
-                self._on_gcs(self.gcs.recv_from(0.0))
+                self._on_sil(self.sil.recv_from(0.0))
+            if gcs_sock in ready and len(backlog) < _GCS_BACKLOG:
+                backlog.extend(self.gcs.recv_from(0.0, 16))
+            if backlog:
+                self._serve_gcs()
         if self.exit_code is None:
             self.exit_code, self.exit_reason = EXIT_OK, self._stop or "stopped"
         self.log(self.summary())
@@ -339,9 +244,14 @@ class AutopilotProcess:
     def _wall_tasks(self, now: float) -> None:
         if now - self._hb_wall >= 1.0:
             self._send_heartbeat(now)
+        if now >= self._next_expiry:
+            self._next_expiry = now + 1.0
+            self.gcs.expire_peers(now)  # ground stations that went away stop getting telemetry
         if not self._states_flowing and now - self._sil_hb_wall >= 1.0:
             self._sil_hb_wall = now
             self.sil.send(self._heartbeat_msg())
+        if self._release_at and not self._states_flowing and now - self._release_at >= 1.0:
+            self._release(now)
         if self.params.streaming:
             self.params.tick(now)
         if self.missions.uploading:
@@ -361,6 +271,12 @@ class AutopilotProcess:
                 self.runner.stop(f"ground link lost: {action}", WARNING)
             self._flush_events()
 
+    def _release(self, now: float) -> None:
+        """Tell the paused flight to run (again after a wall second without states)."""
+        self._release_at = now
+        self.sil.send(_M.MAVLink_command_long_message(
+            VEHICLE_SYSTEM, FLIGHT_COMPONENT, _M.MAV_CMD_DO_PAUSE_CONTINUE, 0, 1, 0, 0, 0, 0, 0, 0))
+
     def _sil_lost(self, silent: float) -> None:
         ap = self.ap
         ap.modes.failsafe(ap.nav, f"SIL link lost: no message from the flight for {silent:.1f} s")
@@ -371,18 +287,38 @@ class AutopilotProcess:
         self.stop(self.exit_reason)
 
     # -- SIL link --------------------------------------------------------------
-    def _on_sil(self, msgs: list[Message]) -> None:
-        if not msgs:
-            return
-        self._sil_seen = time.monotonic()
-        for msg in msgs:
-            if msg.id == _M.MAVLINK_MSG_ID_HIL_STATE_QUATERNION:
+    def _on_sil(self, batch: list[tuple[Message, Address]]) -> None:
+        # Only the flight process is a peer here (as the flight takes
+        # actuators only from us): anything else on this port is a stranger's.
+        flight = self._flight
+        seen = False
+        for msg, addr in batch:
+            if addr != flight:
+                self.counters.foreign_sil += 1
+                continue
+            seen = True
+            mid = msg.get_msgId()  # not msg.id: HIL_SENSOR has a field of that name
+            if mid == _M.MAVLINK_MSG_ID_HIL_STATE_QUATERNION:
                 self._on_state(msg)
+            elif mid == _M.MAVLINK_MSG_ID_HIL_SENSOR:
+                self._sensor = msg
+        if seen:
+            self._sil_seen = time.monotonic()
 
     def _on_state(self, msg: Message) -> None:
+        t0 = time.perf_counter()
+        self._step(msg)
+        ms = (time.perf_counter() - t0) * 1e3
+        if ms > self.counters.worst_step_ms:
+            self.counters.worst_step_ms = ms
+
+    def _step(self, msg: Message) -> None:
         c = self.counters
         c.states += 1
         t_us = msg.time_usec
+        if t_us > _MAX_STATE_USEC:
+            c.bad_states += 1  # would lock out every later state as stale
+            return
         if t_us == self._last_usec:
             c.repeated_states += 1
             self.sil.send_raw(self._reply, msgs=1)
@@ -399,17 +335,48 @@ class AutopilotProcess:
         except (ValueError, OverflowError):
             c.bad_states += 1
             return
+        sensor = self._sensor
+        if sensor is not None and sensor.time_usec == t_us:
+            try:
+                sample = SensorSample.decode(sensor)
+            except (ValueError, OverflowError):
+                sample = None
+        else:
+            sample = None
+        if sample is None:
+            c.sensors_missing += 1
         ap = self.ap
-        args = control_step(ap, self.runner, state, self.cfg.lockstep)
+        args = control_step(ap, self.runner, state, sample, self.cfg.lockstep)
         if not ap.nav.valid:
             c.bad_states += 1
         c.steps += 1
         sil = self.sil
         reply = sil.pack_fields(HIL_ACTUATORS, *args)
+        end = self._end_of_session(ap.nav.t)
+        if end:
+            reply = end + reply  # the pause first: the flight holds before the next step
         self._reply = reply
         self._last_usec = t_us
-        sil.send_raw(reply, msgs=1)
+        sil.send_raw(reply, msgs=2 if end else 1)
         self._telemetry(t_us)
+
+    def _end_of_session(self, t: float) -> bytes:
+        """The pause command that ends a lockstep session, once, when due."""
+        after = self.cfg.end_after_mission_s
+        if after is None or not self.cfg.lockstep or self._ended:
+            return b""
+        if self._t_complete is None:
+            if self.runner.state == _M.MISSION_STATE_COMPLETE:
+                self._t_complete = t
+            else:
+                return b""
+        if t < self._t_complete + after - 1e-9:
+            return b""
+        self._ended = True
+        self.ap.modes.event(INFO, f"end of session: simulation paused at t = {t:.2f} s, "
+                                  f"{after:g} s after the mission")
+        return self.sil.pack(_M.MAVLink_command_long_message(
+            VEHICLE_SYSTEM, FLIGHT_COMPONENT, _M.MAV_CMD_DO_PAUSE_CONTINUE, 0, 0, 0, 0, 0, 0, 0, 0))
 
     # -- telemetry -------------------------------------------------------------------
     def _pack(self, cls, *args: Any) -> bytes:
@@ -531,41 +498,82 @@ class AutopilotProcess:
             self.gcs.send(m)
 
     # -- ground link ----------------------------------------------------------------
+    def _serve_gcs(self) -> None:
+        """Handle backlogged ground-link messages for one slice of wall time."""
+        t0 = time.perf_counter()
+        cpu0 = time.thread_time()
+        end = t0 + _GCS_SLICE_S
+        now = time.monotonic()
+        backlog = self._gcs_backlog
+        while backlog:
+            msg, addr = backlog.popleft()
+            self._on_gcs_msg(msg, addr, now)
+            if time.perf_counter() >= end:
+                break
+        self._flush_events()
+        c = self.counters
+        ms = (time.perf_counter() - t0) * 1e3
+        if ms > c.worst_gcs_slice_ms:
+            c.worst_gcs_slice_ms = ms
+        cpu = (time.thread_time() - cpu0) * 1e3
+        if cpu > c.worst_gcs_slice_cpu_ms:
+            c.worst_gcs_slice_cpu_ms = cpu
+
     def _on_gcs(self, batch: list[tuple[Message, Address]]) -> None:
+        """Handle a batch of ground-link messages at once (tests, fuzzing)."""
         now = time.monotonic()
         for msg, addr in batch:
-            if msg.get_srcSystem() == AP_SYSTEM and msg.get_srcComponent() == AP_COMPONENT:
-                continue  # our own echo
-            if self.params.handle(msg, addr):
-                continue
-            kind = msg.get_type()
-            if kind == "HEARTBEAT":
-                if msg.type == _M.MAV_TYPE_GCS:
-                    self.counters.gcs_heartbeats += 1
-                    self._gcs_seen = now
-                    if self._gcs_lost:
-                        self._gcs_lost = False
-                        self.ap.modes.event(INFO, "ground link regained")
-            elif kind == "COMMAND_LONG":
-                if self._for_us(msg):
-                    self._on_command(msg, addr, now, (msg.param1, msg.param2, msg.param3, msg.param4,
-                                                      msg.param5, msg.param6, msg.param7))
-            elif kind == "COMMAND_INT":
-                if self._for_us(msg):
-                    p5, p6 = int_params(msg.frame, msg.x, msg.y)
-                    self._on_command(msg, addr, now, (msg.param1, msg.param2, msg.param3, msg.param4,
-                                                      p5, p6, msg.z))
-            elif kind == "SET_MODE":
-                if msg.target_system in (0, AP_SYSTEM):
-                    out = self.ap.command(_M.MAV_CMD_DO_SET_MODE,
-                                          (float(msg.base_mode), float(msg.custom_mode), 0.0, 0.0, 0.0, 0.0, 0.0))
-                    self._ack(_M.MAVLINK_MSG_ID_SET_MODE, out.result, out.reason, msg, addr)
-            elif kind in _MISSION_KINDS:
-                if getattr(msg, "target_system", 0) in (0, AP_SYSTEM):
-                    replies = self.missions.handle(msg, now, addr)
-                    if replies:
-                        self.gcs.send(*replies, to=addr)
+            self._on_gcs_msg(msg, addr, now)
         self._flush_events()
+
+    def _on_gcs_msg(self, msg: Message, addr: Address, now: float) -> None:
+        if msg.get_srcSystem() == AP_SYSTEM and msg.get_srcComponent() == AP_COMPONENT:
+            return  # our own echo
+        kind = msg.get_type()
+        if not self.guard.may(msg, kind):
+            self._refuse(msg, kind, addr)
+            return
+        if self.params.handle(msg, addr):
+            return
+        if kind == "HEARTBEAT":
+            if msg.type == _M.MAV_TYPE_GCS and self.guard.trusted(msg):
+                self.counters.gcs_heartbeats += 1
+                self._gcs_seen = now
+                if self._gcs_lost:
+                    self._gcs_lost = False
+                    self.ap.modes.event(INFO, "ground link regained")
+        elif kind == "COMMAND_LONG":
+            if self._for_us(msg):
+                self._on_command(msg, addr, now, (msg.param1, msg.param2, msg.param3, msg.param4,
+                                                  msg.param5, msg.param6, msg.param7))
+        elif kind == "COMMAND_INT":
+            if self._for_us(msg):
+                p5, p6 = int_params(msg.frame, msg.x, msg.y)
+                self._on_command(msg, addr, now, (msg.param1, msg.param2, msg.param3, msg.param4,
+                                                  p5, p6, msg.z))
+        elif kind == "SET_MODE":
+            if msg.target_system in (0, AP_SYSTEM):
+                out = self.ap.command(_M.MAV_CMD_DO_SET_MODE,
+                                      (float(msg.base_mode), float(msg.custom_mode), 0.0, 0.0, 0.0, 0.0, 0.0))
+                self._ack(_M.MAVLINK_MSG_ID_SET_MODE, out.result, out.reason, msg, addr)
+        elif kind in _MISSION_KINDS:
+            if getattr(msg, "target_system", 0) in (0, AP_SYSTEM):
+                replies = self.missions.handle(msg, now, addr)
+                if replies:
+                    self.gcs.send(*replies, to=addr)
+
+    def _refuse(self, msg: Message, kind: str, addr: Address) -> None:
+        """Answer an untrusted sender's driving message as its protocol refuses."""
+        self.counters.gcs_refused += 1
+        warning = self.guard.refuse(msg, kind)
+        if warning is not None:
+            self.ap.modes.event(WARNING, warning)
+        if kind == "PARAM_SET":
+            self.params.refuse(msg, addr)
+            return
+        replies = refusal(msg, kind)
+        if replies:
+            self.gcs.send(*replies, to=addr)
 
     @staticmethod
     def _for_us(msg: Message) -> bool:
@@ -583,6 +591,10 @@ class AutopilotProcess:
             self._ack(cmd, cached[1], "", msg, addr)
             return
         c.commands += 1
+        bad = next((i for i, v in enumerate(p) if math.isinf(v)), None)
+        if bad is not None:  # NaN means "unset" in a command; an infinite value means nothing
+            self._ack(cmd, _M.MAV_RESULT_DENIED, f"param{bad + 1} is {p[bad]!r}", msg, addr)
+            return
         if cmd == _M.MAV_CMD_REQUEST_MESSAGE:
             # the ACK first, then the message (the command protocol's order)
             wanted = int(p[0]) if math.isfinite(p[0]) else -1
@@ -606,6 +618,8 @@ class AutopilotProcess:
             return
         if cmd == _M.MAV_CMD_MISSION_START:
             out = self.runner.start(p[0], p[1])
+            if out.ok and self.cfg.release_on_mission and not self._states_flowing:
+                self._release(now)
         else:
             out = self.ap.command(cmd, p)
         self._cmd_cache = {k: v for k, v in self._cmd_cache.items() if now - v[0] < _COMMAND_CACHE_S}
@@ -684,6 +698,10 @@ class AutopilotProcess:
             "counters": asdict(self.counters),
             "links": {"sil": self.sil.stats.as_dict(), "gcs": self.gcs.stats.as_dict()},
             "params": self.params.stats.as_dict(),
+            "param_saver": self.saver.stats.as_dict() if self.saver is not None else None,
+            "guard": {"refused": dict(self.guard.stats.refused),
+                      "refused_senders": list(self.guard.stats.refused_senders),
+                      "signed": self.guard.signed, "allow": sorted(self.guard.allow)},
             "missions": dict(self.missions.stats),
             "tests": self.ap.test.test_id,
         }
@@ -698,36 +716,59 @@ class AutopilotProcess:
                 f"exit {self.exit_code}: {self.exit_reason}")
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    """``python -m autopilot``: parse, bind, fly, report; the exit code."""
+def main(argv: Sequence[str] | None = None, *, restore_signals: bool = True) -> int:
+    """``python -m autopilot``: parse, bind, fly, report; the exit code.
+
+    ``restore_signals=False`` (the program itself) keeps our handlers after
+    the return, so no signal between here and the interpreter's exit can
+    turn the exit code into a death by signal."""
     try:
         cfg = parse_args(sys.argv[1:] if argv is None else argv)
     except ConfigError as exc:
         print(f"autopilot: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
+    # Signals are ours from before the start until the very end, so a SIGTERM
+    # while the parameters load, or during the shutdown (the supervisor's
+    # while a SIL-link-lost exit writes its stats), ends with the documented
+    # exit code and stats, never the default handler's death by signal.
+    proc: AutopilotProcess | None = None
+    pending: list[str] = []
+
+    def on_signal(num: int, frame: object) -> None:
+        reason = f"signal {signal.Signals(num).name}"
+        if proc is not None:
+            proc.stop(reason)  # once the exit code is decided, it stays
+        else:
+            pending.append(reason)
+
+    previous = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGTERM, signal.SIGINT)}
     try:
-        proc = AutopilotProcess(cfg)
-    except (QpsilError, OSError) as exc:
-        print(f"autopilot: error: {exc}", file=sys.stderr)
-        return EXIT_ERROR
-    with proc:
-        if cfg.port_file is not None:
-            ports: dict[str, Any] = {"gcs": format_endpoint(proc.gcs.address),
-                                     "sil": format_endpoint(proc.sil.address)}
-            if proc.gcs_fallback_from is not None:
-                ports["gcs_taken"] = proc.gcs_fallback_from
-            write_json_atomic(cfg.port_file, ports)
-        previous = {}
-        for sig in (signal.SIGTERM, signal.SIGINT):
-            previous[sig] = signal.signal(sig, lambda num, frame: proc.stop(f"signal {signal.Signals(num).name}"))
         try:
-            code = proc.run()
-        except Exception as exc:  # a bug: leave a readable log and the stats
-            proc.exit_code, proc.exit_reason = EXIT_ERROR, f"crashed: {type(exc).__name__}: {exc}"
-            raise
-        finally:
+            proc = AutopilotProcess(cfg)
+        except (QpsilError, OSError) as exc:
+            print(f"autopilot: error: {exc}", file=sys.stderr)
+            return EXIT_ERROR
+        with proc:
+            if pending:
+                proc.stop(pending[0])
+            if cfg.port_file is not None:
+                ports: dict[str, Any] = {"gcs": format_endpoint(proc.gcs.address),
+                                         "sil": format_endpoint(proc.sil.address)}
+                if proc.gcs_fallback_from is not None:
+                    ports["gcs_taken"] = proc.gcs_fallback_from
+                write_json_atomic(cfg.port_file, ports)
+            try:
+                code = proc.run()
+            except Exception as exc:  # a bug: leave a readable log and the stats
+                proc.exit_code, proc.exit_reason = EXIT_ERROR, f"crashed: {type(exc).__name__}: {exc}"
+                raise
+            finally:
+                if proc.saver is not None:
+                    proc.saver.flush()
+                if cfg.stats_path is not None:
+                    write_json_atomic(cfg.stats_path, proc.stats())
+        return code
+    finally:
+        if restore_signals:
             for sig, handler in previous.items():
                 signal.signal(sig, handler)
-            if cfg.stats_path is not None:
-                write_json_atomic(cfg.stats_path, proc.stats())
-    return code

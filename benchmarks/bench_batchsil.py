@@ -2,8 +2,9 @@
 lockstep session flying the same test flight, in the same run.
 
 * the batch SIL (qpsil.batchsil, one process, one core): every mode/axis
-  test flight (hover, held transition, cruise; roll and pitch) nominal and
-  in drawn variations; simulated seconds per wall second and per CPU
+  test flight (hover, held transition, cruise; roll and pitch) in a
+  session's world (the typical sensors and the estimator, the seed's
+  airframe: what ``qpsil run`` flies) and in drawn variations; simulated seconds per wall second and per CPU
   second (= per core);
 * where a control step's time goes in the batch SIL (physics, state read,
   autopilot, the wire's rounding), from the same loop timed in pieces;
@@ -33,7 +34,7 @@ sys.path.insert(0, str(REPO))
 
 from kernel.gains import Gains  # noqa: E402
 from qpsil.batchsil import BatchSIL, TestFlight, gains_file  # noqa: E402
-from qpsil.variations import draw, nominal  # noqa: E402
+from qpsil.variations import draw, of_session  # noqa: E402
 
 GOAL_RTF_PER_CORE = 200.0
 FLIGHTS = [TestFlight(m, a) for m in ("quad", "transition", "fw") for a in ("roll", "pitch")]
@@ -45,10 +46,10 @@ def _cpu() -> float:
 
 def bench_batch(flights: int) -> dict:
     sim = BatchSIL()
-    sim.fly(FLIGHTS[0])  # load and trim once, outside the timing
+    sim.fly(FLIGHTS[0], variation=of_session(0))  # load and trim once, outside the timing
     rows = []
     for f in FLIGHTS:
-        for what, variations in (("nominal", [nominal(0)] * flights), ("varied", [draw(1, i) for i in range(flights)])):
+        for what, variations in (("session", [of_session(i) for i in range(flights)]), ("varied", [draw(1, i) for i in range(flights)])):
             w0, c0 = time.perf_counter(), _cpu()
             sim_s = 0.0
             ok = 0
@@ -66,12 +67,20 @@ def bench_pieces(steps: int = 2000) -> dict:
     from autopilot.config import PARAMS, CheckedParamStore
     from autopilot.control import Autopilot
     from autopilot.mission import MissionRunner
-    from autopilot.process import control_step
+    from autopilot.step import control_step
     from kernel.dialect import mavlink
     from kernel.state import InitialCondition
     from sil.flight import applied_controls, sensor_model, step_messages
+    from sil.sensors import SensorSpec
     from sil.wire.codec import FrameCodec
-    from sil.wire.messages import HIL_ACTUATORS, HIL_STATE, ActuatorCommand, StateSample
+    from sil.wire.messages import (
+        HIL_ACTUATORS,
+        HIL_SENSOR,
+        HIL_STATE,
+        ActuatorCommand,
+        SensorSample,
+        StateSample,
+    )
 
     sim = BatchSIL()
     model = sim.model
@@ -80,22 +89,23 @@ def bench_pieces(steps: int = 2000) -> dict:
     model.set_controls(held)
     ap = Autopilot(CheckedParamStore(PARAMS).config(), 0.01)
     runner = MissionRunner(ap)
-    sensors = sensor_model(0.0, 0)
-    cs, ca = FrameCodec(HIL_STATE), FrameCodec(HIL_ACTUATORS)
+    sensors = sensor_model(SensorSpec.typical(), 0, 0.01)
+    cs, cz, ca = FrameCodec(HIL_STATE), FrameCodec(HIL_SENSOR), FrameCodec(HIL_ACTUATORS)
     ap.step(StateSample.decode(cs.through(*step_messages(model.state(), sensors, 0)[1])))
     ap.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, (1.0, 0, 0, 0, 0, 0, 0))
     tot = dict.fromkeys(("physics (4 steps)", "state read", "sensor+state fields", "wire rounding + decode",
-                         "autopilot + mission", "reply apply"), 0.0)
+                         "estimator + autopilot + mission", "reply apply"), 0.0)
     pc = time.perf_counter
     for k in range(1, steps + 1):
         a = pc()
         s = model.state()
         b = pc()
-        _, args = step_messages(s, sensors, k * 10_000)
+        z, args = step_messages(s, sensors, k * 10_000)
         c = pc()
         state = StateSample.decode(cs.through(*args))
+        sample = SensorSample.decode(cz.through(*z))
         d = pc()
-        reply = control_step(ap, runner, state)
+        reply = control_step(ap, runner, state, sample)
         e = pc()
         held, u = applied_controls(ActuatorCommand.decode(ca.through(*reply)), held)
         model.set_controls(u)
@@ -107,7 +117,7 @@ def bench_pieces(steps: int = 2000) -> dict:
         tot["state read"] += b - a
         tot["sensor+state fields"] += c - b
         tot["wire rounding + decode"] += d - c + (f - e) * 0.5
-        tot["autopilot + mission"] += e - d
+        tot["estimator + autopilot + mission"] += e - d
         tot["reply apply"] += (f - e) * 0.5
         tot["physics (4 steps)"] += g - f
     return {k: v / steps * 1e6 for k, v in tot.items()}
@@ -167,12 +177,13 @@ def main() -> None:
     print(f"  {'all':<26}{sim_t:>15.1f}{wall_t:>8.2f}{sim_t / wall_t:>7.1f}{batch_core:>10.1f}")
     pieces = bench_pieces()
     total = sum(pieces.values())
-    print(f"\nbatch SIL control step, hover: {total:.0f} us = {0.01e6 / total:.0f}x real time on this core")
+    print(f"\nbatch SIL control step, hover, typical sensors: {total:.0f} us = {0.01e6 / total:.0f}x real time on this core")
     for k, v in pieces.items():
-        print(f"  {k:<24}{v:>7.1f} us  {100 * v / total:>4.0f} %")
+        print(f"  {k:<32}{v:>7.1f} us  {100 * v / total:>4.0f} %")
     js = bench_jsbsim()
     print(f"\nJSBSim alone: {js:,.0f} physics steps/s = {js / 400:.0f}x real time at 400 Hz (the ceiling)")
-    print("\nthree-process lockstep session (supervisor, logger, flight, autopilot; hover roll step):")
+    print("\nthree-process lockstep session (supervisor, logger, flight, autopilot; hover roll step; "
+          "typical sensors):")
     for settle in (1.0, 60.0):
         s = bench_session(settle)
         session_core = s["sim_s"] / s["cpu_s"]

@@ -59,7 +59,7 @@ def refine_settings(job: "Autotune") -> Any:
     within its time budget (docs/scale.md gives both costs)."""
     from .refine import RefineSettings
 
-    return RefineSettings(population=6, generations=2, variations=1, seed=job.opts.seed)
+    return RefineSettings(population=6, generations=2, variations=1, seed=job.opts.seed, sensors=job.opts.sensors)
 
 
 def refine_stage(job: "Autotune") -> tuple[str, dict[str, Any]]:
@@ -108,7 +108,7 @@ def montecarlo_stage(job: "Autotune") -> tuple[str, dict[str, Any]]:
         for f in folder.glob("*.json"):
             f.unlink()
         return "off (--montecarlo-runs 0)", {}
-    spec = mc.CampaignSpec(runs=o.montecarlo_runs, seed=o.seed, modes=o.modes, axes=o.axes)
+    spec = mc.CampaignSpec(runs=o.montecarlo_runs, seed=o.seed, modes=o.modes, axes=o.axes, sensors=o.sensors)
     c = cluster(job)
     data: dict[str, Any] = {}
     summary = []

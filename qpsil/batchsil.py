@@ -8,7 +8,8 @@ lockstep session, stepped directly: per control step it runs what the flight
 process runs (:func:`sil.flight.step_messages`, then
 :func:`sil.flight.applied_controls` on the reply and
 :meth:`sil.fdm.FlightModel.run` of the same physics substeps) and what the
-autopilot process runs (:func:`autopilot.process.control_step`) on the state
+autopilot process runs (:func:`autopilot.step.control_step`: the estimator on the
+step's ``HIL_SENSOR``, the control law, the mission) on the state
 as the autopilot decodes it. Every message passes through its codec's
 payload (:meth:`sil.wire.codec.FrameCodec.through`), so the float32 and
 integer rounding is the wire's; the gains arrive as a push writes them
@@ -38,7 +39,7 @@ import numpy as np
 from autopilot.config import PARAMS, CheckedParamStore
 from autopilot.control import Autopilot
 from autopilot.mission import Item, MissionRunner
-from autopilot.process import control_step
+from autopilot.step import control_step
 from kernel import gainsfile
 from kernel.dialect import mavlink
 from kernel.gains import Gains
@@ -52,7 +53,7 @@ from sil.flightconfig import FlightConfig
 from sil.mission import scenario_items
 from sil.scenario import parse_scenario, toml_step
 from sil.wire.codec import FrameCodec
-from sil.wire.messages import HIL_ACTUATORS, HIL_STATE, ActuatorCommand, StateSample
+from sil.wire.messages import HIL_ACTUATORS, HIL_SENSOR, HIL_STATE, ActuatorCommand, SensorSample, StateSample
 from sysid.signals import DEFAULT_DELAY_S
 
 from .comparison import FlownStep, extract_steps
@@ -254,6 +255,7 @@ class BatchSIL:
         self.control_rate_hz = float(control_rate_hz)
         self.model = FlightModel(aircraft_dir, physics_rate_hz=self.physics_rate_hz)
         self._state = FrameCodec(HIL_STATE)
+        self._sensor = FrameCodec(HIL_SENSOR)
         self._reply = FrameCodec(HIL_ACTUATORS)
 
     def fly(self, flight: TestFlight, gains: gainsfile.GainsFile | Mapping[tuple[str, str], Gains] | None = None,
@@ -265,18 +267,20 @@ class BatchSIL:
         var = variation if variation is not None else nominal()
         model = self.model
         cfg = FlightConfig(physics_rate_hz=self.physics_rate_hz, control_rate_hz=self.control_rate_hz,
-                           ic=flight.initial, wind=var.wind, seed=var.seed, noise=var.sensor_noise)
+                           ic=flight.initial, wind=var.wind, seed=var.seed)
         # the flight process at start-up: the model trimmed at the initial condition, the trim held
         model.set_properties(var.properties(model.defined_value))
         model.reset(cfg.ic, cfg.wind, seed=cfg.seed)
-        sensors = sensor_model(cfg.noise, cfg.seed)
+        sensors = sensor_model(var.sensors(), cfg.seed, cfg.control_period_s)
         held = tuple(float(u) for u in model.trim_controls)
         model.set_controls(held)
         # the autopilot process: defaults, then what was pushed before the release
         store = CheckedParamStore(PARAMS)
         dt = cfg.control_period_s
         ap = Autopilot(store.config(), dt)
-        values = {**push_values(gains), **{k: float32(v) for k, v in (params or {}).items()}}
+        # as a session: with the ideal sensors the autopilot flies the truth (AHRS_SRC 0)
+        values = {**({"AHRS_SRC": 0.0} if sensors.ideal else {}), **push_values(gains),
+                  **{k: float32(v) for k, v in (params or {}).items()}}
         for name, value in values.items():
             store.set(name, value)
         if values:
@@ -290,7 +294,7 @@ class BatchSIL:
         n_horizon = int(round(flight.horizon_s * self.control_rate_hz))
         t = np.zeros(n_max)
         ctrl = np.zeros((n_max, _N_CTRL), dtype=np.float32)
-        through_state, through_reply = self._state.through, self._reply.through
+        through_state, through_sensor, through_reply = self._state.through, self._sensor.through, self._reply.through
         test = ap.test
         onset = -1
         ok, reason = False, f"no step within {max_s:g} s"
@@ -301,9 +305,13 @@ class BatchSIL:
             while k < n_max:
                 t_us = cfg.time_usec(k)
                 s = model.state()
-                _, state_args = step_messages(s, sensors, t_us)
+                sensor_args, state_args = step_messages(s, sensors, t_us)
                 state = StateSample.decode(through_state(*state_args))
-                reply = control_step(ap, runner, state)
+                try:
+                    sample: SensorSample | None = SensorSample.decode(through_sensor(*sensor_args))
+                except (ValueError, OverflowError):  # as the process: a reading it cannot decode is none
+                    sample = None
+                reply = control_step(ap, runner, state, sample)
                 t[k] = t_us * 1e-6
                 ctrl[k] = ap.ctrl[:_N_CTRL]
                 if ap.modes.events:

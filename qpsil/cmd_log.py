@@ -229,11 +229,12 @@ def _info(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(info, indent=1, default=str))
         return 0
-    from rich.console import Console
     from rich.markup import escape
     from rich.table import Table
 
-    con = Console()
+    from ._text import consoles
+
+    con, _ = consoles()  # a pipe gets the same lines as a wide terminal
     rtf = info["real_time_factor"]
     con.print(f"[bold]{escape(info['file'])}[/]  {info['bytes'] / 1e6:.2f} MB, "
               f"{info['messages']} messages")
@@ -380,15 +381,14 @@ def _export(args: argparse.Namespace) -> int:
     import csv
 
     import numpy as np
-    from rich.console import Console
     from rich.table import Table
 
+    from kernel.files import out_dir
     from kernel.telemetry import CTRL_FIELDS
     from sil.log.reader import LogReader
 
     reader = LogReader(args.file)
-    out: Path = args.csv
-    out.mkdir(parents=True, exist_ok=True)
+    out: Path = out_dir(args.csv, what="--csv")
     files: dict[str, Any] = {}
     rows: dict[str, int] = {}
     try:
@@ -429,7 +429,9 @@ def _export(args: argparse.Namespace) -> int:
     t.add_column("rows", justify="right")
     for name, n in written:
         t.add_row(name, str(n))
-    Console().print(t)
+    from ._text import consoles
+
+    consoles()[0].print(t)
     return 0
 
 
@@ -559,7 +561,9 @@ def _plot(args: argparse.Namespace) -> int:
                    fontsize=8)
     scenario = reader.metadata().get("session", {}).get("scenario_name", "")
     fig.suptitle(f"{args.file.name}" + (f" - {scenario}" if scenario else ""))
-    out = args.output or args.file.with_suffix(".png")
+    from kernel.files import out_file
+
+    out = out_file(args.output or args.file.with_suffix(".png"), what="-o")
     fig.savefig(out, dpi=110)
     plt.close(fig)
     print(f"wrote {out}")
@@ -584,6 +588,10 @@ def _recover(args: argparse.Namespace) -> int:
             print(f"{args.file} is complete ({reader.message_count} messages); nothing to "
                   "recover (--force rewrites it anyway)")
             return 0
+    if args.output is not None:
+        from kernel.files import out_file
+
+        out_file(args.output, what="-o")
     result = recover(args.file, args.output)
     if result.messages == 0:
         raise LogError(f"{args.file}: no complete chunk to recover ({result.stopped}); "

@@ -53,6 +53,9 @@ def register(p: argparse.ArgumentParser) -> None:
                         "mass (0.1), cg_x_m (0.015), cg_y_m (0.005), thrust (0.05), motor_tau (0.25), "
                         "servo_tau (0.25), servo_rate (0.2), sensor_noise (2), sensor_delay_s (0.005)")
     p.add_argument("--amplitude", type=float, default=0.2, metavar="RAD", help="step size (default 0.2 rad)")
+    p.add_argument("--sensors", choices=("typical", "ideal"), default="typical",
+                   help="the nominal flight's sensors: a small autopilot's with the estimator (default) or the "
+                        "truth; the varied flights draw theirs (sensor_noise, sensor_delay_s)")
     p.add_argument("--out", type=Path, default=None, metavar="DIR",
                    help="where montecarlo.json and the figures go (default: beside GAINS, GAINS.montecarlo/)")
     p.add_argument("--no-figures", action="store_true", help="skip the figures")
@@ -156,7 +159,7 @@ def run(args: argparse.Namespace) -> int:
     gains = gainsfile.load(args.gains)
     spec = mc.CampaignSpec(runs=args.runs, seed=args.seed, variations=parse_vary(args.vary),
                            amplitude=args.amplitude, modes=split_list(args.modes) or None,
-                           axes=split_list(args.axes) or None)
+                           axes=split_list(args.axes) or None, sensors=args.sensors)
     limits = mc.PassLimits.parse(args.limit)
     cspec = cluster_spec(args)
     flights = spec.flights(gains)

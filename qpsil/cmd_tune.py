@@ -91,6 +91,9 @@ def register(p: argparse.ArgumentParser) -> None:
     rf.add_argument("--refine-generations", type=int, default=3, metavar="N", help="generations (3)")
     rf.add_argument("--refine-variations", type=int, default=2, metavar="N",
                     help="smooth-air variations flown per candidate besides the nominal (2)")
+    rf.add_argument("--refine-sensors", choices=("typical", "ideal"), default="typical",
+                    help="sensors of every refinement flight: a small autopilot's with the estimator (default), "
+                         "or the truth")
     from .cmd_montecarlo import add_cluster_arguments
 
     add_cluster_arguments(p)
@@ -193,6 +196,13 @@ def run(args: argparse.Namespace) -> int:
                                    axes=split_list(args.axis) or None, prefer=options.prefer)
     if not args.out.parent.exists():
         raise TunerError(f"{args.out}: the folder {args.out.parent} does not exist")
+    from kernel.files import out_dir, out_file
+
+    out_file(args.out, what="-o")  # before any tuning: a bad place is a one-line error
+    if args.json:
+        out_file(args.json, what="--json")
+    if args.plots:
+        out_dir(args.plots, what="--plots")
     err.print(f"tuning {len(choices)} mode/axis on {escape(str(args.model))} "
               f"(DE {options.de.strategy}, {options.de.population} x {options.de.generations}, seed {options.de.seed})")
     for c in choices:

@@ -32,7 +32,7 @@ from kernel.files import write_text_atomic
 from ._text import number
 from .batchsil import MODES, Outcome, TestFlight, outcome, push_values, shared
 from .cluster import Cluster
-from .variations import Variation, VariationLimits, draw, nominal
+from .variations import SENSOR_SETS, Variation, VariationLimits, draw, nominal
 
 #: The metrics a campaign reports, with their units.
 METRICS = {"overshoot_pct": "%", "rise_time": "s", "settling_time": "s", "steady_state_error": "rad"}
@@ -125,7 +125,9 @@ class CampaignSpec:
     """What a campaign flies (validated once): ``runs`` varied flights per
     mode/axis drawn from ``seed`` within ``variations``; the step's
     ``amplitude`` (rad), ``horizon_s`` and ``settle_s``; the mode/axes
-    (default: every roll and pitch entry of the gains file)."""
+    (default: every roll and pitch entry of the gains file); ``sensors``
+    the nominal flight's (a session's ``typical`` set by default, or
+    ``ideal``; the varied flights draw theirs within ``variations``)."""
 
     runs: int = 100
     seed: int = 0
@@ -135,8 +137,11 @@ class CampaignSpec:
     settle_s: float = 1.0
     modes: tuple[str, ...] | None = None
     axes: tuple[str, ...] | None = None
+    sensors: str = "typical"
 
     def __post_init__(self) -> None:
+        if self.sensors not in SENSOR_SETS:
+            raise ConfigError(f"--sensors must be one of {', '.join(SENSOR_SETS)}, got {self.sensors!r}")
         if isinstance(self.runs, bool) or not isinstance(self.runs, int) or not 1 <= self.runs <= 1_000_000:
             raise ConfigError(f"--runs must be an integer 1..1000000, got {self.runs!r}")
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
@@ -174,7 +179,8 @@ class CampaignSpec:
     def to_json(self) -> dict[str, Any]:
         return {"runs": self.runs, "seed": self.seed, "variations": self.variations.to_json(),
                 "amplitude": self.amplitude, "horizon_s": self.horizon_s, "settle_s": self.settle_s,
-                "modes": list(self.modes) if self.modes else None, "axes": list(self.axes) if self.axes else None}
+                "modes": list(self.modes) if self.modes else None, "axes": list(self.axes) if self.axes else None,
+                "sensors": self.sensors}
 
 
 @dataclass(frozen=True)
@@ -197,7 +203,7 @@ def tasks(spec: CampaignSpec, gains: gainsfile.GainsFile) -> list[FlightTask]:
     """Every flight of the campaign, in result order: per mode/axis the
     nominal flight, then flights 0..runs-1."""
     values = push_values(gains)
-    worlds = [nominal(spec.seed)] + [draw(spec.seed, i, spec.variations) for i in range(spec.runs)]
+    worlds = [nominal(spec.seed, spec.sensors)] + [draw(spec.seed, i, spec.variations) for i in range(spec.runs)]
     return [FlightTask(f, values, v) for f in spec.flights(gains) for v in worlds]
 
 

@@ -40,10 +40,11 @@ from kernel.gains import Gains
 
 from .batchsil import Outcome, TestFlight, gains_file, outcome, push_values, shared
 from .cluster import Cluster
-from .variations import Variation, VariationLimits, draw, nominal
+from .variations import SENSOR_SETS, Variation, VariationLimits, draw, nominal, with_sensors
 
 #: The worlds candidates fly in besides the nominal one: the campaign's
-#: limits without turbulence and with at most 3 m/s of wind.
+#: limits without turbulence and with at most 3 m/s of wind (the sensors
+#: are the refinement's own set, RefineSettings.sensors, in every world).
 SMOOTH = replace(VariationLimits(), wind_mps=3.0, turbulence=("none",), sensor_noise=0.0, sensor_delay_s=0.0)
 _BOUNDS = ((0.0, 5.0), (0.0, 1.0), (0.0, 1.0))  # kp, ki, kd: the tuner's (paper Table 6)
 _RNG = "rng" if "rng" in inspect.signature(differential_evolution).parameters else "seed"
@@ -59,7 +60,9 @@ class RefineSettings:
     (``generations`` + 1) candidates per mode/axis, each flown nominally and
     in ``variations`` worlds drawn from ``seed`` within ``worlds``;
     ``spread`` the relative half-width of the box around the model's gains;
-    DE's ``mutation`` F and ``recombination`` CR."""
+    DE's ``mutation`` F and ``recombination`` CR; ``sensors`` the set every
+    world flies (a session's ``typical`` sensors and the estimator by
+    default, or ``ideal``), so the flown cost sees what validation sees."""
 
     population: int = 6
     generations: int = 3
@@ -71,8 +74,11 @@ class RefineSettings:
     worlds: VariationLimits = SMOOTH
     horizon_s: float = 3.0
     settle_s: float = 1.0
+    sensors: str = "typical"
 
     def __post_init__(self) -> None:
+        if self.sensors not in SENSOR_SETS:
+            raise ConfigError(f"refine sensors must be one of {', '.join(SENSOR_SETS)}, got {self.sensors!r}")
         for name, lo, hi in (("population", 5, 200), ("generations", 0, 200), ("variations", 0, 50), ("seed", 0, 2**32)):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or not lo <= v <= hi:
@@ -90,7 +96,7 @@ class RefineSettings:
         return {"population": self.population, "generations": self.generations, "variations": self.variations,
                 "spread": self.spread, "seed": self.seed, "mutation": self.mutation,
                 "recombination": self.recombination, "worlds": self.worlds.to_json(),
-                "horizon_s": self.horizon_s, "settle_s": self.settle_s}
+                "horizon_s": self.horizon_s, "settle_s": self.settle_s, "sensors": self.sensors}
 
 
 def search_box(g: Gains, spread: float) -> np.ndarray:
@@ -223,7 +229,8 @@ def refine(gains: gainsfile.GainsFile, cluster: Cluster, settings: RefineSetting
     t_all = time.perf_counter()
     retried0 = cluster.retried
     base = push_values(gains_file(gains))
-    worlds = [nominal(settings.seed)] + [draw(settings.seed, i, settings.worlds) for i in range(settings.variations)]
+    worlds = [nominal(settings.seed, settings.sensors)] + [
+        with_sensors(draw(settings.seed, i, settings.worlds), settings.sensors) for i in range(settings.variations)]
     results = []
     for entry, flight in _flights(gains, settings, modes, axes):
         t0 = time.perf_counter()

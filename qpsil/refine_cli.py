@@ -50,7 +50,8 @@ def run_refinement(gains_path: Path, args: argparse.Namespace, err: Any, *, mode
     from .refine import RefineSettings, refine
 
     settings = RefineSettings(population=args.refine_population, generations=args.refine_generations,
-                              variations=args.refine_variations, seed=args.seed)
+                              variations=args.refine_variations, seed=args.seed,
+                              sensors=args.refine_sensors)
     gains = gainsfile.load(gains_path)
     stem = gains_path.name.removesuffix(".toml")
     with Cluster(cluster_spec(args)) as cluster:

@@ -63,8 +63,9 @@ def section(c: "Context") -> list[str]:
                   f"x(1 ± {v['mass']:g}), CG ±{v['cg_x_m'] * 1000:g} mm x / ±{v['cg_y_m'] * 1000:g} mm y, "
                   f"rotor and pusher thrust x(1 ± {v['thrust']:g}), motor and servo time constants x(1 ± "
                   f"{v['motor_tau']:g}) / x(1 ± {v['servo_tau']:g}), servo rate x(1 ± {v['servo_rate']:g}), "
-                  f"sensor noise up to {v['sensor_noise']:g}x typical and {v['sensor_delay_s'] * 1000:g} ms delay (drawn, but "
-                  f"not reaching the control law until the autopilot estimates its attitude from HIL_SENSOR). "
+                  f"every sensor error 0-{v['sensor_noise']:g}x the typical sensors' and an IMU delay of 0-"
+                  f"{v['sensor_delay_s'] * 1000:g} ms (the HIL_SENSOR readings the autopilot's estimator flies on); "
+                  f"the nominal flight with the {spec.get('sensors', 'ideal')} sensors. "
                   f"A flight passes with overshoot ≤ {lim['overshoot_pct']:g} %, rise ≤ {lim['rise_time']:g} s"
                   + (f", settling ≤ {lim['settling_time']:g} s" if lim.get("settling_time") else "")
                   + f", |steady-state error| ≤ {lim['steady_state_error']:g} rad; a mode/axis passes with "

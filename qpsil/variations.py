@@ -13,16 +13,17 @@ are the same whichever worker flies them, in whatever order.
 
 The physics takes a variation as JSBSim property values
 (:meth:`Variation.properties`, :meth:`sil.fdm.FlightModel.set_properties`)
-and a :class:`kernel.state.Wind`; the sensors as the flight's noise scale.
-Until the autopilot estimates its attitude from ``HIL_SENSOR`` (issue 12)
-it flies the truth state, so sensor noise and delay are drawn and recorded
-but do not reach the control law.
+and a :class:`kernel.state.Wind`; the sensors as a
+:class:`sil.sensors.SensorSpec` (:meth:`Variation.sensors`: the typical
+sensors with every error scaled, the IMU read late by the drawn delay),
+whose ``HIL_SENSOR`` readings feed the autopilot's estimator, so the noise
+and the delay reach the control law as they do in a session.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass, fields, replace
 from typing import Callable
 
 import numpy as np
@@ -30,6 +31,8 @@ import numpy as np
 from kernel.errors import ConfigError
 from kernel.state import MAX_SEED, TURBULENCE, Wind
 from sil.airframe import MASS_KG, Airframe
+from sil.seeds import rng_for
+from sil.sensors import SensorSpec
 
 #: The JSBSim properties of the actuators' constants (sil/aircraft/quadplane/quadplane.xml):
 #: the lift rotors' and the pusher's speed lag 1/tau (1/s), the servos' lag
@@ -39,6 +42,12 @@ ACTUATOR_PROPERTIES = {
     "servo": ("fcs/surface/lag-per-s",),
     "servo_rate": ("fcs/surface/rate-limit-per-s",),
 }
+
+#: The error sigmas of a SensorSpec that ``sensor_noise`` scales (the rates,
+#: correlation times, delays and the pitot's quantum are the sensors' own).
+SENSOR_ERRORS = ("gyro_nd", "accel_nd", "gyro_bias_rps", "accel_bias_mps2", "gyro_drift_rps",
+                 "accel_drift_mps2", "mag_sigma_g", "mag_offset_g", "baro_sigma_pa", "baro_drift_pa",
+                 "temperature_sigma_c", "pitot_sigma_pa", "pitot_offset_pa")
 
 _STREAM = 0x4D43  # the campaign's variation stream ("MC"), apart from every flight's own
 
@@ -53,8 +62,10 @@ class VariationLimits:
     +-this (m, forward, right); ``thrust``: each lift rotor's and the
     pusher's thrust x(1 +- this); ``motor_tau``, ``servo_tau``: the motors'
     and servos' time constants x(1 +- this); ``servo_rate``: the servos'
-    rate limit x(1 +- this); ``sensor_noise``: noise 0..this times the
-    typical sensors'; ``sensor_delay_s``: IMU delay 0..this (s).
+    rate limit x(1 +- this); ``sensor_noise``: every error of the typical
+    sensors (:meth:`sil.sensors.SensorSpec.typical`: noise, residual bias,
+    drift, offsets) times 0..this; ``sensor_delay_s``: the IMU's read
+    latency 0..this (s; at most the 10 ms control period).
     """
 
     wind_mps: float = 5.0
@@ -108,7 +119,8 @@ class Variation:
     (the turbulence and sensor-noise streams, as a session's ``--seed``);
     ``wind`` steady NED wind and turbulence level; ``motor_tau``,
     ``servo_tau``, ``servo_rate`` factors on the nominal constants;
-    ``sensor_noise`` times the typical sensors' noise; ``sensor_delay_s`` s."""
+    ``sensor_noise`` times the typical sensors' errors; ``sensor_delay_s``
+    the IMU's latency, s (both 0: the ideal sensors, :meth:`sensors`)."""
 
     index: int = -1
     seed: int = 0
@@ -124,6 +136,16 @@ class Variation:
     def nominal(self) -> bool:
         return (self.wind == Wind() and self.airframe.nominal and self.motor_tau == self.servo_tau
                 == self.servo_rate == 1.0 and self.sensor_noise == 0.0 and self.sensor_delay_s == 0.0)
+
+    def sensors(self) -> SensorSpec:
+        """The flight's sensors: the typical ones with every error in
+        :data:`SENSOR_ERRORS` times ``sensor_noise`` and the IMU read
+        ``sensor_delay_s`` late; the ideal sensors (the truth) when both are 0."""
+        if self.sensor_noise == 0.0 and self.sensor_delay_s == 0.0:
+            return SensorSpec.ideal()
+        typical = SensorSpec.typical()
+        scaled = {name: getattr(typical, name) * self.sensor_noise for name in SENSOR_ERRORS}
+        return replace(typical, **scaled, imu_delay_s=self.sensor_delay_s)
 
     def properties(self, defined: Callable[[str], float]) -> dict[str, float]:
         """The JSBSim property values of this variation (airframe and
@@ -166,9 +188,35 @@ class Variation:
                 "sensor_delay_s": self.sensor_delay_s}
 
 
-def nominal(seed: int = 0) -> Variation:
-    """The nominal flight (calm air, the nominal airframe and actuators, ideal sensors)."""
-    return Variation(index=-1, seed=seed)
+#: ``sensor_noise`` and ``sensor_delay_s`` of a session's sensor sets
+#: (``--sensors``): the typical sensors as they are, or the ideal ones.
+SENSOR_SETS = {"typical": (1.0, SensorSpec.typical().imu_delay_s), "ideal": (0.0, 0.0)}
+
+
+def with_sensors(var: Variation, sensors: str) -> Variation:
+    """``var`` flown with a session's sensor set (``typical`` or ``ideal``)."""
+    if sensors not in SENSOR_SETS:
+        raise ConfigError(f"sensors must be one of {', '.join(SENSOR_SETS)}, got {sensors!r}")
+    noise, delay = SENSOR_SETS[sensors]
+    return replace(var, sensor_noise=noise, sensor_delay_s=delay)
+
+
+def nominal(seed: int = 0, sensors: str = "ideal") -> Variation:
+    """The nominal flight (calm air, the nominal airframe and actuators)
+    with the ``ideal`` (default) or the ``typical`` sensors; ``seed`` the
+    flight's own."""
+    return with_sensors(Variation(index=-1, seed=seed), sensors)
+
+
+def of_session(seed: int, wind: Wind = Wind(), sensors: str = "typical", airframe: str = "varied") -> Variation:
+    """The world a lockstep session of ``seed`` flies (``qpsil run --seed
+    --sensors --airframe``): the airframe drawn from the seed as the flight
+    process draws it (``varied``) or the nominal one, the typical sensors
+    (``sensor_noise`` 1, the typical IMU delay) or the ideal ones."""
+    if airframe not in ("varied", "nominal"):
+        raise ConfigError(f"a session flies a varied or nominal airframe, got {airframe!r}")
+    af = Airframe.draw(rng_for(seed, "airframe")) if airframe == "varied" else Airframe()
+    return with_sensors(Variation(index=-1, seed=int(seed), wind=wind, airframe=af), sensors)
 
 
 def draw(campaign_seed: int, index: int, limits: VariationLimits = VariationLimits()) -> Variation:
@@ -196,4 +244,5 @@ def draw(campaign_seed: int, index: int, limits: VariationLimits = VariationLimi
                      sensor_delay_s=lim.sensor_delay_s * 0.5 * (u[11] + 1.0))
 
 
-__all__ = ["Variation", "VariationLimits", "NONE", "draw", "nominal", "ACTUATOR_PROPERTIES"]
+__all__ = ["Variation", "VariationLimits", "NONE", "draw", "nominal", "ACTUATOR_PROPERTIES", "SENSOR_ERRORS",
+           "of_session", "with_sensors", "SENSOR_SETS"]

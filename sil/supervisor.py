@@ -16,6 +16,14 @@ and quotes the end of its log.
 
 Timeouts of scenario steps are in simulated seconds, measured from the
 autopilot's telemetry; a wall-clock watchdog catches a stalled session.
+
+A lockstep session ends at a simulated instant the scenario defines: the
+autopilot pauses the flight ``tail_s`` after the mission completes
+(``--end-after-mission``) and says so; the supervisor waits for that before
+it stops the processes, so the same scenario and seed give the same log.
+``sensors`` ("typical" or "ideal") and ``airframe`` ("varied" or "nominal")
+go to the flight; with ideal sensors the autopilot flies on the truth
+(``AHRS_SRC`` 0), the behaviour before the sensor model.
 """
 
 from __future__ import annotations
@@ -42,9 +50,11 @@ from kernel.state import check_seed, format_number
 from kernel.telemetry import FlightMode
 from sil.errors import SilError
 from sil.wire.errors import LinkError
-from sil.wire.ids import AP_COMPONENT, AP_SYSTEM, FLIGHT_COMPONENT, GCS_COMPONENT, GCS_SYSTEM
+from sil.wire.ids import AP_COMPONENT, AP_SYSTEM, GCS_COMPONENT, GCS_SYSTEM
 from sil.wire.link import Link, format_endpoint, parse_endpoint
+from sil.wire.signing import Signing, load_key
 
+from .flightconfig import AIRFRAMES, SENSOR_SETS
 from .mission import MissionItem, scenario_items
 from .scenario import Scenario
 
@@ -115,12 +125,23 @@ class SessionConfig:
     autopilot: str = "qpsil"
     ardupilot_bin: Path | None = None  # default: $QPSIL_ARDUPILOT
     ardupilot_parm: tuple[Path, ...] = ()  # --defaults files (default: the shipped ardupilot.parm)
+    #: MAVLink 2 signing key file of the autopilot's ground link: the
+    #: autopilot gets it, and the supervisor signs with it.
+    signing_key: Path | None = None
+    sensors: str = "typical"
+    airframe: str = "varied"
 
     def __post_init__(self) -> None:
         if self.autopilot not in AUTOPILOTS:
             raise ConfigError(f"--autopilot: expected one of {', '.join(AUTOPILOTS)}, got {self.autopilot!r}")
         if not (self.speed > 0 and math.isfinite(self.speed)):
             raise ConfigError(f"--speed must be a positive number, got {self.speed}")
+        if self.signing_key is not None:
+            load_key(self.signing_key)  # a bad key file is a one-line error before anything starts
+        if self.sensors not in SENSOR_SETS:
+            raise ConfigError(f"--sensors must be one of {', '.join(SENSOR_SETS)}, got {self.sensors!r}")
+        if self.airframe not in AIRFRAMES:
+            raise ConfigError(f"--airframe must be one of {', '.join(AIRFRAMES)}, got {self.airframe!r}")
         check_seed(self.seed, "--seed")
         for t in self.gcs_targets:
             parse_endpoint(t, what="--telemetry")
@@ -272,7 +293,6 @@ class Session:
         self.event_cb = event
         self.children = {n: _Child(n, self.out) for n in ("logger", "flight", "autopilot")}
         self.link: Link | None = None
-        self.ctl: Link | None = None
         self.ap_addr: tuple[str, int] | None = None
         self.flight_addr: tuple[str, int] | None = None
         # Replies the set-up waits for are queued, so a burst (a parameter
@@ -290,6 +310,7 @@ class Session:
         self.step_times: list[tuple[int, str, float, float]] = []
         self.events: list[tuple[float, str]] = []
         self.mission_done = asyncio.Event()
+        self.session_end = asyncio.Event()  # the autopilot paused the flight (lockstep)
         self.failure: str | None = None
         self.failed = asyncio.Event()
         self.last_telemetry = time.monotonic()
@@ -331,6 +352,8 @@ class Session:
                 text = self._statustext(msg)
                 if text is not None:
                     self._event(text)
+                    if text.startswith(_END_TEXT):
+                        self.session_end.set()
                     if msg.severity <= mavlink.MAV_SEVERITY_ERROR and self.t_release > 0:
                         self._fail(f"autopilot: {text}")
         if kind in _REPLY_TYPES:
@@ -420,7 +443,8 @@ class Session:
         # as --opt=VALUE: argparse takes a separate "-1,0,0" for an option.
         args = ["--bind", "udp:127.0.0.1:0", f"--ic={ic.to_arg()}",
                 f"--heading={format_number(ic.heading_deg)}", f"--wind={wind.to_arg()}",
-                f"--turbulence={wind.turbulence}", f"--seed={cfg.seed}",
+                f"--turbulence={wind.turbulence}", f"--seed={cfg.seed}", f"--sensors={cfg.sensors}",
+                f"--airframe={cfg.airframe}",
                 f"--physics-rate={format_number(cfg.physics_rate_hz)}",
                 f"--control-rate={format_number(cfg.control_rate_hz)}", "--paused"]
         args += ["--lockstep"] if cfg.lockstep else ["--realtime", f"--speed={format_number(cfg.speed)}"]
@@ -438,7 +462,15 @@ class Session:
             args.append("--gcs-bind-fallback")
         for target in cfg.gcs_targets:
             args += ["--gcs-target", target]
-        args += ["--lockstep"] if cfg.lockstep else ["--realtime"]
+        if cfg.signing_key is not None:
+            args += ["--signing-key", str(Path(cfg.signing_key).resolve())]
+        # The autopilot releases the flight when the mission starts (and ends
+        # a lockstep session): the whole exchange passes its taps in one order.
+        args.append("--release-on-mission")
+        if cfg.lockstep:
+            args += ["--lockstep", f"--end-after-mission={format_number(self.scenario.tail_s)}"]
+        else:
+            args += ["--realtime"]
         return args
 
     async def _set_params(self, params: dict[str, float]) -> None:
@@ -522,6 +554,10 @@ class Session:
             "scenario": self.scenario.source,
             "scenario_name": self.scenario.name,
             "seed": str(self.cfg.seed),
+            "wind": self.scenario.wind.to_arg(),
+            "turbulence": self.scenario.wind.turbulence,
+            "sensors": self.cfg.sensors,
+            "airframe": self.cfg.airframe,
             "clock": "lockstep" if self.cfg.lockstep else f"realtime x{self.cfg.speed:g}",
             "physics_rate_hz": f"{self.cfg.physics_rate_hz:g}",
             "control_rate_hz": f"{self.cfg.control_rate_hz:g}",
@@ -539,8 +575,9 @@ class Session:
         watchers: list[asyncio.Task] = []
         try:
             (self.out / "scenario.toml").write_text(self.scenario.source)
+            key = load_key(self.cfg.signing_key) if self.cfg.signing_key is not None else None
             self.link = Link("supervisor", system_id=GCS_SYSTEM, component_id=GCS_COMPONENT,
-                             accept_ids=_MONITOR_IDS)
+                             accept_ids=_MONITOR_IDS, signing=Signing(key) if key is not None else None)
             loop.add_reader(self.link.fileno(), self._on_readable)
             logger, flight, autopilot = (self.children[n] for n in ("logger", "flight", "autopilot"))
             epoch = self.cfg.epoch if self.cfg.epoch != "auto" else ("fixed" if self.cfg.lockstep else "now")
@@ -549,14 +586,6 @@ class Session:
                                 "--metadata", str(self.out / "metadata.json"), f"--epoch={epoch}"]
                                + ([f"--live={self.cfg.foxglove_live}"] if self.cfg.foxglove_live else []))
             logger_ports = await logger.ports(self.cfg.startup_timeout_s)
-            self.live_url = logger_ports.get("live")
-            # The flight answers the supervisor directly, so no autopilot tap
-            # sees that exchange: a control link of its own, tapped to the
-            # logger's sil tap, keeps the log (and the flight's sequence) whole.
-            self.ctl = Link("control", system_id=GCS_SYSTEM, component_id=GCS_COMPONENT,
-                            tap=parse_endpoint(logger_ports["tap_sil"], what="logger port file"),
-                            tap_rx=True, accept_ids={mavlink.MAVLINK_MSG_ID_COMMAND_ACK})
-            loop.add_reader(self.ctl.fileno(), self._on_readable, self.ctl)
             await flight.start(self.cfg.python, "sil.flight", self._flight_args())
             flight_ports = await flight.ports(self.cfg.startup_timeout_s)
             self.flight_addr = parse_endpoint(flight_ports["sil"], what="flight port file")
@@ -579,6 +608,8 @@ class Session:
                 raise SessionFailed(f"no HEARTBEAT from the autopilot within {self.cfg.startup_timeout_s:g} s: "
                                     f"{autopilot.tail()}")
             params = {**self.scenario.params, **self.cfg.extra_params}
+            if self.cfg.sensors == "ideal":
+                params.setdefault("AHRS_SRC", 0.0)  # the truth, as before the sensor model
             if params:
                 await self._set_params(params)
             if self.before_release is not None:
@@ -592,13 +623,11 @@ class Session:
             result = await self._command(self.ap_addr, mavlink.MAV_CMD_MISSION_START, 0, len(self.items) - 1)
             if result != mavlink.MAV_RESULT_ACCEPTED:
                 raise SessionFailed(f"autopilot refused to start the mission (MAV_RESULT {result})")
-            result = await self._command(self.flight_addr, mavlink.MAV_CMD_DO_PAUSE_CONTINUE, 1,
-                                         component=FLIGHT_COMPONENT, link=self.ctl)
-            if result != mavlink.MAV_RESULT_ACCEPTED:
-                raise SessionFailed(f"flight process refused to start (MAV_RESULT {result})")
             self.t_release = time.monotonic()
             self.last_telemetry = self.t_release
             await self._monitor()
+            if self.cfg.lockstep and not self.failure:
+                await self._await_end()
             self.t_end = time.monotonic()
             if self.failure:
                 raise SessionFailed(self.failure)
@@ -618,13 +647,13 @@ class Session:
         finally:
             for w in watchers:
                 w.cancel()
-            for link in (self.link, self.ctl):
+            for link in (self.link,):
                 if link is not None:
                     loop.remove_reader(link.fileno())
             await asyncio.gather(self.children["flight"].stop(5.0), self.children["autopilot"].stop(5.0))
             await asyncio.sleep(0.2)  # let the logger drain the last datagrams
             await self.children["logger"].stop(15.0)
-            for link in (self.link, self.ctl):
+            for link in (self.link,):
                 if link is not None:
                     link.close()
         wall = (self.t_end or time.monotonic()) - (self.t_release or t0)
@@ -652,6 +681,17 @@ class Session:
                 self._fail(f"no telemetry from the autopilot for {self.cfg.stall_timeout_s:g} s "
                            f"(simulation stalled at t = {self.sim_time:.2f} s)")
 
+    async def _await_end(self) -> None:
+        """Wait for the autopilot's end of session (the flight paused at the
+        scenario's tail), or fail after a stall."""
+        deadline = time.monotonic() + self.cfg.stall_timeout_s
+        while not self.session_end.is_set() and not self.failed.is_set():
+            if time.monotonic() > deadline:
+                self._fail(f"no end of session {self.scenario.tail_s:g} s after the mission "
+                           f"(simulation at t = {self.sim_time:.2f} s)")
+                return
+            await asyncio.sleep(0.02)
+
     def status(self) -> dict[str, Any]:
         wall = time.monotonic() - self.t_release if self.t_release else 0.0
         steps = self.scenario.steps
@@ -659,6 +699,9 @@ class Session:
         return {"sim_time": self.sim_time, "mode": _mode_name(self.mode), "armed": self.armed,
                 "step": self.step_index + 1, "steps": len(steps), "label": label,
                 "rtf": self.sim_time / wall if wall > 0 else 0.0}
+
+
+_END_TEXT = "end of session:"  # autopilot.process's STATUSTEXT when it pauses the flight
 
 
 def _param_name(msg: Message) -> str:

@@ -28,6 +28,7 @@ import errno
 import select
 import socket
 import struct
+import time
 from dataclasses import asdict, dataclass
 from typing import Any, Iterable, Sequence
 
@@ -36,10 +37,16 @@ from kernel.dialect import Message, mavlink
 from .codec import V2_MAGIC, V2_SIGNED, FrameCodec, split_frames
 from .endpoints import udp_address
 from .errors import LinkError
+from .signing import OK as _SIG_OK
+from .signing import REPLAYED as _SIG_REPLAYED
+from .signing import UNSIGNED as _SIG_UNSIGNED
+from .signing import UNSIGNED_OK as _SIG_UNSIGNED_OK
+from .signing import Signing
 
 Address = tuple[str, int]
 
-_MAX_PEERS = 8
+_MAX_LEARNED = 16  # learned peers kept at once; the longest silent one makes room
+_PEER_IDLE_S = 10.0  # a learned peer silent this long is forgotten
 _DRAIN_LIMIT = 256  # datagrams read per recv() call at most
 
 
@@ -85,6 +92,9 @@ class LinkStats:
     rx_bad: int = 0
     rx_unknown: int = 0
     rx_filtered: int = 0
+    rx_unsigned: int = 0  # with a signing key: frames without a signature, dropped
+    rx_bad_signature: int = 0  # with a signing key: wrong signature (another key, a changed byte)
+    rx_replayed: int = 0  # with a signing key: a good signature on an old timestamp
     last_error: str = ""
 
     def as_dict(self) -> dict[str, int | str]:
@@ -104,7 +114,11 @@ class Link:
         Addresses :meth:`send` writes to when no ``to=`` is given.
     learn_peers:
         Add the source of every valid incoming datagram to the peers, as
-        PX4 SITL answers whichever ground station writes to it.
+        PX4 SITL answers whichever ground station writes to it. A learned
+        peer silent for ``peer_idle_s`` is forgotten, and when
+        :data:`_MAX_LEARNED` are known the one silent longest makes room
+        for a new one, so every live ground station gets the telemetry;
+        the ``peers`` given are kept for good.
     system_id, component_id:
         MAVLink source ids stamped on every frame sent.
     tap, tap_rx:
@@ -113,6 +127,12 @@ class Link:
         Decode only frames with these message ids; others are skipped
         undecoded and counted in ``stats.rx_filtered`` (a monitor that wants
         HEARTBEAT and STATUSTEXT need not pay for 100 Hz telemetry).
+    signing:
+        MAVLink 2 signing (:mod:`sil.wire.signing`): every frame sent is
+        signed, and a received frame is decoded only if its signature is
+        good and new (or it is one of the few messages allowed unsigned);
+        the others are counted in ``rx_unsigned``, ``rx_bad_signature``,
+        ``rx_replayed`` and dropped.
     """
 
     def __init__(
@@ -128,11 +148,19 @@ class Link:
         tap_rx: bool = False,
         rcvbuf: int = 4 << 20,
         accept_ids: Iterable[int] | None = None,
+        signing: Signing | None = None,
+        peer_idle_s: float = _PEER_IDLE_S,
     ) -> None:
         self.name = name
+        self.signing = signing
         self.stats = LinkStats()
         self.peers: list[Address] = [resolve(a, what=f"link {name!r} peer") for a in peers]
         self.learn_peers = learn_peers
+        self.peer_idle_s = peer_idle_s
+        self._fixed_peers = frozenset(self.peers)
+        self._learned: dict[Address, float] = {}  # learned peer -> when last heard (monotonic s)
+        self._next_sweep = 0.0
+        self._verified = False  # the last datagram decoded held a frame signed with our key
         self.tap = resolve(tap, what=f"link {name!r} tap") if tap is not None else None
         self.tap_rx = tap_rx and tap is not None
         self.accept_ids: frozenset[int] | None = (
@@ -167,6 +195,8 @@ class Link:
         mav = self.mav
         data = msg.pack(mav)
         mav.seq = (mav.seq + 1) & 0xFF
+        if self.signing is not None:
+            data = self.signing.sign(data)
         return data
 
     def send(self, *msgs: Message, to: Address | Sequence[Address] | None = None) -> None:
@@ -191,17 +221,17 @@ class Link:
         ``send_raw(data, msgs=n)``.
         """
         mav = self.mav
-        if mav.signing.sign_outgoing:
-            return self.pack(msg_cls(*args))
         c = self._codecs.get(msg_cls) or self.codec(msg_cls)
         seq = mav.seq
         mav.seq = (seq + 1) & 0xFF
-        return c.frame(c.payload(*args), seq, mav.srcSystem, mav.srcComponent)
+        frame = c.frame(c.payload(*args), seq, mav.srcSystem, mav.srcComponent)
+        return frame if self.signing is None else self.signing.sign(frame)
 
     def fast_decode(self, *msg_classes: type[Message]) -> None:
         """Decode these message types with :class:`FrameCodec` instead of
-        pymavlink (same messages, same counters, about 4x faster). Signed
-        and MAVLink 1 frames still go through pymavlink."""
+        pymavlink (same messages, same counters, about 4x faster). MAVLink 1
+        frames, and signed ones on a link without a key (which cannot check
+        them), still go through pymavlink."""
         for cls in msg_classes:
             self._fast[cls.id] = self.codec(cls)
 
@@ -235,21 +265,24 @@ class Link:
                 self.stats.tx_errors += 1
 
     # -- receiving -------------------------------------------------------
-    def recv(self, timeout: float | None = 0.0) -> list[Message]:
-        """Messages from the datagrams waiting now, or within ``timeout`` s.
+    def recv(self, timeout: float | None = 0.0, max_datagrams: int = _DRAIN_LIMIT) -> list[Message]:
+        """Messages from the datagrams waiting now, or within ``timeout`` s
+        (at most ``max_datagrams`` datagrams read; the rest wait for the
+        next call).
 
         Returns an empty list on timeout. ``timeout=None`` waits forever.
         """
-        return [m for m, _ in self._recv(timeout)]
+        return [m for m, _ in self._recv(timeout, max_datagrams)]
 
-    def recv_from(self, timeout: float | None = 0.0) -> list[tuple[Message, Address]]:
+    def recv_from(self, timeout: float | None = 0.0,
+                  max_datagrams: int = _DRAIN_LIMIT) -> list[tuple[Message, Address]]:
         """Like :meth:`recv`, with the sender address of each message."""
-        return self._recv(timeout)
+        return self._recv(timeout, max_datagrams)
 
-    def _recv(self, timeout: float | None) -> list[tuple[Message, Address]]:
+    def _recv(self, timeout: float | None, max_datagrams: int = _DRAIN_LIMIT) -> list[tuple[Message, Address]]:
         sock = self.sock
         out: list[tuple[Message, Address]] = []
-        for _ in range(_DRAIN_LIMIT):
+        for _ in range(max_datagrams):
             try:
                 data, addr = sock.recvfrom(65536)
             except BlockingIOError:
@@ -276,10 +309,41 @@ class Link:
             n_before = len(out)
             for msg in self.decode_datagram(data):
                 out.append((msg, addr))
-            if len(out) > n_before and self.learn_peers and addr not in self.peers:
-                if len(self.peers) < _MAX_PEERS:
-                    self.peers.append(addr)
+            if len(out) > n_before and self.learn_peers and addr not in self._fixed_peers \
+                    and (self.signing is None or self._verified):  # a key: only key holders are peers
+                self._learn(addr)
         return out
+
+    def _learn(self, addr: Address) -> None:
+        now = time.monotonic()
+        learned = self._learned
+        if addr not in learned:
+            if addr in self.peers:  # added by hand: kept as a given peer
+                return
+            if now >= self._next_sweep:
+                self._next_sweep = now + 1.0
+                for a, seen in list(learned.items()):
+                    if now - seen > self.peer_idle_s:
+                        self.forget(a)
+            if len(learned) >= _MAX_LEARNED:
+                self.forget(min(learned, key=learned.__getitem__))
+            self.peers.append(addr)
+        learned[addr] = now
+
+    def forget(self, addr: Address) -> None:
+        """Stop sending to a learned peer (the given peers stay)."""
+        if self._learned.pop(addr, None) is not None:
+            self.peers.remove(addr)
+
+    def expire_peers(self, now: float | None = None) -> list[Address]:
+        """Forget the learned peers silent for more than ``peer_idle_s``;
+        returns them. :meth:`recv` does this as new peers arrive; a sender
+        calls it now and then so a silent table empties too."""
+        now = time.monotonic() if now is None else now
+        gone = [a for a, seen in self._learned.items() if now - seen > self.peer_idle_s]
+        for a in gone:
+            self.forget(a)
+        return gone
 
     def decode_datagram(self, data: bytes) -> list[Message]:
         """Split one datagram into frames and decode each.
@@ -294,14 +358,29 @@ class Link:
         accept = self.accept_ids
         fast = self._fast
         known = mavlink.mavlink_map
+        signing = self.signing
+        self._verified = False
         for i, flen, msgid in split_frames(data, self._bad):
+            verified = False
+            if signing is not None:
+                verdict = signing.check(data, i, flen, msgid)
+                if verdict == _SIG_OK:
+                    verified = self._verified = True
+                elif verdict != _SIG_UNSIGNED_OK:
+                    if verdict == _SIG_UNSIGNED:
+                        stats.rx_unsigned += 1
+                    elif verdict == _SIG_REPLAYED:
+                        stats.rx_replayed += 1
+                    else:
+                        stats.rx_bad_signature += 1
+                    continue
             if accept is not None and msgid not in accept:
                 if msgid in known:
                     stats.rx_filtered += 1
                 else:  # not in the dialect: unknown whether or not it was wanted
                     stats.rx_unknown += 1
                 continue
-            if fast and data[i] == V2_MAGIC and not data[i + 2] & V2_SIGNED:
+            if fast and data[i] == V2_MAGIC and (verified or not data[i + 2] & V2_SIGNED):
                 codec = fast.get(msgid)
                 if codec is not None:
                     try:

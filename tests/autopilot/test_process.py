@@ -15,8 +15,9 @@ from pathlib import Path
 
 import pytest
 
-from autopilot.config import PARAMS
-from autopilot.process import EXIT_SIL_LOST, CheckedParamStore, parse_args
+from autopilot.config import PARAMS, CheckedParamStore
+from autopilot.process import EXIT_SIL_LOST
+from autopilot.processconfig import parse_args
 from kernel.dialect import mavlink as M
 from kernel.errors import ConfigError
 from kernel.telemetry import FlightMode

@@ -16,10 +16,11 @@ from kernel.telemetry import CTRL_FIELDS
 from qpsil.batchsil import BatchError, BatchSIL, TestFlight, gains_file, outcome, push_values
 from qpsil.comparison import extract_steps
 from qpsil.validation import push_hook
-from qpsil.variations import Variation, VariationLimits, draw, nominal
+from qpsil.variations import Variation, VariationLimits, draw, nominal, of_session
 from sil.airframe import Airframe
 from sil.log.reader import LogReader
 from sil.scenario import parse_scenario
+from sil.sensors import SensorSpec
 from sil.supervisor import SessionConfig, run_session
 
 
@@ -30,30 +31,36 @@ def sim() -> BatchSIL:
 
 # -- the same step, both ways --------------------------------------------------------------
 
+# (mode, axis, gains, wind, sensors, airframe): the session's defaults (the
+# typical sensors and the estimator, the seed's airframe) and the ideal case
 CASES = [
-    ("quad", "roll", Gains(1.3, 0.12, 0.06), Wind()),
-    ("quad", "pitch", Gains(0.9, 0.05, 0.03), Wind(2.0, -1.5, 0.0, "light")),
-    ("transition", "pitch", Gains(1.1, 0.1, 0.04), Wind()),
-    ("fw", "roll", Gains(0.8, 0.2, 0.05, damp=0.02), Wind()),
+    ("quad", "roll", Gains(1.3, 0.12, 0.06), Wind(), "typical", "varied"),
+    ("quad", "roll", Gains(1.3, 0.12, 0.06), Wind(), "ideal", "nominal"),
+    ("quad", "pitch", Gains(0.9, 0.05, 0.03), Wind(2.0, -1.5, 0.0, "light"), "typical", "varied"),
+    ("transition", "pitch", Gains(1.1, 0.1, 0.04), Wind(), "typical", "varied"),
+    ("fw", "roll", Gains(0.8, 0.2, 0.05, damp=0.02), Wind(), "typical", "varied"),
 ]
 
 
 @pytest.mark.sil
-@pytest.mark.parametrize("mode,axis,gains,wind", CASES, ids=[f"{c[0]}-{c[1]}" for c in CASES])
-def test_batch_matches_three_process_session(tmp_path, sim, mode, axis, gains, wind):
+@pytest.mark.parametrize("mode,axis,gains,wind,sensors,airframe", CASES,
+                         ids=[f"{c[0]}-{c[1]}-{c[4]}" for c in CASES])
+def test_batch_matches_three_process_session(tmp_path, sim, mode, axis, gains, wind, sensors, airframe):
     flight = TestFlight(mode, axis)
     seed = 7
     gf = gains_file({(mode, axis): gains})
     scenario = parse_scenario(flight.scenario_text(seed, wind), str(tmp_path / "flight.toml"))
     pushed: dict[str, float] = {}
     cfg = SessionConfig(scenario=scenario, out_dir=tmp_path / "session", lockstep=True, seed=seed,
-                        gcs_targets=(), live=False)
+                        gcs_targets=(), live=False, sensors=sensors, airframe=airframe)
     res = run_session(cfg, before_release=push_hook(gf, pushed))
     assert res.ok, res.reason
     assert pushed == push_values(gf)  # what the batch SIL writes is what the push wrote, to the bit
     t_log, ctrl_log = LogReader(res.log_path).ctrl()
 
-    rec = sim.fly(flight, gf, Variation(seed=seed, wind=wind))
+    world = of_session(seed, wind, sensors, airframe)
+    assert world.sensors() == (SensorSpec.typical() if sensors == "typical" else SensorSpec.ideal())
+    rec = sim.fly(flight, gf, world)
     assert rec.ok, rec.reason
     n = len(rec.t)
     assert len(t_log) > n  # the session flew the whole test window; the batch stops at the horizon

@@ -40,7 +40,8 @@ def test_table_model_file_figures_and_report(logs, tmp_path, capsys):
               "0.988", "0.936", "tuner models", "model file:"):
         assert s in text.out, s
     mf = modelfile.load(out)
-    assert set(mf.keys()) == {"quad/roll", "quad/roll/arx", "fw/roll", "fw/roll/arx", "unified/roll"}
+    assert set(mf.keys()) == {"quad/roll", "quad/roll/arx", "quad/roll/paper", "fw/roll", "fw/roll/arx",
+                              "fw/roll/paper", "unified/roll"}
     assert set(mf.meta[MARKER_KEY]) == {"quad/roll", "fw/roll"}
     assert sorted(p.name for p in (tmp_path / "figs").iterdir()) == ["sysid_fw_roll.png", "sysid_quad_roll.png"]
     md = (tmp_path / "sysid.md").read_text()
@@ -54,7 +55,8 @@ def test_mode_axis_lags_neurons_and_seed(logs, tmp_path, capsys):
                  "--neurons", "4", "--seed", "7", "--no-unified", "--quiet"])
     assert code == 0, capsys.readouterr().err
     mf = modelfile.load(out)
-    assert set(mf.keys()) == {"fw/roll", "fw/roll/arx"}
+    assert set(mf.keys()) == {"fw/roll", "fw/roll/arx", "fw/roll/paper"}
+    assert mf["fw/roll/paper"].training["settings"]["epochs"] == 1  # the paper's one online pass
     m = mf.model("fw/roll")
     assert (m.ny, m.nu, m.structure.n_hidden) == (2, 1, 4)
     assert mf["fw/roll"].training["seed"] == 7 and "selection" not in mf["fw/roll"].training
@@ -154,20 +156,23 @@ def test_a_short_sil_session_to_a_model_file(tmp_path):
     assert "quad" in ident.stdout and "n/a: integrating" in ident.stdout and "tuner models" in ident.stdout
 
     mf = modelfile.load(model)
-    assert set(mf.keys()) == {"quad/roll", "quad/roll/arx"}
+    assert set(mf.keys()) == {"quad/roll", "quad/roll/arx", "quad/roll/paper"}
     assert mf.meta[MARKER_KEY] == {"quad/roll": mf.meta["recommendation"]["quad/roll"]["key"]}
     for key in mf.keys():
         e = mf[key]
         assert e.logs == {"session.mcap": sha256_file(log)}
         assert e.training["damp"] == pytest.approx(0.1)  # Q_RLL_DAMP, as flown
-        assert e.training["airspeed_mps"] < 1.0
+        # the pitot in hover: its noise floor (sqrt(2 sigma / rho), about 1.6 m/s) and offset, not zero
+        assert e.training["airspeed_mps"] < 4.0
         (seg,) = e.training["segments"]
         assert seg.startswith("quad roll sweep (test 1, session.mcap")
         assert e.training["gains_flown"][seg]["roll"] == pytest.approx({"kp": 2.5, "ki": 0.5, "kd": 0.35})
         v = e.scores["validation"]["quad/roll"]
         assert v["segments"][0].startswith("quad roll doublet (test 2")
         # The scores are computed: one step ahead, closed loop; free run marked as not applying.
-        assert 0.9 < v["one_step"]["r2"] <= 1.0 and v["one_step"]["rmse"] > 0
+        if not key.endswith("/paper"):  # the paper-literal network predicts worse (it is there to compare)
+            assert 0.9 < v["one_step"]["r2"] <= 1.0
+        assert v["one_step"]["rmse"] > 0
         assert v["closed_loop"]["r2"] is not None and v["closed_loop"]["rmse"] > 0
         assert v["free_run_applies"] is False and v["free_run"]["note"] == "n/a: integrating"
         assert 0.9 < v["persistence_r2"] < 1.0
