@@ -6,6 +6,7 @@ repeatable on a reused model; variations reach the physics."""
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -119,6 +120,26 @@ def test_variation_reaches_the_physics(sim):
     # and back to nominal: the model's own values again
     assert np.array_equal(sim.fly(flight, variation=nominal(1)).ctrl, base.ctrl)
     assert sim.model.property("propulsion/rotors/lag-per-s") == pytest.approx(20.0)
+
+
+def test_sensor_noise_and_delay_reach_the_control_law(sim):
+    flight = TestFlight("quad", "roll", horizon_s=1.0)
+    typical = Variation(seed=2, sensor_noise=1.0, sensor_delay_s=SensorSpec.typical().imu_delay_s)
+    assert typical.sensors() == SensorSpec.typical() and nominal(2).sensors() == SensorSpec.ideal()
+    spec = replace(typical, sensor_noise=2.0, sensor_delay_s=0.005).sensors()
+    assert spec.gyro_nd == pytest.approx(2 * SensorSpec.typical().gyro_nd) and spec.imu_delay_s == 0.005
+    runs = [sim.fly(flight, variation=v) for v in (typical, replace(typical, sensor_noise=2.0),
+                                                   replace(typical, sensor_delay_s=0.005), nominal(2))]
+    assert all(r.ok for r in runs)
+    roll = CTRL_FIELDS.index("roll_pid")  # the roll loop's output: flown on the estimate
+    for i in range(len(runs)):
+        for j in range(i + 1, len(runs)):
+            assert not np.array_equal(runs[i].ctrl[:, roll], runs[j].ctrl[:, roll]), (i, j)
+    # a campaign's flights draw their sensors within the limits
+    for k in range(50):
+        v = draw(9, k)
+        assert 0 <= v.sensor_noise <= 2.0 and 0 <= v.sensor_delay_s <= 0.005
+        assert v.sensors().imu_delay_s == v.sensor_delay_s
 
 
 def test_a_failed_test_says_why(sim):
