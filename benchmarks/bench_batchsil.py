@@ -177,7 +177,8 @@ def main() -> None:
     print(f"  {'all':<26}{sim_t:>15.1f}{wall_t:>8.2f}{sim_t / wall_t:>7.1f}{batch_core:>10.1f}")
     pieces = bench_pieces()
     total = sum(pieces.values())
-    print(f"\nbatch SIL control step, hover, typical sensors: {total:.0f} us = {0.01e6 / total:.0f}x real time on this core")
+    print(f"\nbatch SIL control step, hover, typical sensors: {total:.0f} us on the wall clock = "
+          f"{0.01e6 / total:.0f}x real time (timed in pieces, under the load printed)")
     for k, v in pieces.items():
         print(f"  {k:<32}{v:>7.1f} us  {100 * v / total:>4.0f} %")
     js = bench_jsbsim()
