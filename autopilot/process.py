@@ -245,12 +245,16 @@ class AutopilotProcess:
         return self.exit_code
 
     def _wall_tasks(self, now: float) -> None:
-        if now - self._hb_wall >= 1.0:
+        # Lockstep: one wall-clock heartbeat per link to announce us, then
+        # heartbeats on simulated time only (and in answer to a GCS's), so
+        # the log of a seed does not depend on how long the waits took.
+        once = self.cfg.lockstep
+        if now - self._hb_wall >= 1.0 and not (once and self._hb_wall):
             self._send_heartbeat(now)
         if now >= self._next_expiry:
             self._next_expiry = now + 1.0
             self.gcs.expire_peers(now)  # ground stations that went away stop getting telemetry
-        if not self._states_flowing and now - self._sil_hb_wall >= 1.0:
+        if not self._states_flowing and now - self._sil_hb_wall >= 1.0 and not (once and self._sil_hb_wall):
             self._sil_hb_wall = now
             self.sil.send(self._heartbeat_msg())
         if self._release_at and not self._states_flowing and now - self._release_at >= 1.0:
@@ -262,7 +266,10 @@ class AutopilotProcess:
             if msgs:
                 self.gcs.send(*msgs, to=addr)
         fs = self.ap.cfg.failsafe
-        if self._sil_seen and now - self._sil_seen > fs.sil_timeout:
+        # Lockstep: the flight is silent by design until released and once
+        # paused at the end; silence counts only while states are due.
+        due = not self.cfg.lockstep or (self._states_flowing and not self._ended)
+        if due and self._sil_seen and now - self._sil_seen > fs.sil_timeout:
             self._sil_lost(now - self._sil_seen)
             return
         if self._gcs_seen and not self._gcs_lost and now - self._gcs_seen > fs.gcs_timeout:

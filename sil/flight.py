@@ -454,7 +454,10 @@ class FlightServer:
 
     def _heartbeat(self, now: float) -> None:
         self._next_heartbeat = now + _HEARTBEAT_PERIOD_S
-        targets = ([self.peer] if self.peer else []) + [a for a in self.gcs if a != self.peer]
+        # Lockstep: the autopilot gets its heartbeat on simulated time only
+        # (_send_state), none while the clock stands, so waits leave no trace in the log.
+        peer = [self.peer] if self.peer and not self.config.lockstep else []
+        targets = peer + [a for a in self.gcs if a != self.peer]
         if targets:
             self.link.send(self._heartbeat_msg(), to=targets)
 

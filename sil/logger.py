@@ -21,12 +21,18 @@ only from the vehicle's own components (system ``--vehicle-sysid``, 1:
 autopilot and flight), so a ground station's clock never moves the log's
 time axis; everything else gets the simulation time of the latest
 time-carrying message that arrived before it. The two taps are merged in
-kernel arrival order (SO_TIMESTAMPNS), and ``publish_time`` is the arrival
-time, so the log keeps the order in which the autopilot saw things.
+kernel arrival order (SO_TIMESTAMPNS), so the log keeps the order in which
+the autopilot saw things; ``publish_time`` is the arrival time, or with
+``--reproducible`` (lockstep sessions) the log time, so that one seed gives one
+file byte for byte: the wall-clock facts (start, duration, tap addresses,
+path) then stay beside the log (``session.meta.json``, ``--stats``).
 
 Crash safety: chunks are small (64 KiB) and the open chunk is closed and
 handed to the OS every ``--flush-interval`` s (0.5), so a SIGKILL loses at
-most about half a second; ``qpsil log recover`` rebuilds the index. The
+most about half a second (with ``--reproducible``, chunks close every
+``--flush-interval`` of simulated time instead, so their boundaries are the
+same in every run: a lockstep session loses at most that much simulated
+time); ``qpsil log recover`` rebuilds the index. The
 session metadata (``--metadata``, a flat JSON dict of strings the
 supervisor may write after the logger started) is polled, mirrored beside
 the log as ``session.meta.json`` for recovery, and written into the MCAP as
@@ -88,6 +94,8 @@ _ANC_SIZE = socket.CMSG_SPACE(_TS.size)
 _DRAIN_BATCH = 8192  # datagrams read from one socket before looking at the other
 _METADATA_POLL_S = 1.0
 _FINAL_DRAIN_S = 2.0
+# Session facts of the wall clock, kept out of a reproducible log (in session.meta.json).
+_WALL_SESSION_KEYS = ("log", "logger_started_unix_s")
 
 
 @dataclass(frozen=True)
@@ -114,6 +122,11 @@ class LoggerConfig:
     epoch_source: str = "fixed"
     foxglove: bool = True  # derive Foxglove's pose, transform and location channels
     live: Address | None = None  # serve the channels on Foxglove's WebSocket protocol here
+    # A lockstep session's log is a function of its seed alone: publish_time
+    # is the log time (not the arrival), and the wall-clock facts (start time,
+    # wall duration, socket addresses, the file's path) stay beside the log in
+    # session.meta.json and --stats, out of the MCAP.
+    reproducible: bool = False
 
     def __post_init__(self) -> None:
         if self.compression not in COMPRESSIONS:
@@ -197,8 +210,10 @@ class Logger:
                                     for link in self.links]
         self.tracker = SequenceTracker()
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        self.writer = LogWriter(self.path, compression=cfg.compression,
-                                chunk_size=cfg.chunk_size)
+        # Reproducible: chunks close by log time (flush-interval of simulated
+        # time) and size only, so their boundaries are the same in every run.
+        self.writer = LogWriter(self.path, compression=cfg.compression, chunk_size=cfg.chunk_size,
+                                chunk_span_ns=round(cfg.flush_interval_s * 1e9) if cfg.reproducible else 0)
         self.epoch_ns = cfg.epoch_ns
         self.writer.add_metadata(CLOCK_METADATA, clock_metadata(cfg.epoch_ns, cfg.epoch_source))
         self.derived = 0
@@ -271,7 +286,7 @@ class Logger:
             now = time.monotonic()
             if now >= next_flush:
                 if self.writer.pending_messages:
-                    self.writer.flush()
+                    self.writer.flush(close_chunk=not self.cfg.reproducible)
                 next_flush = now + flush_every
             if now >= next_poll:
                 self._poll_metadata()
@@ -363,6 +378,7 @@ class Logger:
         sim_ns = self.sim_ns
         epoch = self.epoch_ns
         live = self.live
+        reproducible = self.cfg.reproducible
         try:
             for arrival, k, data in batch:
                 self.rx_bytes[k] += len(data)
@@ -376,7 +392,7 @@ class Logger:
                     c = codec.channel
                     if c < 0:
                         c = codec.channel = self._channel(codec)
-                    add(c, epoch + t, arrival, payload, records)
+                    add(c, epoch + t, epoch + t if reproducible else arrival, payload, records)
                     records += 1
                     if live is not None:
                         live.log(codec.topic, payload, epoch + t)
@@ -406,7 +422,8 @@ class Logger:
             c = self._channels[topic] = self.writer.add_channel(topic, sid, message_encoding=encoding)
             if self.live is not None:
                 self.live.channel(topic, name, encoding, schema, encoding)
-        self.writer.add_message(c, self.epoch_ns + sim_ns, self._fox_arrival, data, self.derived)
+        t = self.epoch_ns + sim_ns
+        self.writer.add_message(c, t, t if self.cfg.reproducible else self._fox_arrival, data, self.derived)
         if self.live is not None:
             self.live.log(topic, data, self.epoch_ns + sim_ns)
         self.derived += 1
@@ -480,15 +497,22 @@ class Logger:
         self._meta_stamp = None
         self._poll_metadata()
         self._write_meta_json()
-        self.writer.add_metadata(SESSION_METADATA, self.session_metadata())
+        session = self.session_metadata()
         stats = self.stats()
+        links = stats["links"]
         flat = {
             "exit_reason": stats["exit_reason"], "messages": str(stats["messages"]),
             "wall_time_s": f"{stats['wall_time_s']:.3f}", "sim_time_s": f"{stats['sim_time_s']:.6f}",
             "seq_lost": str(stats["seq_lost"]),
             "sequence": json.dumps(stats["sequence"], sort_keys=True),
-            "links": json.dumps(stats["links"], sort_keys=True),
         }
+        if self.cfg.reproducible:
+            for key in _WALL_SESSION_KEYS:
+                session.pop(key, None)
+            del flat["wall_time_s"]
+            links = {name: {k: v for k, v in link.items() if k != "address"} for name, link in links.items()}
+        flat["links"] = json.dumps(links, sort_keys=True)
+        self.writer.add_metadata(SESSION_METADATA, session)
         self.writer.add_metadata(LOGGER_METADATA, flat)
         self.writer.finish()
         for link in self.links:
@@ -560,6 +584,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--epoch", default="fixed", metavar="fixed|now|ISO|NS",
                    help="log_time = this + simulation time: fixed (2025-01-01T00:00:00Z, the "
                         "default), now (the wall clock at start), an ISO 8601 UTC time or ns")
+    p.add_argument("--reproducible", action="store_true",
+                   help="publish_time = log time and no wall-clock facts in the file (lockstep: one seed, "
+                        "one file byte for byte); they stay in session.meta.json and --stats")
     p.add_argument("--no-foxglove", action="store_true",
                    help="no Foxglove pose, transform and location channels")
     p.add_argument("--live", default=None, metavar="HOST:PORT",
@@ -589,7 +616,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             raise ConfigError(f"--epoch: {exc}") from None
         cfg = LoggerConfig(
             out=out, epoch_ns=epoch_ns, epoch_source=epoch_source, foxglove=not args.no_foxglove,
-            live=None if args.live is None else parse_endpoint(args.live, what="--live"),
+            reproducible=args.reproducible, live=None if args.live is None else parse_endpoint(args.live, what="--live"),
             bind_sil=parse_endpoint(args.bind_sil, what="--bind-sil"),
             bind_gcs=parse_endpoint(args.bind_gcs, what="--bind-gcs"),
             bind_json=parse_endpoint(args.bind_json, what="--bind-json"),

@@ -584,6 +584,7 @@ class Session:
             await logger.start(self.cfg.python, "sil.logger",
                                ["--out", str(self.out / "session.mcap"),
                                 "--metadata", str(self.out / "metadata.json"), f"--epoch={epoch}"]
+                               + (["--reproducible"] if self.cfg.lockstep else [])
                                + ([f"--live={self.cfg.foxglove_live}"] if self.cfg.foxglove_live else []))
             logger_ports = await logger.ports(self.cfg.startup_timeout_s)
             await flight.start(self.cfg.python, "sil.flight", self._flight_args())

@@ -12,7 +12,8 @@ Format (the contract every reader relies on):
   message's ``time_usec``, else ``time_boot_ms``, else the latest simulation
   time seen), so Foxglove shows real dates (:mod:`.clock`: a fixed epoch in
   lockstep, the wall clock in real time); ``publish_time`` is wall-clock ns
-  when the logger received the datagram;
+  when the logger received the datagram, or the log time in a lockstep
+  session's reproducible log (``sil.logger --reproducible``);
 * Foxglove's well-known channels ``foxglove/tf`` (FrameTransform),
   ``foxglove/pose`` (PoseInFrame) and ``foxglove/location`` (LocationFix),
   protobuf by the Foxglove SDK, derived from the vehicle's state

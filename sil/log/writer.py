@@ -68,11 +68,16 @@ class LogWriter:
     (schemas, channels, statistics, chunk and metadata indexes) as mcap's
     own writer does. :meth:`flush` closes the current chunk and pushes it
     to the OS: after that a SIGKILL loses nothing already added.
+
+    ``chunk_span_ns`` > 0 also closes a chunk once it spans that much log
+    time: chunk boundaries that depend on the messages alone, not on when
+    the wall clock asked for a flush (a lockstep session's reproducible log).
     """
 
     def __init__(self, path: str | os.PathLike[str], *, compression: str = "zstd",
-                 chunk_size: int = CHUNK_SIZE, library: str = "") -> None:
+                 chunk_size: int = CHUNK_SIZE, library: str = "", chunk_span_ns: int = 0) -> None:
         self.path = Path(path)
+        self._chunk_span = chunk_span_ns
         self._compress = _compressor(compression)
         self._compression = "" if compression == "none" else compression
         self._chunk_size = chunk_size
@@ -136,6 +141,8 @@ class LogWriter:
                 self._records.append(rec)
                 self._size += len(rec)
             self._pending.clear()
+        if self._chunk_span and self._chunk_start >= 0 and log_time - self._chunk_start >= self._chunk_span:
+            self._finish_chunk()
         idx = self._index[channel]
         idx.append(log_time)
         idx.append(self._size)
@@ -202,9 +209,11 @@ class LogWriter:
         self._chunk_start = -1
         self._chunk_end = 0
 
-    def flush(self) -> None:
-        """Close the current chunk and hand everything to the OS."""
-        self._finish_chunk()
+    def flush(self, close_chunk: bool = True) -> None:
+        """Close the current chunk (unless told not to) and hand everything
+        written to the OS."""
+        if close_chunk:
+            self._finish_chunk()
         self._f.flush()
 
     @property

@@ -164,6 +164,7 @@ def test_command_acks(rig):
     assert rig.command(M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
                        FlightMode.FAILSAFE) == M.MAV_RESULT_DENIED
     assert rig.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 0) == M.MAV_RESULT_ACCEPTED
+    rig.state(sample(20_000))  # lockstep: the heartbeat is on simulated time (a mode change sends one)
     hb = rig.expect(lambda m: m.get_type() == "HEARTBEAT" and m.custom_mode == FlightMode.DISARMED)
     assert hb is not None and hb.type == 22 and hb.autopilot == M.MAV_AUTOPILOT_GENERIC
 

@@ -214,3 +214,35 @@ def test_unreadable_metadata_is_reported_not_fatal(tmp_path):
     session = LogReader(tmp_path / "session.mcap").metadata()["session"]
     assert session["seed"] == "1"  # the last good content
     assert "unreadable metadata" in session["metadata_error"]
+
+
+@pytest.mark.sil
+def test_reproducible_logs_are_the_same_bytes(tmp_path):
+    """--reproducible (what a lockstep session asks for): one session played
+    twice, at whatever pace the machine gives, into two directories gives one
+    file byte for byte; publish_time is the log time; the wall-clock facts
+    stay beside the log."""
+    files = []
+    for k in range(2):
+        out = tmp_path / f"r{k}"
+        out.mkdir()
+        proc, ports = start_logger(out, "--reproducible", "--flush-interval", "0.2")
+        # the second one stalls halfway: a wall-clock flush falls elsewhere
+        play(ports, FakeSession(), between=(lambda i, k=k: time.sleep(0.5) if k and i == 700 else None))
+        time.sleep(0.3)
+        rc, err = stop(proc)
+        assert rc == 0, err
+        files.append(out / "session.mcap")
+    assert files[0].read_bytes() == files[1].read_bytes()
+    r = LogReader(files[0])
+    got = list(r.messages())
+    assert got and all(g.publish_time_ns == r.epoch_ns + g.log_time_ns for g in got)
+    from mcap.reader import make_reader
+
+    with open(files[0], "rb") as f:
+        assert len(make_reader(f).get_summary().chunk_indexes) > 1
+    meta = r.metadata()
+    assert "log" not in meta["session"] and "logger_started_unix_s" not in meta["session"]
+    assert "wall_time_s" not in meta["logger"] and "address" not in meta["logger"]["links"]
+    beside = json.loads(meta_path(files[1]).read_text())
+    assert beside["log"] == str(files[1]) and float(beside["logger_started_unix_s"]) > 1.6e9

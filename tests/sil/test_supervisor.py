@@ -133,25 +133,9 @@ def _messages(path: Path) -> list[tuple[str, int, str]]:
             for r in LogReader(path).messages()]
 
 
-def _simulation_part(msgs: list[tuple[str, int, str]]) -> list[tuple[str, int, str]]:
-    """The messages but the heartbeats of processes waiting on the wall clock
-    (before t = 0 and after the end) and the link-layer sequence numbers that
-    those advance: what the same seed must reproduce whatever the machine's load."""
-    states = [t for topic, t, _ in msgs if topic == "mavlink/HIL_STATE_QUATERNION"]
-    first, last = min(states), max(states)
-    out = []
-    for topic, t, payload in msgs:
-        if topic == "mavlink/HEARTBEAT" and not first < t < last:
-            continue
-        d = json.loads(payload)
-        d.pop("_seq", None)
-        out.append((topic, t, json.dumps(d, sort_keys=True)))
-    return out
-
-
 def test_same_seed_same_log(tmp_path):
-    """Determinism: two sessions of one seed log the same messages in the same
-    order at the same simulated times, and end at the same simulated instant
+    """Determinism: two sessions of one seed write the same file byte for byte
+    (same messages, order, simulated times and chunks), ending at the same simulated instant
     (the autopilot pauses the flight tail_s after the mission: no wall-clock
     tail); another seed flies another flight (air, sensors, airframe)."""
     scen = tmp_path / "short.toml"
@@ -165,15 +149,15 @@ def test_same_seed_same_log(tmp_path):
         assert p.returncode == 0, stderr
         logs.append(_messages(out / "session.mcap"))
     a, b, c = logs
-    sa, sb = _simulation_part(a), _simulation_part(b)
-    assert len(sa) == len(sb) and sa == sb
+    # byte for byte: the messages, their publish times (the log time in
+    # lockstep), the chunks and the metadata; the wall clock stays beside
+    assert (tmp_path / "s0" / "session.mcap").read_bytes() == (tmp_path / "s1" / "session.mcap").read_bytes()
+    assert a == b
     states = [[(t, d) for topic, t, d in m if topic == "mavlink/HIL_STATE_QUATERNION"] for m in (a, b, c)]
     reached = [[t for topic, t, _ in m if topic == "mavlink/MISSION_ITEM_REACHED"] for m in (a, b)]
     assert reached[0] == reached[1] and len(reached[0]) == 4
     # the end: the mission's end plus the scenario's tail, exactly, in both
     assert states[0][-1][0] == states[1][-1][0] == reached[0][-1] + 1_000_000_000
-    if a != b:  # only the waiting processes' wall-clock heartbeats may differ, and the sequence they move
-        print(f"\nsame seed: {len(a)} and {len(b)} messages, identical but for the wall-clock heartbeats")
     # another seed: other gusts, other sensor errors, another airframe
     assert [d for _, d in states[2]] != [d for _, d in states[0]]
     sensors = [[d for topic, _, d in m if topic == "mavlink/HIL_SENSOR"] for m in (a, c)]
@@ -227,7 +211,9 @@ def test_sigkill_of_the_whole_session_is_recoverable(tmp_path):
     scen = tmp_path / "long.toml"
     scen.write_text(LONG)
     out = tmp_path / "k9"
-    p = qpsil("run", str(scen), "--out", str(out), "--no-gcs", "--quiet")
+    # real time: publish_time is the wall clock there (a lockstep log's is the
+    # log time, and its chunks close every 0.5 s of simulated time)
+    p = qpsil("run", str(scen), "--out", str(out), "--no-gcs", "--quiet", "--realtime")
     pids = _wait_file(out / "pids.json")
     time.sleep(4.0)
     t_kill = time.time()
