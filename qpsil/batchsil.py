@@ -198,12 +198,19 @@ class FlightRecord:
     def sim_s(self) -> float:
         return float(self.t[-1] + (self.t[1] - self.t[0])) if len(self.t) > 1 else 0.0
 
-    def step(self) -> FlownStep | None:
+    def step(self, truth: bool = False) -> FlownStep | None:
         """The step test as :func:`qpsil.comparison.extract_steps` reads it
-        from a session log (None for a doublet, or if no step was flown)."""
+        from a session log (None for a doublet, or if no step was flown):
+        the attitude the autopilot flew on (its estimate), or with ``truth``
+        the airframe's true attitude (the log's ``roll_true``, ...)."""
         if self.flight.signal != "step" or len(self.t) < 3:
             return None
-        steps = extract_steps(self.t, self.ctrl, horizon_s=self.flight.horizon_s)
+        ctrl = self.ctrl
+        if truth:
+            ctrl = ctrl.copy()
+            for name in ("roll", "pitch", "yaw", "p", "q", "r"):
+                ctrl[:, CTRL_FIELDS.index(name)] = self.ctrl[:, CTRL_FIELDS.index(f"{name}_true")]
+        steps = extract_steps(self.t, ctrl, horizon_s=self.flight.horizon_s)
         return steps[0] if steps else None
 
 
@@ -362,8 +369,8 @@ class Outcome:
     """A flight boiled down to what a campaign keeps (small enough to ship
     between processes): the step's metrics and its cost (the tuner's cost,
     :func:`tuner.cost.step_cost`, of the flown metrics; a failed flight costs
-    what a diverged candidate does), its response over the horizon (``y``
-    rad from the reference, float32, at the control rate from the onset),
+    what a diverged candidate does), its true response over the horizon
+    (``y`` rad from the reference, float32, at the control rate from the onset),
     the variation, ``ok``/``reason``, simulated, wall and CPU seconds."""
 
     label: str
@@ -393,8 +400,10 @@ def flown_cost(step: FlownStep | None, horizon_s: float) -> float:
 
 
 def outcome(rec: FlightRecord) -> Outcome:
-    """The :class:`Outcome` of a flight record."""
-    step = rec.step() if rec.ok else None
+    """The :class:`Outcome` of a flight record: the metrics of the
+    airframe's true attitude (what the aircraft did, whatever its sensors
+    made the estimate say)."""
+    step = rec.step(truth=True) if rec.ok else None
     label = rec.flight.label
     why = rec.reason
     if step is not None and not step.complete:  # the test ended early (aborted past SID_ABORT_ANG, ...)

@@ -135,6 +135,11 @@ def test_sensor_noise_and_delay_reach_the_control_law(sim):
     for i in range(len(runs)):
         for j in range(i + 1, len(runs)):
             assert not np.array_equal(runs[i].ctrl[:, roll], runs[j].ctrl[:, roll]), (i, j)
+    # the estimate the autopilot flew on is not the truth with real sensors; with ideal ones it is
+    est, true = runs[0].step(), runs[0].step(truth=True)
+    assert est is not None and true is not None and not np.array_equal(est.y, true.y)
+    assert np.array_equal(runs[3].step().y, runs[3].step(truth=True).y)
+    assert np.array_equal(outcome(runs[0]).y, true.y.astype(np.float32))  # campaigns judge the truth
     # a campaign's flights draw their sensors within the limits
     for k in range(50):
         v = draw(9, k)
