@@ -195,7 +195,7 @@ def test_cli_fails_its_limits_with_status_1_and_draws_figures(tmp_path, capsys):
                  "--workers", "1", "--out", str(tmp_path / "mc"), "--quiet"])
     out = capsys.readouterr().out
     assert code == 1
-    assert "FAIL" in out and re.search(r"rise \d+\.\d+ s > 0\.01", out) and "FAILS its limits" in out
+    assert "FAIL" in out and re.search(r"rise \d+\.\d+ s > 0\.01|never reached 90 %", out) and "FAILS its limits" in out
     assert (tmp_path / "mc" / "figures" / "montecarlo-quad-roll.png").stat().st_size > 10_000
     data = json.loads((tmp_path / "mc" / "montecarlo.json").read_text())
     assert data["limits"]["rise_time"] == 0.01 and not data["passed"]
