@@ -176,6 +176,7 @@ class AutopilotProcess:
         self._refusals: dict[tuple[int, str], float] = {}  # (command, reason) -> wall time said
         self._hb_sim = -1.0
         self._hb_wall = 0.0
+        self._hb_answered: set[Address] = set()  # ground stations answered in lockstep
         self._sil_hb_wall = 0.0
         self._last_mode = (FlightMode.DISARMED, False)
         # ground-link failsafe
@@ -552,6 +553,11 @@ class AutopilotProcess:
             if msg.type == _M.MAV_TYPE_GCS and self.guard.trusted(msg):
                 self.counters.gcs_heartbeats += 1
                 self._gcs_seen = now
+                if self.cfg.lockstep and addr not in self._hb_answered:
+                    # lockstep announces itself once: a ground station that comes later
+                    # (a push before the release) hears us in answer to its first heartbeat
+                    self._hb_answered.add(addr)
+                    self.gcs.send(self._heartbeat_msg(), to=addr)
                 if self._gcs_lost:
                     self._gcs_lost = False
                     self.ap.modes.event(INFO, "ground link regained")
