@@ -72,10 +72,10 @@ from typing import Mapping
 import numpy as np
 
 from kernel.gains import Gains
-from sysid.narx import layout_of
 from tuner.closedloop import CMD_SUFFIX, ClosedLoop, finite
 
 from .errors import TunerError
+from .margins import linearise
 
 #: Table 7 of the paper: manually tuned attitude gains.
 PAPER_MANUAL: Mapping[str, Gains] = {
@@ -239,34 +239,8 @@ class ArxDesign:
             raise TunerError("ArxDesign.search must be a non-empty list of rise times > 0 s")
 
 
-def arx_coefficients(loop: ClosedLoop, step: float = 1e-4) -> tuple[np.ndarray, np.ndarray]:
-    """Tuned channel of ``loop``'s model as ARX coefficients (a, b).
-
-    ``y(t) = -sum a_i y(t-i) + sum b_j u(t-j)`` with a (ny,), b (nu,):
-    central differences of ``predict`` at trim (loop inputs and outputs 0,
-    held inputs at their values), step ``step`` in regressor units. Exact
-    for a linear model; a linearisation otherwise. Cross-coupling from the
-    other loops is left out.
-    """
-    model = loop.model
-    lay = layout_of(model)
-    ny = lay.ny
-    phi0 = np.zeros(lay.n_reg)
-    for name, value in loop.scheduling.items():
-        phi0[lay.block(name)] = value
-    j = loop.output_names.index(loop.tuned)
-    y_block, u_block = lay.block(loop.tuned), lay.block(loop.tuned + CMD_SUFFIX)
-    cols = [*range(y_block.start, y_block.stop), *range(u_block.start, u_block.stop)]
-    probe = np.repeat(phi0[None, :], 2 * len(cols), axis=0)
-    for r, c in enumerate(cols):
-        probe[2 * r, c] += step
-        probe[2 * r + 1, c] -= step
-    with np.errstate(all="ignore"):
-        out = np.asarray(model.predict(probe), dtype=float)[:, j]
-    deriv = (out[0::2] - out[1::2]) / (2.0 * step)
-    if not np.isfinite(deriv).all():
-        raise TunerError(f"the model's {loop.tuned!r} channel could not be linearised at trim (non-finite)")
-    return -deriv[:ny], deriv[ny:]
+#: The tuned channel linearised at trim: :func:`tuner.margins.linearise`.
+arx_coefficients = linearise
 
 
 def _place(a: np.ndarray, b_static: float, dt: float, sigma: float, delta: float,

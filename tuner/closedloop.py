@@ -97,6 +97,39 @@ class PlantVariant:
         return f"gain x{self.gain:g}, +{self.delay} periods"
 
 
+@dataclass(frozen=True)
+class FlightLoad:
+    """A slow moment the attitude itself brings about through the flight path.
+
+    A new attitude changes the flight path (a quad slides sideways and its
+    rotors' inflow rolls it back; an aircraft climbs, loses airspeed and
+    pitches; a banked one sideslips), which the attitude loop feels as a
+    moment that builds up over seconds: here a first-order lag of the
+    loop's angle, in plant-input units (normalised command)::
+
+        load' = (gain * angle - load) / tau        added to the loop's command
+
+    ``gain`` command per rad (negative: the load opposes the attitude, a
+    sag), ``tau`` s. The attitude models, identified from zero-mean sweeps,
+    do not contain it; :mod:`tuner.flightload` fits it to a held step.
+    """
+
+    gain: float = 0.0
+    tau: float = 1.0
+
+    def __post_init__(self) -> None:
+        for name, lo in (("gain", -math.inf), ("tau", 0.0)):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float, np.floating)) or not math.isfinite(v) \
+                    or not v > lo:
+                raise TunerError(f"flight load {name} must be a finite number{' > 0 s' if lo == 0 else ''}, "
+                                 f"got {v!r}")
+            object.__setattr__(self, name, float(v))
+
+    def __str__(self) -> str:
+        return f"{self.gain:+.3g}/rad over tau {self.tau:.3g} s"
+
+
 class PlantSet:
     """A NarxModel that is ``model`` seen through several :class:`PlantVariant` s.
 
@@ -286,6 +319,9 @@ class ClosedLoop:
     divergence_bound:
         A lane whose any output exceeds this magnitude (rad) is frozen and
         flagged as diverged.
+    loads:
+        :class:`FlightLoad` per loop name: the slow flight-path moment added
+        to that loop's command (default none).
     """
 
     def __init__(
@@ -297,6 +333,7 @@ class ClosedLoop:
         scheduling: Mapping[str, float] | None = None,
         pid: PidOptions = PidOptions(),
         divergence_bound: float = 3.0,
+        loads: Mapping[str, FlightLoad] | None = None,
     ) -> None:
         self.model = model
         self.ny = _positive_int(model, "ny")
@@ -346,6 +383,14 @@ class ClosedLoop:
         self.divergence_bound = finite(divergence_bound, "divergence_bound")
         if self.divergence_bound <= 0:
             raise TunerError(f"divergence_bound must be > 0 rad, got {divergence_bound!r}")
+        self.loads: dict[str, FlightLoad] = {}
+        for name, load in dict(loads or {}).items():
+            if name not in self.loop_names:
+                raise TunerError(f"flight load given for {name!r}, which is not a loop of the model {self.loop_names}")
+            if not isinstance(load, FlightLoad):
+                raise TunerError(f"flight load of {name!r} must be a FlightLoad, got {type(load).__name__}")
+            if load.gain:
+                self.loads[name] = load
 
         # Internal record layout, one row per sample: z = [y (n_out), loop
         # commands (L, loop order), other inputs (model order)]. The model's
@@ -368,11 +413,12 @@ class ClosedLoop:
     def n_reg(self) -> int:
         return len(self._base)
 
-    def around(self, model: NarxModel) -> "ClosedLoop":
-        """The same loops (tuned axis, held gains, scheduling, PID, bound)
-        closed around another model, e.g. a :class:`PlantSet` of this one."""
+    def around(self, model: NarxModel, *, loads: Mapping[str, FlightLoad] | None = None) -> "ClosedLoop":
+        """The same loops (tuned axis, held gains, scheduling, PID, bound,
+        flight loads unless ``loads`` replaces them) closed around another
+        model, e.g. a :class:`PlantSet` of this one."""
         return ClosedLoop(model, tuned=self.tuned, hold=self.hold, scheduling=self.scheduling, pid=self.pid,
-                          divergence_bound=self.divergence_bound)
+                          divergence_bound=self.divergence_bound, loads=self.loads if loads is None else loads)
 
     # -- public entry points -----------------------------------------------
     def step(self, gains: Gains | Sequence[float] | np.ndarray, amplitude: float = 0.2,
@@ -387,7 +433,8 @@ class ClosedLoop:
         n = self._periods(duration)
         sp = np.zeros(len(self.loop_names))
         sp[self._tuned_loop] = finite(amplitude, "amplitude")
-        return self._run(g, np.broadcast_to(sp, (n, len(sp))), None, None, None, None, None)
+        return self._run(g, np.broadcast_to(sp, (n, len(sp))), None, None, None, None, None,
+                         self._load_arrays(g.shape[0], None))
 
     def full_gains(self, gains: Gains | Sequence[float] | np.ndarray) -> np.ndarray:
         """(S, L, 3) gains of every loop from (S, 3) tuned-axis gains (or one set)."""
@@ -413,6 +460,7 @@ class ClosedLoop:
         y_past: np.ndarray | None = None,
         u_past: np.ndarray | None = None,
         integrator: np.ndarray | None = None,
+        load: tuple[np.ndarray, np.ndarray] | None = None,
     ) -> Trajectory:
         """General closed-loop run (validation of models against flown tests).
 
@@ -436,6 +484,9 @@ class ClosedLoop:
             held inputs at their values).
         integrator:
             (L,) or (S, L) initial PID integrators, normalised (default 0).
+        load:
+            (gain, tau) of the tuned loop's :class:`FlightLoad` per lane,
+            each (S,) (command per rad, s), instead of :attr:`loads`'s.
         """
         L = len(self.loop_names)
         g = np.asarray(gains, dtype=float)
@@ -453,7 +504,25 @@ class ClosedLoop:
         i0 = None
         if integrator is not None:
             i0 = np.broadcast_to(np.asarray(integrator, dtype=float), (g.shape[0], L))
-        return self._run(g, sp, inj, exo, hist, i0, n)
+        return self._run(g, sp, inj, exo, hist, i0, n, self._load_arrays(g.shape[0], load))
+
+    def _load_arrays(self, lanes: int, load: tuple[np.ndarray, np.ndarray] | None
+                     ) -> tuple[np.ndarray, np.ndarray] | None:
+        """(gain, lag coefficient) of every loop's flight load per lane, (S, L)
+        each, or None without loads: ``load`` overrides the tuned loop's."""
+        if load is None and not self.loads:
+            return None
+        L = len(self.loop_names)
+        gain, tau = np.zeros((lanes, L)), np.ones((lanes, L))
+        for name, fl in self.loads.items():
+            i = self.loop_names.index(name)
+            gain[:, i], tau[:, i] = fl.gain, fl.tau
+        if load is not None:
+            lg, lt = (np.broadcast_to(np.asarray(a, dtype=float), (lanes,)) for a in load)
+            if not (np.isfinite(lg).all() and np.isfinite(lt).all() and (lt > 0).all()):
+                raise TunerError("flight load gains must be finite and taus finite and > 0 s")
+            gain[:, self._tuned_loop], tau[:, self._tuned_loop] = lg, lt
+        return gain, 1.0 - np.exp(-self.dt / tau)
 
     # -- argument checking ---------------------------------------------------
     def _periods(self, duration: float) -> int:
@@ -524,7 +593,8 @@ class ClosedLoop:
 
     # -- the hot loop ----------------------------------------------------------
     def _run(self, g: np.ndarray, sp: np.ndarray, inj: np.ndarray | None, exo: np.ndarray | None,
-             hist: np.ndarray | None, i0: np.ndarray | None, n: int | None) -> Trajectory:
+             hist: np.ndarray | None, i0: np.ndarray | None, n: int | None,
+             load: tuple[np.ndarray, np.ndarray] | None = None) -> Trajectory:
         S, L = g.shape[0], g.shape[1]
         n = sp.shape[0] if n is None else n
         m, nz, p = len(self.output_names), self._nz, self._lag
@@ -553,6 +623,10 @@ class ClosedLoop:
         else:
             sel = meas
         z3 = z.reshape(S, p + n, nz)  # a view of the same record
+        if load is not None:
+            lam, beta = load
+            state = np.zeros((S, L))
+            cmd = np.zeros((S, n, L))  # the PID's commands; z holds what the model is fed
         last, checked = n, 0
         gone = np.zeros(S, dtype=bool)
 
@@ -567,9 +641,15 @@ class ClosedLoop:
                 if k == 0:
                     y = self._check_prediction(y, S)
                 z[:, off:off + m] = y
-                c = update(sp[k], y if sel is None else y[:, sel])
+                ym = y if sel is None else y[:, sel]
+                c = update(sp[k], ym)
                 if inj is not None:
                     c = np.minimum(np.maximum(c + inj[k], lo), hi)
+                if load is not None:
+                    # the flight-path moment, beside the command (not clipped with it)
+                    cmd[:, k] = c
+                    state = state + beta * (lam * ym - state)
+                    c = c + state
                 z[:, off + m:off + m + L] = c
                 if k + 1 - checked >= _CHECK_EVERY:
                     gone |= ~(np.abs(z3[:, p + checked:p + k + 1, :m]) <= bound).all(axis=(1, 2))
@@ -589,7 +669,13 @@ class ClosedLoop:
             after = np.arange(n)[None, :] >= first[:, None]
             z3[:, p:, :m + L] = np.where(after[:, :, None], hold[:, None, :], z3[:, p:, :m + L])
         y_rec = np.ascontiguousarray(z3[:, p:, :m])
-        u_rec = np.ascontiguousarray(z3[:, p:, m:m + L])
+        if load is None:
+            u_rec = np.ascontiguousarray(z3[:, p:, m:m + L])
+        else:
+            u_rec = cmd  # the PID's command, as the autopilot logs it
+            if diverged.any():
+                held = cmd[np.arange(S), np.maximum(first, 1) - 1]
+                u_rec = np.where(after[:, :, None], held[:, None, :], cmd)
         return Trajectory(
             t=np.arange(n) * self.dt,
             dt=self.dt,

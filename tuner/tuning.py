@@ -10,13 +10,18 @@ flight mode and axis to tune it
 2. closes the autopilot's own PID around it (:func:`build_loop`), with the
    autopilot's output limits, integrator limit and derivative cut-off, and
    the axis not tuned (in a joint roll+pitch model) held by fixed gains;
-3. runs differential evolution on the default step cost (Tables 5-6);
-4. evaluates the comparison designs on the SAME model and cost: the paper's
+3. corrects the model by the held steps flown for it, if any
+   (:mod:`tuner.stepfit`: effectiveness, delay and flight-path load), and
+   finds the box DE searches (:mod:`tuner.bounds`: from the plant's margins
+   by default, or the paper's);
+4. runs differential evolution on the default step cost (Tables 5-6);
+5. evaluates the comparison designs on the SAME model and cost: the paper's
    manual gains (Table 7), the autopilot's current defaults,
    Ziegler-Nichols from the model's ultimate gain, the PX4-style ARX pole
    placement (on the file's ARX model of that mode and axis, else on the
    tuning model linearised at trim), and DE;
-5. keeps the model's predicted step response and metrics of each.
+6. keeps the model's predicted step response, metrics and margins of each,
+   and says which tuned gain sits on a bound and why.
 
 The tuned gains are rounded to float32 (the autopilot stores REAL32
 parameters, so the number in the file is the number that flies) and scored
@@ -39,28 +44,46 @@ from __future__ import annotations
 
 import math
 import os
-import tomllib
-from dataclasses import dataclass, field, fields
-from importlib import metadata as importlib_metadata
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from types import MappingProxyType
 from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
-from kernel import gainsfile
-from kernel.files import write_text_atomic
 from kernel.gains import Gains
 from kernel.testpoints import TRANSITION_HOLD_MPS
 from sysid import modelfile
-from sysid.narx import layout_of, outside_ranges
 from tuner import baselines
-from tuner.closedloop import CMD_SUFFIX, ClosedLoop, PidOptions, exogenous_names, loop_names
+from tuner.closedloop import (
+    CMD_SUFFIX,
+    ClosedLoop,
+    PidOptions,
+    exogenous_names,
+    loop_names,
+)
 
+from .bounds import SOURCES as BOUND_SOURCES
+from .bounds import Bounds, given_bounds, on_bounds, plant_bounds
 from .cost import CostWeights, Robustness, StepObjective, StepTest
-from .de import DEResult, DESettings
+from .de import DESettings
 from .de import tune as de_tune
 from .errors import TunerError
+from .margins import LoopMargins, MarginSpec
+from .results import (  # noqa: F401  (re-exported: the tuner's results live there)
+    AIRSPEED_MODES,
+    REPORT_METRICS,
+    AxisTuning,
+    MethodResult,
+    Prediction,
+    TuningResult,
+    calibration_from,
+    calibration_json,
+    predict,
+    qpsil_version,
+    write_atomic,
+)
+from .stepfit import Calibration, HeldStep, calibrate, calibrated
 
 TUNE_MODES = ("quad", "transition", "fw")
 TUNE_AXES = ("roll", "pitch")
@@ -72,12 +95,6 @@ HOLD = ("manual", "current")
 #: step-pitch hold 11 m/s); the autopilot's cruise airspeed F_ASPD.
 OPERATING_AIRSPEED: Mapping[str, float] = MappingProxyType({"quad": 0.0, "transition": TRANSITION_HOLD_MPS,
                                                             "fw": 18.0})
-#: Modes whose gains file entries carry ``airspeed_mps`` (profiles that scale
-#: gains with airspeed need it).
-AIRSPEED_MODES = ("transition", "fw")
-#: Metrics shown in tables and written to JSON, in this order.
-REPORT_METRICS = ("overshoot_pct", "rise_time", "peak_time", "settling_time", "steady_state_error",
-                  "itae", "effort", "saturation_time")
 #: Key in a model file's ``meta`` where ``qpsil sysid`` may name, per
 #: ``MODE/AXIS`` to tune, the model key the tuner should use.
 MARKER_KEY = "tune_models"
@@ -108,11 +125,6 @@ def float32_gains(g: Gains) -> Gains:
     return Gains(*(float(str(np.float32(v))) for v in (g.kp, g.ki, g.kd)))
 
 
-def _finite_or_none(x: float) -> float | None:
-    x = float(x)
-    return x if math.isfinite(x) else None
-
-
 # -- options -------------------------------------------------------------------------
 
 
@@ -131,7 +143,12 @@ class TuneOptions:
     ``prefer``: which model when a mode has both a per-mode and a unified
     one ("auto" = the file's marker, else per-mode); ``zn_kp_max``: largest
     kp of the Ziegler-Nichols sweep (the autopilot's parameter range);
-    ``compare``: the comparison methods to evaluate besides DE.
+    ``compare``: the comparison methods to evaluate besides DE;
+    ``margin``: the margins every design must keep (the cost's constraint
+    and the plant's bounds; None: no constraint); ``bounds``: "plant" (the
+    largest gains that keep ``margin``, :mod:`tuner.bounds`) or "paper"
+    (``de``'s bounds); ``given_bounds``: gains whose bound in ``de`` was
+    given explicitly and is kept with "plant" bounds too.
     """
 
     de: DESettings = DESettings()
@@ -145,6 +162,9 @@ class TuneOptions:
     zn_kp_max: float = 10.0
     compare: tuple[str, ...] = ("manual", "current", "ziegler-nichols", "arx")
     divergence_bound: float = 3.0
+    margin: MarginSpec | None = MarginSpec()
+    bounds: str = "plant"
+    given_bounds: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         for name, cls in (("de", DESettings), ("weights", CostWeights), ("test", StepTest),
@@ -161,6 +181,16 @@ class TuneOptions:
         object.__setattr__(self, "airspeed", MappingProxyType(air))
         if self.hold not in HOLD:
             raise TunerError(f"hold must be one of {', '.join(HOLD)}, got {self.hold!r}")
+        if self.margin is not None and not isinstance(self.margin, MarginSpec):
+            raise TunerError(f"TuneOptions.margin must be a MarginSpec or None, got {type(self.margin).__name__}")
+        if self.bounds not in BOUND_SOURCES:
+            raise TunerError(f"bounds must be one of {', '.join(BOUND_SOURCES)}, got {self.bounds!r}")
+        if self.bounds == "plant" and self.margin is None:
+            raise TunerError("bounds from the plant need margins to keep (give a margin, or --bounds paper)")
+        bad = [g for g in self.given_bounds if g not in ("kp", "ki", "kd")]
+        if bad:
+            raise TunerError(f"given_bounds names {bad[0]!r}: choose from kp, ki, kd")
+        object.__setattr__(self, "given_bounds", tuple(self.given_bounds))
         if self.prefer not in PREFER:
             raise TunerError(f"prefer must be one of {', '.join(PREFER)}, got {self.prefer!r}")
         z = self.zn_kp_max
@@ -392,272 +422,54 @@ def build_loop(model: Any, mode: str, axis: str, options: TuneOptions, *, airspe
                       divergence_bound=options.divergence_bound)
 
 
-@dataclass(frozen=True, eq=False)
-class Prediction:
-    """A candidate's step on the model: cost, metrics (floats; ``inf`` =
-    never reached), and the trajectory ``t`` s, ``y`` rad, ``u`` normalised.
-
-    ``outside``: signal -> fraction of the step's samples outside the range
-    the model was identified in (only the signals that leave it; empty if
-    the model records no ranges). There the model extrapolates, and its
-    prediction deserves less trust. ``worst_overshoot_pct`` and
-    ``load_overshoot_pct``: the overshoots the robust cost scored (the
-    worst plant of the set; with the load), % (0 where not flown).
-    """
-
-    gains: Gains
-    cost: float
-    metrics: Mapping[str, float]
-    t: np.ndarray
-    y: np.ndarray
-    u: np.ndarray
-    outside: Mapping[str, float] = field(default_factory=lambda: MappingProxyType({}))
-    worst_overshoot_pct: float = 0.0
-    load_overshoot_pct: float = 0.0
-
-
-def predict(loop: ClosedLoop, gains: Gains, test: StepTest = StepTest(),
-            weights: CostWeights = CostWeights(), robustness: Robustness = Robustness()) -> Prediction:
-    """The model's predicted step response of ``gains`` (metrics and
-    trajectory on the model itself; the cost is the one DE minimised)."""
-    ev = StepObjective(loop, test, weights, robustness).evaluate(gains)
-    m = ev.metrics.lane(0).as_dict()
-    tr = ev.trajectory
-    return Prediction(gains, float(ev.costs[0]), MappingProxyType(m), tr.t.copy(),
-                      tr.output(loop.tuned)[0].copy(), tr.command(loop.tuned)[0].copy(),
-                      MappingProxyType(_outside(loop, tr)), float(ev.worst_overshoot[0]),
-                      float(ev.load_overshoot[0]))
-
-
-def _outside(loop: ClosedLoop, tr: Any) -> dict[str, float]:
-    """Fractions of the step outside the model's identified ranges (sysid.narx.outside_ranges)."""
-    ranges = getattr(loop.model, "ranges", None)
-    if not ranges:
-        return {}
-    n = len(tr.t)
-    u = np.empty((n, len(loop.input_names)))
-    for i, name in enumerate(loop.input_names):
-        if name in loop.exogenous_names:
-            u[:, i] = loop.scheduling[name]
-        else:
-            u[:, i] = tr.command(name[:-len(CMD_SUFFIX)])[0]
-    return outside_ranges(ranges, layout_of(loop.model), tr.y[0], u)
-
-
-# -- results -------------------------------------------------------------------------
-
-
-@dataclass(frozen=True, eq=False)
-class MethodResult:
-    """One tuning method on one mode/axis: its gains (None if the method
-    does not apply, ``note`` says why) and their predicted step."""
-
-    method: str
-    gains: Gains | None
-    note: str
-    prediction: Prediction | None = None
-
-    @property
-    def cost(self) -> float:
-        return self.prediction.cost if self.prediction else math.nan
-
-    def metric(self, name: str) -> float:
-        return float(self.prediction.metrics[name]) if self.prediction else math.nan
-
-    def to_json(self) -> dict[str, Any]:
-        p = self.prediction
-        return {
-            "method": self.method,
-            "gains": None if self.gains is None else {"kp": self.gains.kp, "ki": self.gains.ki, "kd": self.gains.kd},
-            "note": self.note,
-            "cost": None if p is None else _finite_or_none(p.cost),
-            "metrics": None if p is None else {k: _finite_or_none(p.metrics[k]) for k in REPORT_METRICS},
-            "unstable": None if p is None else bool(p.metrics["unstable"]),
-            "outside_identified_range": None if p is None else dict(p.outside),
-            "robust_overshoot_pct": None if p is None else {
-                "worst_plant": _finite_or_none(p.worst_overshoot_pct),
-                "with_load": _finite_or_none(p.load_overshoot_pct)},
-            "diverged": None if p is None else bool(p.metrics["diverged"]),
-        }
-
-
-@dataclass(frozen=True, eq=False)
-class AxisTuning:
-    """The frozen outcome for one mode/axis: the model used, every method
-    on it, the DE run (its convergence history) and the tuned gains."""
-
-    mode: str
-    axis: str
-    model_key: str
-    model_kind: str
-    model_scope: str
-    model_reason: str
-    arx_key: str | None
-    dt: float
-    damp: float
-    damp_source: str
-    airspeed_mps: float
-    trim_cmd: float
-    hold: Mapping[str, Gains]
-    methods: tuple[MethodResult, ...]
-    de: DEResult
-
-    @property
-    def label(self) -> str:
-        return f"{self.mode}/{self.axis}"
-
-    def method(self, name: str) -> MethodResult:
-        for m in self.methods:
-            if m.method == name:
-                return m
-        raise TunerError(f"{self.label}: no {name!r} result (have {', '.join(m.method for m in self.methods)})")
-
-    @property
-    def tuned(self) -> MethodResult:
-        return self.method("de")
-
-    def gains_entry(self) -> gainsfile.GainsEntry:
-        g = self.tuned.gains
-        assert g is not None
-        return gainsfile.GainsEntry(self.mode, self.axis, g.with_damp(self.damp),
-                                    self.airspeed_mps if self.mode in AIRSPEED_MODES else None)
-
-    def to_json(self) -> dict[str, Any]:
-        h = self.de.history
-        return {
-            "mode": self.mode, "axis": self.axis,
-            "model": {"key": self.model_key, "kind": self.model_kind, "scope": self.model_scope,
-                      "reason": self.model_reason, "arx_key": self.arx_key, "dt": self.dt},
-            "damp": self.damp, "damp_source": self.damp_source, "airspeed_mps": self.airspeed_mps,
-            "trim_cmd": self.trim_cmd,
-            "hold": {k: {"kp": g.kp, "ki": g.ki, "kd": g.kd} for k, g in self.hold.items()},
-            "methods": [m.to_json() for m in self.methods],
-            "de": {"evaluations": self.de.evaluations, "generations": self.de.generations,
-                   "stopped_early": self.de.stopped_early, "message": self.de.message,
-                   "best_cost": [float(x) for x in h.best_cost],
-                   "median_cost": [float(x) for x in h.median_cost],
-                   "best_gains": [[float(v) for v in row] for row in h.best_gains]},
-        }
-
-
-def qpsil_version() -> str:
-    try:
-        return importlib_metadata.version("qpsil")
-    except importlib_metadata.PackageNotFoundError:  # pragma: no cover - source tree without install
-        from kernel import __version__
-
-        return __version__
-
-
-@dataclass(frozen=True, eq=False)
-class TuningResult:
-    """Every mode/axis tuned from one model file, and how."""
-
-    model_path: Path
-    model_sha256: str
-    options: TuneOptions
-    axes: tuple[AxisTuning, ...]
-    version: str
-
-    def axis(self, mode: str, axis: str) -> AxisTuning:
-        for a in self.axes:
-            if (a.mode, a.axis) == (mode, axis):
-                return a
-        raise TunerError(f"no tuning result for {mode}/{axis} (have {', '.join(a.label for a in self.axes)})")
-
-    def gains_entries(self) -> tuple[gainsfile.GainsEntry, ...]:
-        return tuple(a.gains_entry() for a in self.axes)
-
-    def provenance(self, gains_dir: Path | None = None) -> dict[str, Any]:
-        """Flat scalars for the gains file's [provenance] (deterministic: no clock).
-
-        With ``gains_dir`` (the folder the gains file goes to), ``model_path``
-        records where the model file is relative to it, so validation finds
-        it; the hash says whether it is still the same model.
-        """
-        o = self.options
-        de = o.de
-        w = ", ".join(f"{f.name}={getattr(o.weights, f.name):g}" for f in fields(o.weights))
-        prov: dict[str, Any] = {
-            "tool": "qpsil tune",
-            "qpsil_version": self.version,
-            "model_file": self.model_path.name,
-            "model_sha256": self.model_sha256,
-            "seed": de.seed,
-            "de_strategy": de.strategy,
-            "de_population": de.population,
-            "de_generations": de.generations,
-            "de_mutation": de.mutation,
-            "de_recombination": de.recombination,
-            "de_init": de.init,
-            "de_kp_bounds": [float(b) for b in de.kp_bounds],
-            "de_ki_bounds": [float(b) for b in de.ki_bounds],
-            "de_kd_bounds": [float(b) for b in de.kd_bounds],
-            "cost": "tuner.cost robust step cost",
-            "cost_weights": w,
-            "cost_robustness": str(o.robustness),
-            "step_amplitude_rad": o.test.amplitude,
-            "step_duration_s": o.test.duration,
-            "hold": o.hold,
-        }
-        if gains_dir is not None:
-            prov["model_path"] = Path(os.path.relpath(self.model_path.resolve(), Path(gains_dir).resolve())).as_posix()
-        for a in self.axes:
-            p = f"{a.mode}_{a.axis}"
-            t = a.tuned
-            prov[f"{p}_model"] = f"{a.model_key} ({a.model_kind}, {a.model_scope})"
-            prov[f"{p}_cost"] = t.cost
-            for name, short in (("overshoot_pct", "overshoot_pct"), ("rise_time", "rise_s"),
-                                ("peak_time", "peak_s"), ("settling_time", "settling_s")):
-                v = t.metric(name)
-                prov[f"{p}_pred_{short}"] = v  # inf: never reached (TOML has inf)
-            prov[f"{p}_damp_source"] = a.damp_source
-            prov[f"{p}_trim_cmd"] = a.trim_cmd
-        return prov
-
-    def gains_toml(self, gains_dir: Path | None = None) -> str:
-        """The gains file text (checked by parsing it back); ``gains_dir`` as for :meth:`provenance`."""
-        text = gainsfile.dumps(self.gains_entries(), self.provenance(gains_dir))
-        gainsfile.parse(tomllib.loads(text))
-        return text
-
-    def write_gains(self, path: str | os.PathLike[str]) -> Path:
-        """Write the gains file atomically (:func:`write_atomic`)."""
-        return write_atomic(Path(path), self.gains_toml(Path(path).parent))
-
-    def to_json(self) -> dict[str, Any]:
-        return {"format": "qpsil-tune", "version": 1, "model_file": str(self.model_path),
-                "model_sha256": self.model_sha256, "qpsil_version": self.version,
-                "provenance": {k: None if isinstance(v, float) and not math.isfinite(v) else v
-                               for k, v in self.provenance().items()},  # JSON has no inf: null is "never"
-                "results": [a.to_json() for a in self.axes]}
-
-
-def write_atomic(path: str | os.PathLike[str], text: str) -> Path:
-    """:func:`kernel.files.write_text_atomic`, an OSError as a one-line TunerError."""
-    try:
-        return write_text_atomic(path, text)
-    except OSError as exc:
-        raise TunerError(f"{path}: cannot write: {exc.strerror or exc}") from None
-
-
 # -- tuning --------------------------------------------------------------------------
 
 
+def parameter_ranges(mode: str, axis: str) -> dict[str, tuple[float, float]]:
+    """The autopilot's documented range of each gain of ``mode``/``axis``
+    (``Q_RLL_P`` 0..10, ...): what a push would accept."""
+    from autopilot.config import PARAMS
+    from kernel.params import param_name
+
+    spec = {p.name: p for p in PARAMS}
+    out = {}
+    for g in ("kp", "ki", "kd"):
+        p = spec[param_name(mode, axis, g)]
+        out[g] = (float(p.min), float(p.max))
+    return out
+
+
+def search_bounds(loop: ClosedLoop, options: TuneOptions, mode: str, axis: str) -> Bounds:
+    """The box DE searches on ``loop`` (:mod:`tuner.bounds`), within the
+    autopilot's parameter ranges."""
+    given = {"kp": options.de.kp_bounds, "ki": options.de.ki_bounds, "kd": options.de.kd_bounds}
+    if options.bounds == "paper":
+        return given_bounds([given["kp"], given["ki"], given["kd"]])
+    assert options.margin is not None
+    margins = LoopMargins(loop, options.robustness.plants())
+    return plant_bounds(margins, options.margin, {g: given[g] for g in options.given_bounds},
+                        limits=parameter_ranges(mode, axis))
+
+
 def tune_axis(choice: ModelChoice, options: TuneOptions = TuneOptions(), *,
-              progress: Progress | None = None) -> AxisTuning:
-    """DE and the comparison designs for one mode/axis (see the module doc)."""
+              progress: Progress | None = None, held: Sequence[HeldStep] = ()) -> AxisTuning:
+    """DE and the comparison designs for one mode/axis (see the module doc);
+    ``held``: held steps flown for this mode/axis, to correct the model by."""
     mode, axis = choice.mode, choice.axis
     airspeed = operating_airspeed(choice, options)
     trim = trim_command(choice.entry, mode, axis)
-    loop = build_loop(choice.model, mode, axis, options, airspeed=airspeed, trim_cmd=trim)
-    objective = StepObjective(loop, options.test, options.weights, options.robustness)
+    raw = build_loop(choice.model, mode, axis, options, airspeed=airspeed, trim_cmd=trim)
+    cal = calibrate(raw, held) if held else Calibration()
+    loop = calibrated(raw, cal)
+    bounds = search_bounds(loop, options, mode, axis)
+    settings = replace(options.de, kp_bounds=bounds.kp, ki_bounds=bounds.ki, kd_bounds=bounds.kd)
+    objective = StepObjective(loop, options.test, options.weights, options.robustness, options.margin)
 
     def score(method: str, gains: Gains | None, note: str) -> MethodResult:
         if gains is None:
             return MethodResult(method, None, note)
         return MethodResult(method, gains, note,
-                            predict(loop, gains, options.test, options.weights, options.robustness))
+                            predict(loop, gains, options.test, options.weights, options.robustness, options.margin))
 
     results: list[MethodResult] = []
     for method in options.compare:
@@ -674,28 +486,29 @@ def tune_axis(choice: ModelChoice, options: TuneOptions = TuneOptions(), *,
             b = baselines.ziegler_nichols(loop, kp_max=options.zn_kp_max)
             results.append(score("ziegler-nichols", b.gains, b.note))
         elif method == "arx":
-            results.append(_arx(choice, loop, options, airspeed, score))
+            results.append(_arx(choice, loop, options, airspeed, score, bounds))
 
     label = choice.label
     de_progress = None
     if progress is not None:
         def de_progress(gen: int, gens: int, best: float, _gains: np.ndarray) -> bool | None:
             return progress(label, gen, gens, best)
-    de = de_tune(objective, options.de, progress=de_progress)
+    de = de_tune(objective, settings, progress=de_progress)
     tuned = float32_gains(de.gains)
-    results.append(score("de", tuned, f"differential evolution ({options.de.strategy}, "
-                                      f"{options.de.population} x {options.de.generations}, seed {options.de.seed})"
+    results.append(score("de", tuned, f"differential evolution ({settings.strategy}, "
+                                      f"{settings.population} x {settings.generations}, seed {settings.seed})"
                                       + ("; stopped early" if de.stopped_early else "")))
     damp, damp_source = plant_damper(choice)
+    ev = objective.evaluate(tuned)
+    notes = on_bounds(tuned, bounds, ev.margins, options.margin)
     return AxisTuning(mode, axis, choice.key, choice.kind, choice.scope, choice.reason, choice.arx_key,
                       float(choice.model.dt), damp, damp_source, airspeed, trim,
-                      MappingProxyType(dict(loop.hold)), tuple(results), de)
+                      MappingProxyType(dict(loop.hold)), tuple(results), de, cal, bounds, notes)
 
 
 def _arx(choice: ModelChoice, loop: ClosedLoop, options: TuneOptions, airspeed: float,
-         score: Callable[[str, Gains | None, str], MethodResult]) -> MethodResult:
-    bounds = tuple(tuple(b) for b in options.de.bounds.tolist())
-    design = baselines.ArxDesign(bounds=bounds)  # type: ignore[arg-type]
+         score: Callable[[str, Gains | None, str], MethodResult], box: Bounds) -> MethodResult:
+    design = baselines.ArxDesign(bounds=box.as_tuple())
     if choice.arx_entry is not None:
         arx_loop = build_loop(choice.arx_entry.model, choice.mode, choice.axis, options, airspeed=airspeed,
                               trim_cmd=trim_command(choice.arx_entry, choice.mode, choice.axis))
@@ -708,11 +521,14 @@ def _arx(choice: ModelChoice, loop: ClosedLoop, options: TuneOptions, airspeed: 
 
 
 def tune_choices(choices: Sequence[ModelChoice], model_path: Path, model_sha256: str,
-                 options: TuneOptions = TuneOptions(), *, progress: Progress | None = None) -> TuningResult:
-    """Tune every chosen mode/axis (in the given order)."""
+                 options: TuneOptions = TuneOptions(), *, progress: Progress | None = None,
+                 held: Mapping[str, Sequence[HeldStep]] | None = None) -> TuningResult:
+    """Tune every chosen mode/axis (in the given order); ``held``: held
+    steps by ``MODE/AXIS`` to correct each model by (:mod:`tuner.stepfit`)."""
     if not choices:
         raise TunerError("nothing to tune: no mode/axis selected")
-    axes = tuple(tune_axis(c, options, progress=progress) for c in choices)
+    held = held or {}
+    axes = tuple(tune_axis(c, options, progress=progress, held=held.get(c.label, ())) for c in choices)
     return TuningResult(Path(model_path), model_sha256, options, axes, qpsil_version())
 
 
@@ -724,7 +540,8 @@ def load_model_file(path: str | os.PathLike[str]) -> tuple[modelfile.ModelFile, 
 
 def tune_file(path: str | os.PathLike[str], *, modes: Sequence[str] | None = None,
               axes: Sequence[str] | None = None, options: TuneOptions = TuneOptions(),
-              progress: Progress | None = None) -> TuningResult:
+              progress: Progress | None = None, held: Mapping[str, Sequence[HeldStep]] | None = None
+              ) -> TuningResult:
     """Load a model file and tune every requested mode/axis on it.
 
     ``modes``/``axes`` default to what the file covers (:func:`select_models`).
@@ -733,4 +550,4 @@ def tune_file(path: str | os.PathLike[str], *, modes: Sequence[str] | None = Non
     """
     mf, digest = load_model_file(path)
     choices = select_models(mf, modes=modes, axes=axes, prefer=options.prefer)
-    return tune_choices(choices, Path(path), digest, options, progress=progress)
+    return tune_choices(choices, Path(path), digest, options, progress=progress, held=held)
