@@ -35,6 +35,10 @@ from . import __version__
 from .pipeline import Pipeline, Stage, StageRecord
 
 MODES = ("quad", "transition", "fw")
+#: Steady flight after each held step of the collect flight, s (as validation's SETTLE_S).
+HELD_STEP_SETTLE_S = 10.0
+#: The comparison methods the validate stage flies besides manual and DE.
+FLOWN_METHODS = ("ziegler-nichols", "arx")
 AXES = ("roll", "pitch")
 STAGES = ("collect", "sysid", "tune", "validate", "report")
 _ROOT = Path(__file__).resolve().parent.parent  # the folder of the packages
@@ -101,6 +105,10 @@ def collect_scenario(opts: AutotuneOptions) -> str:
         for axis in opts.axes:
             s += toml_step("test", axis=axis, signal="sweep") + toml_step(hold, duration_s=3.0)
             s += toml_step("test", axis=axis, signal="doublet") + toml_step(hold, duration_s=3.0)
+        # a held 0.2 rad step per axis: the tuner corrects each model by it
+        # (tuner.stepfit), then 10 s for the flight path to settle again
+        for axis in opts.axes:
+            s += toml_step("test", axis=axis, signal="step") + toml_step(hold, duration_s=HELD_STEP_SETTLE_S)
         return s
 
     head = ('[scenario]\nname = "autotune-collect"\n'
@@ -261,8 +269,10 @@ class Autotune:
             done = (len(seen) - 1) + gen / max(generations, 1)
             self._p("tune", done, n_pairs, f"{label} generation {gen}/{generations}, cost {best:.3f}")
 
+        from .comparison import held_steps
+
         result = tuning.tune_file(self.model, modes=self.opts.mode_filter, axes=self.opts.axis_filter,
-                                  options=options, progress=progress)
+                                  options=options, progress=progress, held=held_steps([self.log]))
         result.write_gains(self.gains)
         # What ``qpsil tune model.json -o gains.toml --json tune.json`` run in
         # the folder writes: the folder's files name each other relative to it.
@@ -276,7 +286,8 @@ class Autotune:
     def _validate(self) -> tuple[str, dict[str, Any]]:
         from qpsil import comparison, validation
 
-        options = validation.ValidationOptions(modes=self.opts.modes, axes=self.opts.axes, seed=self.opts.seed)
+        options = validation.ValidationOptions(modes=self.opts.modes, axes=self.opts.axes, seed=self.opts.seed,
+                                               methods=FLOWN_METHODS, designs=self.out / "tune.json")
 
         def status(name: str, s: Any) -> None:
             self._p("validate", s["step"], s["steps"], f"{name}: {s['label']} (t = {s['sim_time']:.0f} s)")
@@ -284,8 +295,8 @@ class Autotune:
         result = validation.validate(self.gains, self.validate_dir, options, status=status)
         figs = validation.figures(result, self.out / "figures" / "validate")
         pushed = sum(len(f.pushed) for f in result.flights if f.name == "tuned")
-        parts = [f"{m} {v:+.1f} %" for m in comparison.PAPER_METRICS
-                 if (v := result.mean_improvement(m)) is not None]
+        parts = [f"{m} {v:+.1f} % ({result.improvement_count(m)} of {len(result.axes)})"
+                 for m in comparison.PAPER_METRICS if (v := result.mean_improvement(m)) is not None]
         verdict = "beats manual everywhere" if result.beats_baseline else "does not beat manual everywhere"
         return (f"pushed {pushed} gains (verified); mean improvement {', '.join(parts) or 'n/a'}; tuned {verdict}",
                 {"pushed": pushed, "figures": [str(f) for f in (figs or [])]})
@@ -316,14 +327,16 @@ class Autotune:
                   self._sysid, out(self.model, self.out / "sysid.json")),
             Stage("tune",
                   lambda: ({**common, "modes": o.modes, "axes": o.axes, "seed": o.seed,
-                            "code": _code_digest("autotune.py", "cmd_tune.py")}, [self.model]),
+                            "code": _code_digest("autotune.py", "cmd_tune.py", "comparison.py")},
+                           [self.model, self.log]),
                   self._tune, out(self.gains, self.out / "tune.json")),
             Stage("validate",
                   lambda: ({**common, "modes": o.modes, "axes": o.axes, "seed": o.seed,
-                            "code": _code_digest("autotune.py")}, [self.gains]),
+                            "code": _code_digest("autotune.py", "validation.py", "comparison.py", "methodflights.py",
+                                                 "predictioncheck.py")}, [self.gains, self.out / "tune.json"]),
                   self._validate, out(self.validate_dir / "validation.json")),
             Stage("report",
-                  lambda: ({**common, "code": _code_digest("autotune.py", "report.py", "_text.py")},
+                  lambda: ({**common, "code": _code_digest("autotune.py", "report.py", "report_tuning.py", "_text.py")},
                            [self.out / "sysid.json", self.out / "tune.json", self.validate_dir / "validation.json"]),
                   self._report, out(self.out / "report.md", self.out / "report.html")),
         ]

@@ -48,6 +48,12 @@ def register(p: argparse.ArgumentParser) -> None:
                    help="model file for the predictions (default: the one the provenance names, "
                         "found beside the gains file)")
     p.add_argument("--no-predict", action="store_true", help="compare flights only, no model predictions")
+    p.add_argument("--methods", metavar="LIST", default="",
+                   help="fly the other methods' designs too, comma-separated: ziegler-nichols,arx,current "
+                        "(their gains from --designs)")
+    p.add_argument("--designs", type=Path, metavar="TUNE.json",
+                   help="the tuning comparison with the methods' gains (default: GAINS.tune.json or tune.json "
+                        "beside the gains file)")
     p.add_argument("--seed", type=int, default=0, metavar="N", help="session seed (default 0)")
     p.add_argument("--amplitude", type=float, default=0.2, metavar="RAD", help="step size (default 0.2 rad)")
     p.add_argument("--horizon", type=float, metavar="S",
@@ -75,6 +81,11 @@ def _fmt(x: float | None, fmt: str) -> str:
     return number(x, fmt, none="n/a")
 
 
+def _value(x: float | None, fmt: str) -> str:
+    """A metric's value: a number, or "never" (a time not reached within the window)."""
+    return number(x, fmt, none="never") if x is not None else "n/a"
+
+
 def results_table(result: Any) -> Any:
     """mode, axis, metric, baseline, tuned, improvement, paper, predicted, prediction error."""
     from rich.table import Table
@@ -99,26 +110,42 @@ def results_table(result: Any) -> Any:
             imp_text = _fmt(imp, "+.1f") + (" %" if imp is not None else "")
             if colour and metric in UNITS:
                 imp_text = f"[{colour}]{imp_text}[/{colour}]"
+            if imp is None:
+                imp_text = {"better": "[green]better[/green]", "worse": "[red]worse[/red]"}.get(
+                    a.verdicts[metric], "equal")
             table.add_row(a.mode if j == 0 else "", a.axis if j == 0 else "", f"{name} ({unit})",
-                          _fmt(b, fmt), _fmt(t, fmt), imp_text, "" if paper is None else f"{paper:.1f} %",
-                          _fmt(pred, fmt), "" if pred is None else _fmt(err, "+" + fmt),
+                          _value(b, fmt), _value(t, fmt), imp_text, "" if paper is None else f"{paper:.1f} %",
+                          _value(pred, fmt), "" if pred is None else _fmt(err, "+" + fmt),
                           end_section=j == len(UNITS) - 1)
     return table
 
 
 def summary_lines(result: Any) -> list[str]:
-    from qpsil.comparison import PAPER_IMPROVEMENT_PCT, PAPER_METRICS
+    from qpsil.comparison import COMPARED, PAPER_IMPROVEMENT_PCT, PAPER_NOTE
 
     n = len(result.axes)
     parts = []
-    for m in PAPER_METRICS:
+    for m in COMPARED:
         v = result.mean_improvement(m)
-        parts.append(f"{UNITS[m][0]} {_fmt(v, '+.1f')} % (paper {PAPER_IMPROVEMENT_PCT[m]:.1f} %)")
-    lines = [f"mean improvement over {n} mode/axis: " + ", ".join(parts)]
+        paper = PAPER_IMPROVEMENT_PCT.get(m)
+        parts.append(f"{UNITS[m][0]} {_fmt(v, '+.1f')} % over {result.improvement_count(m)} of {n}"
+                     + (f" (paper {paper:.1f} %)" if paper is not None else ""))
+    lines = ["mean improvement (0 -> 0 and never left out): " + ", ".join(parts), f"({PAPER_NOTE})"]
     wins = [a.label for a in result.axes if a.beats_baseline]
-    lines.append(f"tuned beats {result.baseline_name} on overshoot, rise and peak time in {len(wins)} of {n}"
-                 + (f" (not in {', '.join(a.label for a in result.axes if not a.beats_baseline)})"
+    lines.append(f"tuned beats {result.baseline_name} on every metric shown in {len(wins)} of {n}"
+                 + (" (not: " + "; ".join(f"{a.label} {', '.join(UNITS[m][0] for m in a.losses)}"
+                                          for a in result.axes if not a.beats_baseline) + ")"
                     if len(wins) < n else ""))
+    for mf in getattr(result, "methods", ()):
+        cells = []
+        for label, st in mf.steps.items():
+            if st is None:
+                cells.append(f"{label} -")
+            else:
+                m = st.metrics
+                cells.append(f"{label} {_value(m['overshoot_pct'], '.1f')} % / {_value(m['rise_time'], '.2f')} s / "
+                             f"{_value(m['settling_time'], '.2f')} s")
+        lines.append(f"{mf.method} flown (overshoot / rise / settling): " + "; ".join(cells))
     for a in result.axes:
         if a.predicted_tuned is not None:
             lines.append(f"  {a.label}: model vs flight (tuned) RMS {a.predicted_tuned.rms_error:.4f} rad, "
@@ -139,7 +166,8 @@ def run(args: argparse.Namespace) -> int:
     options = ValidationOptions(modes=split_list(args.modes) or None, axes=split_list(args.axes) or None,
                                 against=args.against, amplitude=args.amplitude, horizon_s=args.horizon,
                                 seed=args.seed, parallel=not args.sequential, model=args.model,
-                                predict=not args.no_predict)
+                                predict=not args.no_predict, methods=tuple(split_list(args.methods)),
+                                designs=args.designs)
     tuned = gainsfile.load(args.gains)
     profile = args.profile or args.autopilot
     if profile != args.autopilot:
@@ -166,7 +194,8 @@ def run(args: argparse.Namespace) -> int:
     progress = Progress(TextColumn("{task.description:<9}"), BarColumn(), MofNCompleteColumn(),
                         TextColumn("t = {task.fields[t]:>6.1f} s  {task.fields[step]}"), TimeElapsedColumn(),
                         console=err, disable=args.quiet or args.verbose)
-    tasks = {name: progress.add_task(name, total=None, t=0.0, step="starting") for name in ("baseline", "tuned")}
+    tasks = {name: progress.add_task(name, total=None, t=0.0, step="starting")
+             for name in ("baseline", "tuned", *options.methods)}
     lines = Lines(args.verbose, every_s=10.0)
 
     def status(name: str, s: Any) -> None:

@@ -16,8 +16,9 @@ from autopilot.attitude import OUT_LIMIT
 from kernel import gainsfile
 from kernel.errors import QpsilError
 from kernel.gains import Gains
-from tuner.cost import CostWeights, StepTest
+from tuner.cost import NOMINAL, CostWeights, StepTest
 from tuner.errors import TunerError
+from tuner.stepfit import HeldStep, calibrated
 from tuner.stepmetrics import step_metrics
 
 from .errors import AppError
@@ -28,9 +29,21 @@ if TYPE_CHECKING:
 #: The paper's headline improvements of DE over manual tuning (roll and pitch).
 PAPER_IMPROVEMENT_PCT: Mapping[str, float] = MappingProxyType(
     {"overshoot_pct": 58.5, "rise_time": 74.0, "peak_time": 65.0})
-#: The metrics compared (the paper's three first), lower is better for each.
+#: The metrics compared and judged (the paper's three first), lower is
+#: better for each (steady error by magnitude).
 COMPARED = ("overshoot_pct", "rise_time", "peak_time", "settling_time", "steady_state_error")
 PAPER_METRICS = ("overshoot_pct", "rise_time", "peak_time")
+#: Differences below these are no difference ("equal"): a hundredth of a
+#: percentage point of overshoot is noise; times to one control period; the
+#: steady error to 0.1 % of a 0.2 rad step.
+RESOLUTION: Mapping[str, float] = MappingProxyType(
+    {"overshoot_pct": 0.01, "rise_time": 0.01, "peak_time": 0.01, "settling_time": 0.01,
+     "steady_state_error": 2e-4})
+#: What the paper's and qpsil's comparisons are not, in one line (the report and the table print it).
+PAPER_NOTE = ("the paper's figures are X-Plane flights of its own quadplane, against its own manual gains, on "
+              "X-Plane's control inputs; qpsil's are JSBSim flights of the bundled quadplane against the same "
+              "Table 7 numbers on qpsil's normalised commands: a different plant, unit and baseline, so the "
+              "percentages compare in kind, not in value")
 
 
 class ValidationError(AppError):
@@ -103,13 +116,23 @@ def extract_steps(t: np.ndarray, ctrl: np.ndarray, *, horizon_s: float = 3.0,
         y = angle - reference
         u = col(f"{axis}_cmd")[k:end]
         tt = t[k:end] - t[k]
-        m = step_metrics(tt, y, amplitude, u=u, saturated=np.abs(u) >= OUT_LIMIT - 1e-9, tail=tail).as_dict()
+        m = judged(step_metrics(tt, y, amplitude, u=u, saturated=np.abs(u) >= OUT_LIMIT - 1e-9, tail=tail).as_dict())
         gains = Gains(*(float(col(f"{axis}_{g}")[k]) for g in ("kp", "ki", "kd", "damp")))
         trim = float(col(f"{axis}_cmd")[k - 1]) if k > 0 else 0.0
         out.append(FlownStep(mode, axis, ft.test_id, float(t[k]), amplitude, reference, float(y[0]), tt,
                              y, sp[k:end] - reference, u, gains,
                              MappingProxyType(m), end - k >= n_want, trim))
     return out
+
+
+def judged(metrics: Mapping[str, float]) -> dict[str, float]:
+    """Step metrics as a comparison judges them: a response that never
+    reaches 90 % of the step has no peak to speak of (its highest sample
+    wanders with the sag or creep), so its peak time is "never" too."""
+    m = dict(metrics)
+    if math.isinf(m.get("rise_time", 0.0)):
+        m["peak_time"] = math.inf
+    return m
 
 
 def steps_from_log(path: Path, horizon_s: float = 3.0) -> list[FlownStep]:
@@ -120,27 +143,60 @@ def steps_from_log(path: Path, horizon_s: float = 3.0) -> list[FlownStep]:
     return extract_steps(t, data, horizon_s=horizon_s)
 
 
+#: How much of a held step the tuner's correction fits (:mod:`tuner.stepfit`), s.
+HELD_STEP_S = 5.0
+
+
+def held_steps(paths: Sequence[Path], horizon_s: float = HELD_STEP_S) -> dict[str, list[HeldStep]]:
+    """The setpoint steps of session logs as the tuner's held steps, by
+    ``MODE/AXIS`` (every step held at least half the horizon)."""
+    out: dict[str, list[HeldStep]] = {}
+    for path in paths:
+        for s in steps_from_log(Path(path), horizon_s):
+            if s.t[-1] < 0.5 * horizon_s:
+                continue
+            out.setdefault(s.label, []).append(
+                HeldStep(s.t, s.y, s.setpoint, s.gains.pid(), label=f"{s.label} step at {s.t_onset:.1f} s"))
+    return out
+
+
 # -- comparison ------------------------------------------------------------------------
 
 
 def improvement(baseline: float, tuned: float) -> float | None:
-    """``100 (baseline - tuned) / baseline`` %, or None where it is not a number
-    (a zero or never-reached baseline, or a never-reached tuned value)."""
+    """``100 (baseline - tuned) / baseline`` %, or None where it is not a
+    number: a zero baseline (0 -> 0 is no improvement to average, 0 -> x no
+    percentage) or a never-reached value on either side (the verdict still
+    judges those: never -> 0.4 s is better)."""
     if not (math.isfinite(baseline) and math.isfinite(tuned)):
         return None
     if baseline == 0.0:
-        return 0.0 if tuned == 0.0 else None
+        return None
     return 100.0 * (baseline - tuned) / abs(baseline)
 
 
 def verdict(baseline: float, tuned: float, metric: str) -> str:
-    """"better", "equal" or "worse" for the tuned value (lower is better;
-    steady-state error by magnitude)."""
+    """"better", "equal" or "worse" for the tuned value: lower is better
+    (steady error by magnitude), "never" (inf) is worse than any time, and
+    differences under :data:`RESOLUTION` are equal."""
     if metric == "steady_state_error":
         baseline, tuned = abs(baseline), abs(tuned)
-    if tuned == baseline or (math.isinf(tuned) and math.isinf(baseline)):
+    if math.isinf(tuned) and math.isinf(baseline):
+        return "equal"
+    if math.isinf(tuned) or math.isinf(baseline):
+        return "better" if math.isinf(baseline) else "worse"
+    if abs(tuned - baseline) < RESOLUTION.get(metric, 0.0):
         return "equal"
     return "better" if tuned < baseline else "worse"
+
+
+def at_best(value: float, metric: str) -> bool:
+    """The value cannot be beaten: no overshoot, no steady error (to :data:`RESOLUTION`)."""
+    if metric == "overshoot_pct":
+        return value < RESOLUTION[metric]
+    if metric == "steady_state_error":
+        return abs(value) < RESOLUTION[metric]
+    return False
 
 
 @dataclass(frozen=True, eq=False)
@@ -173,9 +229,16 @@ class AxisValidation:
 
     @property
     def beats_baseline(self) -> bool:
-        """Tuned better on the paper's three metrics (overshoot equal at zero counts)."""
-        return all(self.verdicts[m] == "better" or (self.verdicts[m] == "equal" and m == "overshoot_pct")
-                   for m in PAPER_METRICS)
+        """Tuned better on every metric shown (:data:`COMPARED`); equal only
+        counts where both are at the best there is (no overshoot, no steady error)."""
+        return all(self.verdicts[m] == "better"
+                   or (self.verdicts[m] == "equal" and at_best(self.tuned.metrics[m], m)) for m in COMPARED)
+
+    @property
+    def losses(self) -> tuple[str, ...]:
+        """The metrics where the tuned gains do not beat the baseline."""
+        return tuple(m for m in COMPARED if not (self.verdicts[m] == "better" or (
+            self.verdicts[m] == "equal" and at_best(self.tuned.metrics[m], m))))
 
     def prediction_error(self, metric: str) -> float | None:
         """Predicted minus flown for the tuned gains (same unit as the metric)."""
@@ -183,6 +246,11 @@ class AxisValidation:
             return None
         p, f = self.predicted_tuned.metrics[metric], self.tuned.metrics[metric]
         return float(p - f) if math.isfinite(p) and math.isfinite(f) else None
+
+    def _check(self) -> dict[str, Any]:
+        from .predictioncheck import check
+
+        return check(self)
 
     def to_json(self) -> dict[str, Any]:
         def step(s: FlownStep) -> dict[str, Any]:
@@ -198,9 +266,10 @@ class AxisValidation:
 
         return {"mode": self.mode, "axis": self.axis, "baseline": step(self.baseline), "tuned": step(self.tuned),
                 "improvement_pct": {k: _num(v) for k, v in self.improvement_pct.items()},
-                "verdicts": dict(self.verdicts), "beats_baseline": self.beats_baseline,
+                "verdicts": dict(self.verdicts), "beats_baseline": self.beats_baseline, "losses": list(self.losses),
                 "predicted_baseline": pred(self.predicted_baseline), "predicted_tuned": pred(self.predicted_tuned),
                 "prediction_error": {k: _num(self.prediction_error(k)) for k in COMPARED},
+                "prediction_check": {k: v.to_json() for k, v in self._check().items()},
                 "prediction_note": self.prediction_note}
 
 
@@ -233,6 +302,7 @@ class ValidationResult:
     axes: tuple[AxisValidation, ...]
     flights: tuple[FlightInfo, ...]
     model_path: Path | None
+    methods: tuple[Any, ...] = ()  # qpsil.methodflights.MethodFlight: the other methods flown
 
     def axis(self, mode: str, axis: str) -> AxisValidation:
         for a in self.axes:
@@ -241,9 +311,14 @@ class ValidationResult:
         raise ValidationError(f"no validation of {mode}/{axis}")
 
     def mean_improvement(self, metric: str) -> float | None:
-        """Mean improvement over the validated mode/axes where it is a number."""
+        """Mean improvement over the validated mode/axes where it is a number
+        (0 -> 0 and never left out: :meth:`improvement_count` says how many)."""
         vals = [a.improvement_pct[metric] for a in self.axes if a.improvement_pct[metric] is not None]
         return float(np.mean(vals)) if vals else None
+
+    def improvement_count(self, metric: str) -> int:
+        """How many mode/axes the mean improvement of ``metric`` covers."""
+        return sum(1 for a in self.axes if a.improvement_pct[metric] is not None)
 
     @property
     def beats_baseline(self) -> bool:
@@ -257,8 +332,11 @@ class ValidationResult:
             "model": None if self.model_path is None else str(self.model_path),
             "results": [a.to_json() for a in self.axes],
             "mean_improvement_pct": {m: _num(self.mean_improvement(m)) for m in COMPARED},
+            "mean_improvement_count": {m: self.improvement_count(m) for m in COMPARED},
+            "paper_note": PAPER_NOTE,
             "paper_improvement_pct": dict(PAPER_IMPROVEMENT_PCT),
             "beats_baseline": self.beats_baseline,
+            "methods": [m.to_json() for m in self.methods],
             "flights": [{"name": f.name, "dir": str(f.out_dir), "log": str(f.log), "ok": f.ok, "reason": f.reason,
                          "sim_time_s": f.sim_time_s, "wall_time_s": f.wall_time_s, "pushed": dict(f.pushed)}
                         for f in self.flights],
@@ -326,6 +404,9 @@ class Predictor:
                                   f"(sha256 {digest[:12]}..., the gains file says {want[:12]}...)")
         hold = prov.get("hold") if prov.get("hold") in tuning.HOLD else "manual"
         self.options = tuning.TuneOptions(hold=hold, compare=())
+        tail = prov.get("step_tail")
+        self.tail = float(tail) if isinstance(tail, (int, float)) and not isinstance(tail, bool) \
+            and 0 < tail <= 1 else StepTest().tail
         self.tuned = tuned
         self._tuning = tuning
 
@@ -345,11 +426,13 @@ class Predictor:
         speed = airspeed if airspeed is not None else t.operating_airspeed(choice, self.options)
         loop = t.build_loop(choice.model, step.mode, step.axis, self.options, airspeed=speed, hold=hold,
                             trim_cmd=step.trim_cmd)
-        test = StepTest(amplitude=step.amplitude, duration=float(step.t[-1] + (step.t[1] - step.t[0])))
-        p = t.predict(loop, step.gains, test, CostWeights())
+        loop = calibrated(loop, t.calibration_from(self.tuned.provenance, step.mode, step.axis))
+        test = StepTest(amplitude=step.amplitude, duration=float(step.t[-1] + (step.t[1] - step.t[0])),
+                        tail=self.tail)
+        p = t.predict(loop, step.gains, test, CostWeights(), NOMINAL)
         n = min(len(p.y), len(step.y))
         rms = float(np.sqrt(np.mean((p.y[:n] - step.y[:n]) ** 2)))
-        return Predicted(p.t, p.y, p.metrics, rms)
+        return Predicted(p.t, p.y, MappingProxyType(judged(p.metrics)), rms)
 
     def pair(self, baseline: FlownStep, tuned: FlownStep, plan_: Plan
              ) -> tuple[Predicted | None, Predicted | None, str]:

@@ -29,10 +29,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Callable, Mapping
 
-from qpsil.comparison import PAPER_IMPROVEMENT_PCT, PAPER_METRICS
 from tuner.baselines import PAPER_DE
 
-from . import __version__
+from . import __version__, report_tuning
 from ._text import number
 
 if TYPE_CHECKING:
@@ -142,49 +141,16 @@ def _title(c: Context) -> list[str]:
 
 
 def _result(c: Context) -> list[str]:
-    val = c.validation
+    from . import report_tuning
+
     lines = ["## Result: tuned against baseline gains, flown in the SIL", ""]
-    if not val:
+    if not c.validation:
         return lines + ["No validation flights in this folder (the validate stage did not run).", ""]
-    results = val.get("results", [])
-    mean = val.get("mean_improvement_pct", {})
-    base = val.get("baseline")
-    verdict = (f"**Tuned gains beat the {base} gains in every mode/axis**: faster rise and peak, less "
-               "overshoot (or none, where the baseline had none)." if val.get("beats_baseline") else
-               f"**Tuned gains do not beat the {base} gains everywhere**: see the verdicts.")
-    lines += [verdict + " Mean improvement: "
-              + ", ".join(f"{METRIC_LABEL[m].split(' ')[0]} {number(mean.get(m), '+.1f')} % "
-                          f"(paper {PAPER_IMPROVEMENT_PCT[m]:.1f} %)" for m in PAPER_METRICS)
-              + ". 0.2 rad steps flown in lockstep, each gain set pushed over MAVLink and verified first.", ""]
-    rows = []
-    for r in results:
-        row = [f"{r['mode']}/{r['axis']}"]
-        for m in PAPER_METRICS:
-            row.append(f"{number(r['baseline']['metrics'].get(m), '.3f', none='never')} → "
-                       f"{number(r['tuned']['metrics'].get(m), '.3f', none='never')} "
-                       f"({number(r['improvement_pct'].get(m), '+.1f')} %)")
-        verdicts = r.get("verdicts", {})
-        row.append(", ".join(f"{METRIC_LABEL[m].split(' ')[0]} {verdicts[m]}" for m in PAPER_METRICS
-                             if verdicts.get(m) not in (None, "better")) or "better on all three")
-        rows.append(row)
-    rows.append(["**mean improvement**"]
-                + [f"**{number(mean.get(m), '+.1f')} %** (paper {PAPER_IMPROVEMENT_PCT[m]:.1f} %)"
-                   for m in PAPER_METRICS] + [""])
-    lines += [_table(["mode/axis"] + [METRIC_LABEL[m] for m in PAPER_METRICS] + ["verdict"], rows), "",
-              f"Each cell: {base} → tuned (improvement, positive is better). Rise time 10-90 %, peak time "
-              "from the step, in s.", ""]
+    lines += report_tuning.result_table(c)
     figures = _figures(c.out, "validate")
     if figures:
         lines += ["### Step responses", ""] + figures
-    pred = [[f"{r['mode']}/{r['axis']}"]
-            + [f"{number((r.get('predicted_tuned') or {}).get('metrics', {}).get(m), '.3f')} / "
-               f"{number(r['tuned']['metrics'].get(m), '.3f', none='never')}" for m in PAPER_METRICS]
-            for r in results if r.get("predicted_tuned")]
-    if pred:
-        lines += ["### The model's prediction against the flight (tuned gains)", "",
-                  _table(["mode/axis"] + [f"{METRIC_LABEL[m]} predicted / flown" for m in PAPER_METRICS], pred),
-                  ""]
-    return lines
+    return lines + report_tuning.predictions(c)
 
 
 def _gains(c: Context) -> list[str]:
@@ -225,10 +191,14 @@ def _tuning(c: Context) -> list[str]:
     if prov:
         lines += [f"DE ({prov.get('de_strategy')}, population {prov.get('de_population')}, "
                   f"{prov.get('de_generations')} generations, F {prov.get('de_mutation')}, "
-                  f"CR {prov.get('de_recombination')}, bounds kp {_bounds(prov.get('de_kp_bounds'))}, "
-                  f"ki {_bounds(prov.get('de_ki_bounds'))}, kd {_bounds(prov.get('de_kd_bounds'))}, "
-                  f"seed {prov.get('seed')}) on the identified models, cost: {prov.get('cost')} "
-                  f"({prov.get('cost_weights')}; robustness: {prov.get('cost_robustness', 'none')}), "
+                  f"CR {prov.get('de_recombination')}, "
+                  + ("bounds from the plant's margins per mode/axis (the table above), "
+                     if prov.get("bounds") == "plant" else
+                     f"bounds kp {_bounds(prov.get('de_kp_bounds'))}, ki {_bounds(prov.get('de_ki_bounds'))}, "
+                     f"kd {_bounds(prov.get('de_kd_bounds'))}, ")
+                  + f"seed {prov.get('seed')}) on the identified models, cost: {prov.get('cost')} "
+                  f"({prov.get('cost_weights')}; robustness: {prov.get('cost_robustness', 'none')}; margins: "
+                  f"{prov.get('cost_margin', 'none')}), "
                   f"step {prov.get('step_amplitude_rad')} rad over {prov.get('step_duration_s')} s.", ""]
     if results:
         rows, notes = [], []
@@ -306,10 +276,12 @@ def _regenerate(c: Context) -> list[str]:
             "qpsil log info collect/session.mcap   # what was flown",
             f"qpsil sysid collect/session.mcap -o model.json --seed {seed}{pick} --figures figures/sysid "
             "--report sysid.md   # Table 4",
-            f"qpsil tune model.json -o gains.toml --seed {seed}{pick} --json tune.json --plots figures/tune   "
-            "# gains, methods",
-            "qpsil validate gains.toml --out validate --reanalyse   # the validation table, from its logs",
-            f"qpsil validate gains.toml --out validate-again --seed {seed}   # or fly it again",
+            f"qpsil tune model.json -o gains.toml --seed {seed}{pick} --steps collect/session.mcap --json tune.json "
+            "--plots figures/tune   # gains, methods, bounds, margins",
+            "qpsil validate gains.toml --out validate --methods ziegler-nichols,arx --reanalyse   "
+            "# the validation tables, from its logs",
+            f"qpsil validate gains.toml --out validate-again --methods ziegler-nichols,arx --seed {seed}   "
+            "# or fly it again",
             "```", "",
             "Timing columns (training, prediction, stage times) are measurements of this machine and vary "
             "from run to run; every other number is a deterministic function of the logs and the seed.", ""]
@@ -317,7 +289,8 @@ def _regenerate(c: Context) -> list[str]:
 
 Section = Callable[[Context], list[str]]
 #: The report's sections in order: the answer first, how it was found after.
-SECTIONS: list[Section] = [_title, _result, _gains, _tuning, _identification, _collection, _stages, _regenerate]
+SECTIONS: list[Section] = [_title, _result, report_tuning.targets, report_tuning.methods_flown, _gains,
+                           report_tuning.bounds_margins, _tuning, _identification, _collection, _stages, _regenerate]
 
 
 def build_markdown(out: Path, opts: AutotuneOptions, records: Mapping[str, Any],

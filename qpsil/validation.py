@@ -45,6 +45,7 @@ here adjusts them.
 from __future__ import annotations
 
 import asyncio
+import dataclasses
 import json
 import math
 import signal
@@ -107,7 +108,10 @@ class ValidationOptions:
     seed; ``parallel``: fly both sessions at once; ``model``: the model
     file for predictions (default: the provenance's, beside the gains file
     or in the working directory, checked by hash); ``predict``: False skips
-    predictions.
+    predictions; ``methods``: other tuning methods to fly too
+    (:mod:`qpsil.methodflights`), their gains from ``designs`` (a
+    ``tune.json``; default ``tune.json`` or ``GAINS.tune.json`` beside the
+    gains file).
     """
 
     modes: tuple[str, ...] | None = None
@@ -122,6 +126,8 @@ class ValidationOptions:
     predict: bool = True
     physics_rate_hz: float = 400.0
     control_rate_hz: float = 100.0
+    methods: tuple[str, ...] = ()
+    designs: Path | None = None
 
     def __post_init__(self) -> None:
         for name, one, allowed in (("modes", "mode", MODE_ORDER), ("axes", "axis", VALIDATE_AXES)):
@@ -149,6 +155,12 @@ class ValidationOptions:
             raise ValidationError(f"seed must be an integer >= 0, got {self.seed!r}")
         if not isinstance(self.against, str) or not self.against:
             raise ValidationError("against must be 'manual', 'current' or a gains file path")
+        from .methodflights import FLYABLE
+
+        bad = [m for m in self.methods if m not in FLYABLE]
+        if bad:
+            raise ValidationError(f"cannot fly method {bad[0]!r}: choose from {', '.join(FLYABLE)}")
+        object.__setattr__(self, "methods", tuple(dict.fromkeys(self.methods)))
 
 
 # -- the plan ------------------------------------------------------------------------
@@ -174,6 +186,7 @@ class Plan:
     scenario_text: str
     horizon_s: float
     amplitude: float
+    method_pushes: tuple[Any, ...] = ()
 
     @property
     def tuned_params(self) -> Mapping[str, float]:
@@ -331,8 +344,26 @@ def plan(tuned: gainsfile.GainsFile, options: ValidationOptions = ValidationOpti
     text = validation_scenario(steps, amplitude=options.amplitude, horizon_s=horizon, settle_s=options.settle_s,
                                transition_mps=airspeed("transition", TRANSITION_HOLD_MPS),
                                cruise_mps=airspeed("fw", CRUISE_MPS), seed=options.seed)
+    extra: tuple[Any, ...] = ()
+    if options.methods:
+        from .methodflights import load_designs, method_pushes
+
+        designs = options.designs or _designs_beside(tuned)
+        extra = tuple(method_pushes(load_designs(designs), options.methods, steps, base, dampers,
+                                    {k: e.gains.damp for k, e in used.items()}))
     return Plan(steps, MappingProxyType(used), MappingProxyType(base), name, tuned_push, baseline_push, text,
-                float(horizon), float(options.amplitude))
+                float(horizon), float(options.amplitude), extra)
+
+
+def _designs_beside(tuned: gainsfile.GainsFile) -> Path:
+    """The tuning comparison beside the gains file: GAINS.tune.json, else tune.json."""
+    if tuned.path is None:
+        raise ValidationError("flying other methods needs their designs: give the tune.json (--designs)")
+    stem = tuned.path.name[:-5] if tuned.path.name.endswith(".toml") else tuned.path.name
+    for candidate in (tuned.path.with_name(stem + ".tune.json"), tuned.path.with_name("tune.json")):
+        if candidate.is_file():
+            return candidate
+    raise ValidationError(f"no tuning comparison beside {tuned.path} ({stem}.tune.json or tune.json): give --designs")
 
 
 # -- flying --------------------------------------------------------------------------
@@ -362,9 +393,12 @@ def push_hook(gains: gainsfile.GainsFile, pushed: dict[str, float],
 
 
 def fly(plan_: Plan, out_dir: Path, options: ValidationOptions = ValidationOptions(), *,
-        status: StatusFn | None = None, event: Callable[[str, float, str], None] | None = None
-        ) -> tuple[FlightInfo, FlightInfo]:
-    """Fly the baseline and the tuned session (see the module doc); returns their info.
+        status: StatusFn | None = None, event: Callable[[str, float, str], None] | None = None,
+        extra: Sequence[tuple[str, gainsfile.GainsFile]] = ()) -> tuple[FlightInfo, ...]:
+    """Fly the baseline and the tuned session (see the module doc), and a
+    session per ``extra`` (name, gains to push: the other methods' gains);
+    returns their info in that order. Parallel flights go two at a time
+    (the machine's two cores).
 
     Raises ValidationError naming the flight if a session fails (its
     directory keeps the logs).
@@ -374,7 +408,7 @@ def fly(plan_: Plan, out_dir: Path, options: ValidationOptions = ValidationOptio
 
     out_dir = Path(out_dir)
     scenario = parse_scenario(plan_.scenario_text, str(out_dir / "validate.toml"))
-    flights = (("baseline", plan_.baseline_push), ("tuned", plan_.tuned_push))
+    flights = (("baseline", plan_.baseline_push), ("tuned", plan_.tuned_push)) + tuple(extra)
     pushed: dict[str, dict[str, float]] = {name: {} for name, _ in flights}
     sessions = []
     for name, values in flights:
@@ -397,7 +431,13 @@ def fly(plan_: Plan, out_dir: Path, options: ValidationOptions = ValidationOptio
                 loop.add_signal_handler(sig, task.cancel)  # type: ignore[union-attr]
         try:
             if options.parallel:
-                return list(await asyncio.gather(*(s.run() for _, s in sessions)))
+                two = asyncio.Semaphore(2)
+
+                async def one(s: Any) -> Any:
+                    async with two:
+                        return await s.run()
+
+                return list(await asyncio.gather(*(one(s) for _, s in sessions)))
             return [await s.run() for _, s in sessions]
         finally:
             if handlers:
@@ -417,7 +457,7 @@ def fly(plan_: Plan, out_dir: Path, options: ValidationOptions = ValidationOptio
         _write(Path(res.out_dir) / "pushed.json", json.dumps(pushed[name], indent=1, sort_keys=True) + "\n")
         if not res.ok:
             raise ValidationError(f"the {name} flight failed: {res.reason} (logs in {res.out_dir})")
-    return infos[0], infos[1]
+    return tuple(infos)
 
 
 def validate(gains: Path | gainsfile.GainsFile, out_dir: Path, options: ValidationOptions = ValidationOptions(),
@@ -436,14 +476,21 @@ def validate(gains: Path | gainsfile.GainsFile, out_dir: Path, options: Validati
     tuned = gains if isinstance(gains, gainsfile.GainsFile) else gainsfile.load(gains)
     plan_ = plan(tuned, options)
     predictor, note = load_predictor(tuned, options)
+    extra = [(m, push) for m, push, _ in plan_.method_pushes]
     if reanalyse:
-        baseline, tuned_flight = flown(plan_, out_dir)
+        infos = flown(plan_, out_dir, tuple(m for m, _ in extra))
     else:
-        baseline, tuned_flight = fly(plan_, out_dir, options, status=status, event=event)
+        infos = fly(plan_, out_dir, options, status=status, event=event, extra=extra)
+    baseline, tuned_flight = infos[0], infos[1]
     b_steps = steps_from_log(baseline.log, plan_.horizon_s)
     t_steps = steps_from_log(tuned_flight.log, plan_.horizon_s)
-    result = compare(plan_, b_steps, t_steps, predictor=predictor, flights=(baseline, tuned_flight),
+    result = compare(plan_, b_steps, t_steps, predictor=predictor, flights=tuple(infos),
                      gains_path=tuned.path, no_prediction=note)
+    if extra:
+        from .methodflights import flown_methods
+
+        result = dataclasses.replace(result, methods=flown_methods(infos[2:], plan_.method_pushes, plan_.steps,
+                                                                   plan_.horizon_s))
     _write(Path(out_dir) / "validation.json", json.dumps(result.to_json(), indent=1, allow_nan=False) + "\n")
     return result
 
@@ -457,9 +504,10 @@ def _write(path: Path, text: str) -> None:
         raise ValidationError(f"{path}: cannot write: {exc.strerror or exc}") from None
 
 
-def flown(plan_: Plan, out_dir: Path) -> tuple[FlightInfo, FlightInfo]:
-    """The two sessions an earlier :func:`fly` left in ``out_dir`` (ValidationError
-    if they are missing, failed, or flew another plan)."""
+def flown(plan_: Plan, out_dir: Path, extra: Sequence[str] = ()) -> tuple[FlightInfo, ...]:
+    """The sessions an earlier :func:`fly` left in ``out_dir``, baseline,
+    tuned and ``extra`` (ValidationError if they are missing, failed, or
+    flew another plan)."""
     out_dir = Path(out_dir)
     try:
         text = (out_dir / "validate.toml").read_text()
@@ -469,7 +517,7 @@ def flown(plan_: Plan, out_dir: Path) -> tuple[FlightInfo, FlightInfo]:
         raise ValidationError(f"{out_dir}: the sessions here flew another plan (modes, axes, amplitude or "
                               f"airspeeds differ from these options)")
     infos = []
-    for name in ("baseline", "tuned"):
+    for name in ("baseline", "tuned", *extra):
         folder = out_dir / name
         try:
             summary = json.loads((folder / "summary.json").read_text())
@@ -481,7 +529,7 @@ def flown(plan_: Plan, out_dir: Path) -> tuple[FlightInfo, FlightInfo]:
         infos.append(FlightInfo(name, folder, folder / "session.mcap", True, str(summary.get("reason", "")),
                                 float(summary.get("sim_time_s", 0.0)), float(summary.get("wall_time_s", 0.0)),
                                 MappingProxyType({str(k): float(v) for k, v in pushed.items()})))
-    return infos[0], infos[1]
+    return tuple(infos)
 
 
 # -- figures -------------------------------------------------------------------------

@@ -243,6 +243,30 @@ class ArxDesign:
 arx_coefficients = linearise
 
 
+def second_order(a: np.ndarray, b: np.ndarray, dt: float, seconds: float = 30.0) -> tuple[np.ndarray, np.ndarray]:
+    """A 2nd-order ARX (a1, a2), (b1, b2) fitted by least squares to the
+    response of the ARX ``(a, b)`` to a logarithmic chirp of 0.05-10 Hz
+    (deterministic), as PX4's autotune fits its 2nd-order model to a
+    flight's response."""
+    n = int(round(seconds / dt))
+    t = np.arange(n) * dt
+    f0, f1 = 0.05, 10.0
+    u = np.sin(2 * math.pi * f0 * seconds / math.log(f1 / f0) * (np.exp(t / seconds * math.log(f1 / f0)) - 1))
+    y = np.zeros(n)
+    for k in range(n):
+        acc = 0.0
+        for i, ai in enumerate(a, 1):
+            if k - i >= 0:
+                acc -= ai * y[k - i]
+        for j, bj in enumerate(b, 1):
+            if k - j >= 0:
+                acc += bj * u[k - j]
+        y[k] = acc
+    X = np.column_stack([-y[1:-1], -y[:-2], u[1:-1], u[:-2]])
+    theta, *_ = np.linalg.lstsq(X, y[2:], rcond=None)
+    return theta[:2], theta[2:]
+
+
 def _place(a: np.ndarray, b_static: float, dt: float, sigma: float, delta: float,
            ratio: float | None, detune: float) -> np.ndarray:
     """kp, ki, kd placing (1 - z^-1) A + z^-1 B(1) S at P(z^-1)(1 - q z^-1)."""
@@ -264,9 +288,11 @@ def _place(a: np.ndarray, b_static: float, dt: float, sigma: float, delta: float
 def arx_design(loop: ClosedLoop, settings: ArxDesign = ArxDesign()) -> Baseline:
     """PID gains by pole placement on the 2nd-order ARX of the tuned channel (module doc)."""
     a, b = arx_coefficients(loop)
+    reduced = ""
     if len(a) > 2:
-        return Baseline("arx", loop.tuned, None,
-                        f"the ARX design needs a 2nd-order model (ny <= 2, as PX4's); this one has ny = {len(a)}")
+        a, b = second_order(a, b, loop.dt)
+        reduced = f" (a 2nd-order ARX fitted to the ny = {len(arx_coefficients(loop)[0])} model's chirp response, " \
+                  f"as PX4 fits one in flight)"
     b_static = float(b.sum())
     if not abs(b_static) > 1e-12:
         return Baseline("arx", loop.tuned, None,
@@ -287,7 +313,7 @@ def arx_design(loop: ClosedLoop, settings: ArxDesign = ArxDesign()) -> Baseline:
             if np.isfinite(g).all() and ((g >= bounds[:, 0]) & (g <= bounds[:, 1])).all():
                 details["sigma"] = sigma
                 return Baseline("arx", loop.tuned, Gains.of(g),
-                                f"pole placement on the 2nd-order ARX, {what}, fastest rise-time "
+                                f"pole placement on the 2nd-order ARX{reduced}, {what}, fastest rise-time "
                                 f"parameter within the bounds: sigma = {sigma:.3g} s", details)
         return Baseline("arx", loop.tuned, None,
                         f"no rise-time parameter in [{min(settings.search):g}, {max(settings.search):g}] s gives "

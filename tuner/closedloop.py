@@ -127,7 +127,7 @@ class FlightLoad:
             object.__setattr__(self, name, float(v))
 
     def __str__(self) -> str:
-        return f"{self.gain:+.3g}/rad over tau {self.tau:.3g} s"
+        return f"{self.gain:+.3g}/rad over tau {self.tau:.3g} s ({self.gain / self.tau:+.3g}/rad/s at first)"
 
 
 class PlantSet:

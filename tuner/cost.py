@@ -8,7 +8,7 @@ uncertainty (more effective and one control period late; less effective),
 and the model under a slow load in each direction. The cost prices what an
 engineer reads off a step, on the worst plant of the set::
 
-    J = w_os  * overshoot [%]               (worst of the set and the loads)
+    J = w_os  * overshoot [%] + w_ex * overshoot past 2 % [%]   (worst of the set and the loads)
       + w_tr  * 10-90 % rise time [s]       (the model)
       + w_ts  * 2 % settling time [s]       (worst of the set)
       + w_sse * |steady error| / |A| [%]    (worst of the set and the loads, the last second)
@@ -44,15 +44,16 @@ from tuner.closedloop import ClosedLoop, PlantSet, PlantVariant, Trajectory
 
 from .errors import TunerError
 from .margins import LoopMargins, Margins, MarginSpec
-from .stepmetrics import StepMetrics, step_metrics
+from .stepmetrics import SETTLING_BAND, StepMetrics, step_metrics
 
 #: Upper caps of the cost terms: times as multiples of the horizon T,
 #: percentages absolute, ITAE / |A| of T^2, effort of T, variation absolute.
 CAPS = {
     "overshoot": 1000.0,        # %
+    "overshoot_excess": 1000.0,  # % past the limit
     "rise_time": 1.0,           # x T
     "peak_time": 1.0,           # x T
-    "settling_time": 1.0,       # x T
+    "settling_time": 2.0,       # x T (never settled: T and more, see cost_terms)
     "steady_state_error": 1000.0,  # % of A
     "itae": 10.0,               # x T^2 (ITAE / |A|)
     "effort": 100.0,            # x T (normalised^2 s)
@@ -65,10 +66,13 @@ _SCALE_T = {"rise_time": 1, "peak_time": 1, "settling_time": 1, "itae": 2, "effo
 @dataclass(frozen=True)
 class CostWeights:
     """Weights of the default cost. Units: per %, per s, per s^2 (ITAE),
-    per normalised^2 s (effort), per unit (variation). Why each value:
-    docs/tuning.md, "The cost"."""
+    per normalised^2 s (effort), per unit (variation); ``overshoot_excess``
+    is per % of overshoot past ``overshoot_limit`` (%), on top of
+    ``overshoot``. Why each value: docs/tuning.md, "The cost"."""
 
     overshoot: float = 0.1
+    overshoot_excess: float = 1.0
+    overshoot_limit: float = 2.0
     rise_time: float = 1.0
     settling_time: float = 1.0
     steady_state_error: float = 0.1
@@ -85,25 +89,34 @@ class CostWeights:
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
                 raise TunerError(f"cost weight {f.name} must be a finite number >= 0, got {v!r}")
             object.__setattr__(self, f.name, float(v))
-            total += float(v)
+            total += float(v) if f.name != "overshoot_limit" else 0.0
         if total == 0.0:
             raise TunerError("cost weights are all zero: the cost would not rank anything")
 
     def __str__(self) -> str:
         return ", ".join(f"{f.name}={getattr(self, f.name):g}" for f in fields(self) if getattr(self, f.name))
 
+    def terms(self) -> tuple[str, ...]:
+        """The names of the cost's terms (the weights, without the limit)."""
+        return tuple(f.name for f in fields(self) if f.name != "overshoot_limit")
+
 
 @dataclass(frozen=True)
 class StepTest:
     """The test a candidate is scored on: a step of ``amplitude`` rad held
-    for ``duration`` s; steady error over the last ``tail`` of it."""
+    for ``duration`` s; steady error over the last ``tail`` of it; the
+    settling time the cost prices is into ``settling_band`` of the step
+    (1.5 %: the 2 % that flights are judged by, with a margin for the
+    model's error late in the hold, docs/tuning.md). The metrics shown of a
+    prediction are always the 2 % ones."""
 
     amplitude: float = 0.2
     duration: float = 4.0
     tail: float = 0.25
+    settling_band: float = 0.015
 
     def __post_init__(self) -> None:
-        for name in ("amplitude", "duration", "tail"):
+        for name in ("amplitude", "duration", "tail", "settling_band"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
                 raise TunerError(f"step test {name} must be a finite number, got {v!r}")
@@ -113,6 +126,9 @@ class StepTest:
             raise TunerError(f"step test duration must be > 0 s, got {self.duration!r}")
         if not 0 < self.tail <= 1:
             raise TunerError(f"step test tail must be a fraction in (0, 1], got {self.tail!r}")
+        if not 0 < self.settling_band <= SETTLING_BAND:
+            raise TunerError(f"step test settling_band must be a fraction in (0, {SETTLING_BAND:g}], "
+                             f"got {self.settling_band!r}")
 
 
 @dataclass(frozen=True)
@@ -180,15 +196,27 @@ def cost_cap(weights: CostWeights, horizon: float) -> float:
     return sum(getattr(weights, k) * cap * T ** _SCALE_T.get(k, 0) for k, cap in CAPS.items())
 
 
-def cost_terms(metrics: StepMetrics, weights: CostWeights = CostWeights()) -> dict[str, np.ndarray]:
-    """Each weighted, capped term of the cost per lane (terms with weight 0 left out)."""
+def cost_terms(metrics: StepMetrics, weights: CostWeights = CostWeights(),
+               band: float = SETTLING_BAND, settling_error: np.ndarray | None = None) -> dict[str, np.ndarray]:
+    """Each weighted, capped term of the cost per lane (terms with weight 0
+    left out). A response that never settles into ``band`` costs the horizon
+    T and T more per band-width its steady error (``settling_error``, rad:
+    that of the plants settling is scored on; default the metrics') lies
+    outside the band (up to 2 T), so that DE is led back into the band
+    rather than left on a plateau."""
     T = metrics.horizon
     A = abs(metrics.amplitude)
+    err = metrics.steady_state_error if settling_error is None else settling_error
+    with np.errstate(invalid="ignore"):
+        outside = np.clip((np.abs(np.asarray(err, dtype=float)) / A - band) / band, 0.0, 1.0)
+        settling = np.where(np.isinf(metrics.settling_time), T * (1.0 + np.nan_to_num(outside, nan=1.0)),
+                            metrics.settling_time)
     raw = {"overshoot": metrics.overshoot_pct, "rise_time": metrics.rise_time, "peak_time": metrics.peak_time,
-           "settling_time": metrics.settling_time,
+           "settling_time": settling,
            "steady_state_error": 100.0 * np.abs(metrics.steady_state_error) / A,
            "itae": metrics.itae / A, "effort": metrics.effort, "variation": metrics.variation,
            "saturation": metrics.saturation_time}
+    raw["overshoot_excess"] = np.maximum(np.asarray(metrics.overshoot_pct, dtype=float) - weights.overshoot_limit, 0.0)
     out = {}
     with np.errstate(invalid="ignore"):
         for name, x in raw.items():
@@ -200,7 +228,8 @@ def cost_terms(metrics: StepMetrics, weights: CostWeights = CostWeights()) -> di
 
 
 def step_cost(metrics: StepMetrics, weights: CostWeights = CostWeights(),
-              divergence_time: np.ndarray | None = None, *, shortfall: np.ndarray | None = None) -> np.ndarray:
+              divergence_time: np.ndarray | None = None, *, shortfall: np.ndarray | None = None,
+              band: float = SETTLING_BAND, settling_error: np.ndarray | None = None) -> np.ndarray:
     """Cost of each lane (shape of the metrics' lanes), finite; see the module doc.
 
     ``metrics`` are those to score (the objective puts the plant set's worst
@@ -210,7 +239,7 @@ def step_cost(metrics: StepMetrics, weights: CostWeights = CostWeights(),
     how long they lasted; without it every diverged lane costs 4 J_cap.
     """
     T = metrics.horizon
-    terms = cost_terms(metrics, weights)
+    terms = cost_terms(metrics, weights, band, settling_error)
     j = sum(terms.values()) if terms else np.zeros(np.shape(metrics.overshoot_pct))
     cap = cost_cap(weights, T)
     j = np.where(np.isfinite(j), j, cap)
@@ -312,13 +341,18 @@ class StepObjective:
         else:
             tr = self._loop.simulate(np.tile(g, (B, 1, 1)), self._setpoint, injection=self._load_injection(S))
         m = step_metrics(tr.t, tr.output(axis), self.test.amplitude, u=tr.command(axis),
-                         saturated=tr.saturation(axis), diverged=tr.diverged, tail=self.test.tail)
+                         saturated=tr.saturation(axis), diverged=tr.diverged, tail=self.test.tail,
+                         band=self.test.settling_band)
 
         def blocks(a: np.ndarray) -> np.ndarray:
             return np.asarray(a).reshape(B, S)
 
         nominal = StepMetrics(**{f.name: (getattr(m, f.name) if f.name in ("amplitude", "horizon")
                                           else blocks(getattr(m, f.name))[0]) for f in fields(m)})
+        if self.test.settling_band != SETTLING_BAND:  # the model's own metrics: the 2 % of flights
+            y0 = tr.output(axis)[:S]
+            nominal = replace(nominal, settling_time=np.where(
+                nominal.diverged, np.inf, step_metrics(tr.t, y0, self.test.amplitude).settling_time))
         sse = blocks(m.steady_state_error)
         worst_sse = np.take_along_axis(sse, np.argmax(np.abs(sse), axis=0)[None, :], axis=0)[0]
         P = len(self.plants)
@@ -331,11 +365,14 @@ class StepObjective:
             margins = self._margins(g[:, self._axis, :])
             shortfall = margins.shortfall(self.margin)
             margins = margins.nominal()
+        band = self.test.settling_band
+        plant_sse = np.abs(sse[:P]).max(axis=0)
         costs = step_cost(scored, self.weights, blocks(tr.divergence_time).min(axis=0),
-                          shortfall=shortfall if self._margins is not None else None)
+                          shortfall=shortfall if self._margins is not None else None, band=band,
+                          settling_error=plant_sse)
         traj = tr if B == 1 else tr.lanes_of(slice(0, S))
-        return Evaluation(g[:, self._axis, :], costs, nominal, scored, cost_terms(scored, self.weights), traj,
-                          margins, shortfall)
+        return Evaluation(g[:, self._axis, :], costs, nominal, scored,
+                          cost_terms(scored, self.weights, band, plant_sse), traj, margins, shortfall)
 
     def __call__(self, gains: np.ndarray) -> np.ndarray:
         """(S, 3) gains -> (S,) costs."""

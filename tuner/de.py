@@ -187,8 +187,13 @@ class DEResult:
 
 
 def tune(objective: Objective, settings: DESettings = DESettings(), *,
-         progress: ProgressFn | None = None) -> DEResult:
+         progress: ProgressFn | None = None, start: np.ndarray | None = None) -> DEResult:
     """Minimise ``objective`` over the gains with differential evolution.
+
+    ``start``: (k, 3) known designs (the comparison methods' gains) that take
+    the place of the first k members of the initial population, clipped to
+    the bounds: DE then starts from the best of them and of the Latin
+    hypercube, rather than from the hypercube's luck alone.
 
     ``objective`` maps (S, 3) gains ``[kp, ki, kd]`` to (S,) finite costs
     (e.g. :class:`tuner.cost.StepObjective`). ``progress(generation,
@@ -198,6 +203,10 @@ def tune(objective: Objective, settings: DESettings = DESettings(), *,
     """
     seeds = np.random.SeedSequence(settings.seed).spawn(2)
     init = settings.initial_population(np.random.default_rng(seeds[0]))
+    if start is not None and len(start):
+        known = np.clip(np.asarray(start, dtype=float).reshape(-1, 3), settings.bounds[:, 0], settings.bounds[:, 1])
+        known = known[np.isfinite(known).all(axis=1)][: settings.population // 2]
+        init[: len(known)] = known
     best_cost: list[float] = []
     best_gains: list[np.ndarray] = []
     median_cost: list[float] = []

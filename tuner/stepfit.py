@@ -42,8 +42,11 @@ from .errors import TunerError
 RISE_WINDOW_S = 0.8
 GAINS = tuple(float(x) for x in np.round(np.arange(0.6, 1.61, 0.05), 3))
 DELAYS = (0, 1, 2, 3)
-LOAD_GAINS = tuple(float(x) for x in np.linspace(-4.0, 4.0, 81))  # command per rad
-LOAD_TAUS = tuple(float(x) for x in np.geomspace(0.2, 30.0, 16))  # s
+#: The load is searched by its rate, gain / tau (command per rad per s: a
+#: long tau makes it a ramp over the hold, whose rate is what a held step
+#: shows), and its tau.
+LOAD_RATES = tuple(float(x) for x in np.linspace(-2.0, 2.0, 81))  # command per rad per s
+LOAD_TAUS = tuple(float(x) for x in np.geomspace(0.2, 100.0, 19))  # s
 
 
 @dataclass(frozen=True, eq=False)
@@ -163,20 +166,18 @@ def calibrate(loop: ClosedLoop, steps: Sequence[HeldStep]) -> Calibration:
     best = variants[int(np.argmin(rise))]
 
     # 2. the load over the whole hold, with that plant
-    lam_grid, tau_grid = np.meshgrid(np.asarray(LOAD_GAINS), np.asarray(LOAD_TAUS))
-    lam, tau = lam_grid.ravel(), tau_grid.ravel()
-    err = _errors(loop, steps, [best], lam, tau, None)
+    rate_grid, tau_grid = np.meshgrid(np.asarray(LOAD_RATES), np.asarray(LOAD_TAUS))
+    rate, tau = rate_grid.ravel(), tau_grid.ravel()
+    err = _errors(loop, steps, [best], rate * tau, tau, None)
     k = int(np.argmin(err))
-    lam0, tau0 = float(lam[k]), float(tau[k])
+    rate0, tau0 = float(rate[k]), float(tau[k])
 
     # 3. all three together on a finer grid around that
-    dg, dl = 0.025, LOAD_GAINS[1] - LOAD_GAINS[0]
+    dg, dr = 0.025, LOAD_RATES[1] - LOAD_RATES[0]
     ratio = LOAD_TAUS[1] / LOAD_TAUS[0]
     gains = [round(best.gain + i * dg, 4) for i in (-2, -1, 0, 1, 2) if best.gain + i * dg > 0.05]
-    lams = lam0 + dl * np.linspace(-1.0, 1.0, 9)
-    taus = tau0 * ratio ** np.linspace(-1.0, 1.0, 7)
-    lg, tg = np.meshgrid(lams, taus)
-    lam, tau = lg.ravel(), tg.ravel()
+    rg, tg = np.meshgrid(rate0 + dr * np.linspace(-1.0, 1.0, 9), tau0 * ratio ** np.linspace(-1.0, 1.0, 7))
+    lam, tau = (rg * tg).ravel(), tg.ravel()
     fine_variants = [PlantVariant(g, best.delay) for g in gains]
     err = _errors(loop, steps, fine_variants, lam, tau, None)
     k = int(np.argmin(err))
@@ -190,8 +191,8 @@ def calibrate(loop: ClosedLoop, steps: Sequence[HeldStep]) -> Calibration:
         edges.append(f"effectiveness x{v.gain:g}")
     if v.delay == DELAYS[-1]:
         edges.append(f"delay +{v.delay}")
-    if abs(load.gain) >= LOAD_GAINS[-1]:
-        edges.append(f"load gain {load.gain:+g}/rad")
-    if load.tau >= LOAD_TAUS[-1] or load.tau <= LOAD_TAUS[0]:
+    if abs(load.gain / load.tau) >= LOAD_RATES[-1]:
+        edges.append(f"load rate {load.gain / load.tau:+.3g}/rad/s")
+    if load.tau <= LOAD_TAUS[0]:
         edges.append(f"load tau {load.tau:.3g} s")
     return Calibration(float(v.gain), int(v.delay), load, before, after, len(steps), tuple(edges))

@@ -21,7 +21,8 @@ peak_time
 settling_time
     2 % settling time, s: the time after which ``|r - 1| <= 0.02`` for the
     rest of the horizon (band about the reference), interpolated at the
-    last band entry. ``inf`` if the last sample is outside the band.
+    last band entry. ``inf`` if the last sample is outside the band. (The
+    tuner's cost may ask a narrower ``band`` of its predictions.)
 steady_state_error
     ``A - mean(y)`` over the last ``tail`` fraction of the horizon, rad
     (signed: positive = short of the reference).
@@ -118,12 +119,14 @@ def step_metrics(
     saturated: np.ndarray | None = None,
     diverged: np.ndarray | None = None,
     tail: float = 0.2,
+    band: float = SETTLING_BAND,
 ) -> StepMetrics:
     """Step metrics of ``y`` (..., N) for a step of ``amplitude`` rad at t[0].
 
     ``t`` (N,) increasing sample times, s; ``u`` (..., N) normalised
     commands; ``saturated`` (..., N) bool; ``diverged`` (...,) bool; ``tail``
-    fraction of the horizon averaged for the steady-state error.
+    fraction of the horizon averaged for the steady-state error; ``band``
+    the settling band, a fraction of the step (2 %).
     """
     t = np.asarray(t, dtype=float)
     y = np.asarray(y, dtype=float)
@@ -139,6 +142,8 @@ def step_metrics(
         raise TunerError(f"step amplitude must be finite and non-zero, got {amplitude!r}")
     if not 0.0 < tail <= 1.0:
         raise TunerError(f"tail must be a fraction in (0, 1], got {tail!r}")
+    if not 0.0 < band < 1.0:
+        raise TunerError(f"settling band must be a fraction in (0, 1), got {band!r}")
     lead = y.shape[:-1]
     tr = t - t[0]
     dt_hold = np.append(dts, dts[-1])  # zero-order hold: sample k lasts until k+1
@@ -155,7 +160,7 @@ def step_metrics(
         peak_time = _refine_peak(tr, r, peak_idx)
         t_high = _first_crossing(tr, r, RISE_HIGH)
         rise = np.where(np.isinf(t_high), np.inf, t_high - _first_crossing(tr, r, RISE_LOW))
-        settling = _settling(tr, r)
+        settling = _settling(tr, r, band)
         n_tail = max(1, int(round(tail * len(t))))
         sse = A - y[..., -n_tail:].mean(axis=-1)
         err = np.abs(A - y)
@@ -212,10 +217,10 @@ def _first_crossing(t: np.ndarray, r: np.ndarray, level: float) -> np.ndarray:
     return np.where(hit, tc, np.inf)
 
 
-def _settling(t: np.ndarray, r: np.ndarray) -> np.ndarray:
-    """Time of the last entry into the band |r - 1| <= 2 % (inf if outside at the end)."""
+def _settling(t: np.ndarray, r: np.ndarray, band: float = SETTLING_BAND) -> np.ndarray:
+    """Time of the last entry into the band |r - 1| <= band (inf if outside at the end)."""
     n = r.shape[-1]
-    outside = np.abs(r - 1.0) > SETTLING_BAND
+    outside = np.abs(r - 1.0) > band
     # index of the last sample outside the band (-1 if none)
     last = n - 1 - np.argmax(outside[..., ::-1], axis=-1)
     none = ~outside.any(axis=-1)
@@ -223,7 +228,7 @@ def _settling(t: np.ndarray, r: np.ndarray) -> np.ndarray:
     j = np.clip(last, 0, n - 2)
     r0 = np.take_along_axis(r, j[..., None], axis=-1)[..., 0]
     r1 = np.take_along_axis(r, (j + 1)[..., None], axis=-1)[..., 0]
-    edge = np.where(r0 > 1.0, 1.0 + SETTLING_BAND, 1.0 - SETTLING_BAND)
+    edge = np.where(r0 > 1.0, 1.0 + band, 1.0 - band)
     denom = r1 - r0
     frac = np.where(denom != 0.0, (edge - r0) / np.where(denom != 0.0, denom, 1.0), 1.0)
     ts = t[j] + np.clip(frac, 0.0, 1.0) * (t[j + 1] - t[j])

@@ -493,7 +493,8 @@ def tune_axis(choice: ModelChoice, options: TuneOptions = TuneOptions(), *,
     if progress is not None:
         def de_progress(gen: int, gens: int, best: float, _gains: np.ndarray) -> bool | None:
             return progress(label, gen, gens, best)
-    de = de_tune(objective, settings, progress=de_progress)
+    start = [m.gains.as_array() for m in results if m.gains is not None]
+    de = de_tune(objective, settings, progress=de_progress, start=np.array(start) if start else None)
     tuned = float32_gains(de.gains)
     results.append(score("de", tuned, f"differential evolution ({settings.strategy}, "
                                       f"{settings.population} x {settings.generations}, seed {settings.seed})"

@@ -5,11 +5,12 @@ import pytest
 
 from tests.tuner.plants import lagged_plant, roll_plant
 from tuner.closedloop import ClosedLoop, PidOptions
-from tuner.cost import CAPS, NOMINAL, CostWeights, Robustness, StepObjective, StepTest, cost_cap, step_cost
+from tuner.cost import CAPS, NOMINAL, CostWeights, Robustness, StepObjective, StepTest, cost_cap, cost_terms, step_cost
+from tuner.margins import MarginSpec
 from tuner.errors import TunerError
 from tuner.stepmetrics import StepMetrics
 
-T = 3.0
+T = 4.0
 
 
 def metrics(n=1, **overrides):
@@ -34,12 +35,26 @@ def test_default_cost_of_a_good_response_is_order_one():
 def test_each_term_moves_the_cost_the_documented_way():
     w = CostWeights()
     base = step_cost(metrics())[0]
-    assert step_cost(metrics(overshoot_pct=12.0))[0] - base == pytest.approx(10 * w.overshoot)
+    # overshoot: w_os per %, and w_ex more per % past the 2 % limit
+    assert step_cost(metrics(overshoot_pct=1.0))[0] - base == pytest.approx(-1 * w.overshoot)
+    assert step_cost(metrics(overshoot_pct=12.0))[0] - base == pytest.approx(10 * w.overshoot + 10 * w.overshoot_excess)
     assert step_cost(metrics(rise_time=0.3))[0] - base == pytest.approx(0.1 * w.rise_time)
+    assert step_cost(metrics(settling_time=0.9))[0] - base == pytest.approx(0.3 * w.settling_time)
     assert step_cost(metrics(steady_state_error=-0.01))[0] - base == pytest.approx(4.5 * w.steady_state_error)
     assert step_cost(metrics(variation=51.0))[0] - base == pytest.approx(50 * w.variation)
-    # never rising counts the horizon
+    # never rising or settling counts the horizon
     assert step_cost(metrics(rise_time=np.inf))[0] - base == pytest.approx((T - 0.2) * w.rise_time)
+    assert step_cost(metrics(settling_time=np.inf))[0] - base == pytest.approx((T - 0.6) * w.settling_time)
+    # peak time and ITAE weigh nothing by default (the engineer's four terms and the regularisers)
+    assert step_cost(metrics(peak_time=2.0, itae=1.0))[0] == pytest.approx(base)
+
+
+def test_the_terms_add_up_to_the_cost_and_name_the_largest():
+    m = metrics(2, settling_time=np.array([0.6, 3.0]))
+    terms = cost_terms(m)
+    assert set(terms) == {t for t in CostWeights().terms() if getattr(CostWeights(), t)}
+    np.testing.assert_allclose(sum(terms.values()), step_cost(m))
+    assert max(terms, key=lambda k: terms[k][1]) == "settling_time"
 
 
 def test_a_chattering_controller_costs_more_than_a_smooth_one():
@@ -51,16 +66,24 @@ def test_a_chattering_controller_costs_more_than_a_smooth_one():
 def test_stable_costs_are_bounded_and_failures_rank_below_them():
     w = CostWeights()
     cap = cost_cap(w, T)
-    worst = step_cost(worst_stable(), load_overshoot=np.array([np.inf]))[0]
+    worst = step_cost(worst_stable())[0]
     assert worst == pytest.approx(cap)
-    assert step_cost(worst_stable())[0] == pytest.approx(cap - w.load_overshoot * CAPS["load_overshoot"])
+    good = step_cost(metrics())[0]
+    short = step_cost(metrics(), shortfall=np.array([0.3]))[0]
+    shorter = step_cost(metrics(), shortfall=np.array([0.6]))[0]
+    short_worst = step_cost(worst_stable(), shortfall=np.array([0.999]))[0]
+    linear_unstable = step_cost(metrics(), shortfall=np.array([1.2]))[0]
     unstable = step_cost(metrics(unstable=True))[0]
     unstable_worst = step_cost(dataclasses.replace(worst_stable(), unstable=np.array([True])))[0]
-    late = step_cost(metrics(diverged=True), divergence_time=np.array([2.9]))[0]
+    late = step_cost(metrics(diverged=True), divergence_time=np.array([3.9]))[0]
     early = step_cost(metrics(diverged=True), divergence_time=np.array([0.1]))[0]
     unknown = step_cost(metrics(diverged=True))[0]
-    assert worst <= unstable < unstable_worst <= 2 * cap <= late < early <= unknown == 3 * cap
-    for j in (worst, unstable, unstable_worst, late, early, unknown):
+    assert good < worst <= short < shorter < short_worst <= 2 * cap
+    assert unstable == pytest.approx(linear_unstable)
+    assert 2 * cap <= unstable < unstable_worst <= 3 * cap
+    assert 3 * cap <= late < early <= unknown == 4 * cap
+    assert step_cost(metrics(), shortfall=np.array([0.0]))[0] == pytest.approx(good)
+    for j in (worst, short, unstable, unstable_worst, late, early, unknown):
         assert np.isfinite(j)
 
 
@@ -76,15 +99,15 @@ def test_cost_is_vectorised():
 
 
 def test_cap_table_matches_the_weights():
-    assert set(CAPS) == {f.name for f in dataclasses.fields(CostWeights)}
+    assert set(CAPS) == set(CostWeights().terms())
 
 
 @pytest.mark.parametrize("kwargs, message", [
     (dict(overshoot=-1.0), "overshoot must be a finite number >= 0"),
     (dict(itae=np.nan), "itae"),
     (dict(effort=True), "effort"),
-    (dict(overshoot=0, rise_time=0, peak_time=0, settling_time=0, steady_state_error=0, itae=0, effort=0,
-          variation=0, saturation=0, load_overshoot=0), "all zero"),
+    (dict(overshoot=0, overshoot_excess=0, rise_time=0, peak_time=0, settling_time=0, steady_state_error=0,
+          itae=0, effort=0, variation=0, saturation=0), "all zero"),
 ])
 def test_weights_are_validated(kwargs, message):
     with pytest.raises(TunerError, match=message):
@@ -111,7 +134,7 @@ def test_objective_on_a_closed_loop():
         assert obj(g[i:i + 1])[0] == pytest.approx(j[i], rel=1e-12)
     assert j[1] < j[0] < j[2]  # a well-damped fast loop beats the manual tune beats no control
     ev = obj.evaluate(g)
-    assert ev.trajectory.y.shape == (4, 300, 1)
+    assert ev.trajectory.y.shape == (4, 400, 1)
     assert ev.metrics.overshoot_pct.shape == (4,)
 
 
@@ -146,6 +169,7 @@ def test_the_plant_set_is_the_model_and_its_neighbours():
     assert [(v.gain, v.delay) for v in Robustness(gain=0.0, delay=2).plants()] == [(1.0, 0), (1.0, 2)]
     assert [(v.gain, v.delay) for v in NOMINAL.plants()] == [(1.0, 0)]
     assert str(NOMINAL) == "nominal model only"
+    assert Robustness().load_signs() == (1.0, -1.0) and NOMINAL.load_signs() == ()
 
 
 @pytest.mark.parametrize("kwargs, message", [
@@ -164,18 +188,21 @@ def test_the_nominal_block_of_a_robust_objective_is_the_plain_step():
     plain = StepObjective(loop, robustness=NOMINAL).evaluate(g)
     np.testing.assert_allclose(robust.trajectory.y, plain.trajectory.y, rtol=0, atol=1e-12)
     np.testing.assert_allclose(robust.metrics.overshoot_pct, plain.metrics.overshoot_pct, atol=1e-9)
-    assert (robust.load_overshoot > 0).all() and (plain.load_overshoot == 0).all()
-    assert (robust.costs > plain.costs).all()  # worse plants and a load only add
+    np.testing.assert_allclose(plain.scored.overshoot_pct, plain.metrics.overshoot_pct, atol=1e-12)
+    assert (robust.scored.overshoot_pct >= robust.metrics.overshoot_pct).all()
+    assert (np.abs(robust.scored.steady_state_error) >= np.abs(robust.metrics.steady_state_error)).all()
+    assert (robust.costs > plain.costs).all()  # worse plants and loads only add
 
 
 def test_worst_overshoot_is_that_of_the_worst_plant():
     loop = ClosedLoop(lagged_plant())
     g = np.array([[4.0, 0.0, 0.2]])
-    ev = StepObjective(loop, robustness=Robustness(gain=0.2, delay=1, load=0.0)).evaluate(g)
+    ev = StepObjective(loop, StepTest(duration=3.0), robustness=Robustness(gain=0.2, delay=1, load=0.0)).evaluate(g)
     alone = []
     for gain, delay in ((1.0, 0), (1.2, 1), (0.8, 0)):
         shifted = ClosedLoop(delayed(scaled(lagged_plant(), gain), delay))
-        alone.append(float(StepObjective(shifted, robustness=NOMINAL).evaluate(g).metrics.overshoot_pct[0]))
+        alone.append(float(StepObjective(shifted, StepTest(duration=3.0), robustness=NOMINAL)
+                           .evaluate(g).metrics.overshoot_pct[0]))
     assert ev.worst_overshoot[0] == pytest.approx(max(alone), abs=1e-9)
     assert max(alone) > alone[0] + 1.0  # the delay matters for this loop
 
@@ -189,14 +216,34 @@ def test_a_loop_that_only_the_delay_destabilises_ranks_below_robust_ones():
     assert robust.costs[1] > cost_cap(CostWeights(), T) > robust.costs[0]
 
 
-def test_the_load_lane_pushes_past_the_reference_the_way_the_step_goes():
+def test_the_loads_fly_both_ways_and_the_worst_is_scored():
     loop = ClosedLoop(roll_plant())
     g = np.array([[2.0, 0.0, 0.3]])
-    up = StepObjective(loop, StepTest(amplitude=0.2)).evaluate(g)
-    down = StepObjective(loop, StepTest(amplitude=-0.2)).evaluate(g)
-    # a P-D loop on an integrating plant holds a load of 0.1 at 0.1 / kp = 0.05 rad = 25 % of the step
-    assert up.load_overshoot[0] == pytest.approx(25.0, abs=2.0)
-    assert down.load_overshoot[0] == pytest.approx(up.load_overshoot[0], rel=1e-9)
+    rb = Robustness(gain=0.0, delay=0, load=0.5)
+    up = StepObjective(loop, StepTest(amplitude=0.2), robustness=rb).evaluate(g)
+    down = StepObjective(loop, StepTest(amplitude=-0.2), robustness=rb).evaluate(g)
+    # a P-D loop on an integrating plant holds a load of 0.1 at 0.1 / kp = 0.05 rad = 25 % of the step,
+    # past the reference one way and short of it the other: both are scored
+    assert up.scored.overshoot_pct[0] == pytest.approx(25.0, abs=2.0)
+    assert abs(up.scored.steady_state_error[0]) / 0.2 == pytest.approx(0.25, abs=0.02)
+    assert down.scored.overshoot_pct[0] == pytest.approx(up.scored.overshoot_pct[0], rel=1e-9)
+    # the integrator trims the load out by the end of the window
+    pi = StepObjective(loop, StepTest(amplitude=0.2), robustness=rb).evaluate(np.array([[2.0, 2.0, 0.3]]))
+    assert abs(pi.scored.steady_state_error[0]) < 0.2 * abs(up.scored.steady_state_error[0])
+
+
+def test_a_margin_shortfall_ranks_below_every_design_that_keeps_the_margins():
+    loop = ClosedLoop(lagged_plant(8.0, 40.0, 0.05))
+    g = np.array([[0.5, 0.05, 0.05], [1.5, 0.1, 0.1], [2.2, 0.0, 0.0]])
+    obj = StepObjective(loop, margin=MarginSpec(6.0, 45.0))
+    ev = obj.evaluate(g)
+    keeps = ev.shortfall == 0.0
+    assert keeps.any() and (~keeps).any()
+    assert ev.costs[~keeps].min() > ev.costs[keeps].max()
+    assert ev.margins is not None and ev.margins.phase_deg.shape == (3,)
+    plain = StepObjective(loop).evaluate(g)
+    np.testing.assert_allclose(plain.costs[keeps], ev.costs[keeps])
+    assert plain.margins is None and (plain.shortfall == 0).all()
 
 
 def test_the_robust_objective_is_deterministic():

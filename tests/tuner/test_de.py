@@ -102,13 +102,16 @@ def test_history_is_what_the_objective_saw_and_ends_at_the_result(objective):
         # Generation g: the best cost of every candidate evaluated so far, the
         # first candidate that reached it, and the median over the population,
         # where a trial replaces its parent (same index) when it is no worse
-        # (deferred updating).
+        # (deferred updating), the best moved to the first slot after each generation.
         seen = np.concatenate(spy.costs[:g + 1])
         assert h.best_cost[g] == seen.min()
         k = int(np.argmin(seen))
         assert np.array_equal(h.best_gains[g], np.concatenate(spy.calls[:g + 1])[k])
-        energies = costs if energies is None else np.minimum(energies, costs)
+        energies = costs.copy() if energies is None else np.minimum(energies, costs)
         assert h.median_cost[g] == np.median(energies)
+        # scipy then moves the best individual to slot 0 (its _promote_lowest_energy)
+        best = int(np.argmin(energies))
+        energies[[0, best]] = energies[[best, 0]]
     assert h.best_cost[-1] < h.best_cost[0]   # the run improved on the initial population
     assert h.best_cost[-1] == pytest.approx(res.cost, rel=1e-12)
     assert np.array_equal(h.best_gains[-1], res.gains.as_array())
