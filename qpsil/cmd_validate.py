@@ -81,6 +81,10 @@ def _fmt(x: float | None, fmt: str) -> str:
     return number(x, fmt, none="n/a")
 
 
+def _time(x: float) -> str:
+    return number(x, ".2f", none="never") + ("" if x is None or x == float("inf") else " s")
+
+
 def _value(x: float | None, fmt: str) -> str:
     """A metric's value: a number, or "never" (a time not reached within the window)."""
     return number(x, fmt, none="never") if x is not None else "n/a"
@@ -143,8 +147,8 @@ def summary_lines(result: Any) -> list[str]:
                 cells.append(f"{label} -")
             else:
                 m = st.metrics
-                cells.append(f"{label} {_value(m['overshoot_pct'], '.1f')} % / {_value(m['rise_time'], '.2f')} s / "
-                             f"{_value(m['settling_time'], '.2f')} s")
+                cells.append(f"{label} {_value(m['overshoot_pct'], '.1f')} % / {_time(m['rise_time'])} / "
+                             f"{_time(m['settling_time'])}")
         lines.append(f"{mf.method} flown (overshoot / rise / settling): " + "; ".join(cells))
     for a in result.axes:
         if a.predicted_tuned is not None:

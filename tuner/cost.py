@@ -197,13 +197,17 @@ def cost_cap(weights: CostWeights, horizon: float) -> float:
 
 
 def cost_terms(metrics: StepMetrics, weights: CostWeights = CostWeights(),
-               band: float = SETTLING_BAND, settling_error: np.ndarray | None = None) -> dict[str, np.ndarray]:
+               band: float = SETTLING_BAND, settling_error: np.ndarray | None = None,
+               model_overshoot: np.ndarray | None = None) -> dict[str, np.ndarray]:
     """Each weighted, capped term of the cost per lane (terms with weight 0
     left out). A response that never settles into ``band`` costs the horizon
     T and T more per band-width its steady error (``settling_error``, rad:
     that of the plants settling is scored on; default the metrics') lies
     outside the band (up to 2 T), so that DE is led back into the band
-    rather than left on a plateau."""
+    rather than left on a plateau. The overshoot past the limit is the
+    model's own (``model_overshoot``, %; default the metrics'): the limit is
+    what the step flown on that plant must keep, the worst plant's
+    overshoot is priced by ``overshoot``."""
     T = metrics.horizon
     A = abs(metrics.amplitude)
     err = metrics.steady_state_error if settling_error is None else settling_error
@@ -216,7 +220,8 @@ def cost_terms(metrics: StepMetrics, weights: CostWeights = CostWeights(),
            "steady_state_error": 100.0 * np.abs(metrics.steady_state_error) / A,
            "itae": metrics.itae / A, "effort": metrics.effort, "variation": metrics.variation,
            "saturation": metrics.saturation_time}
-    raw["overshoot_excess"] = np.maximum(np.asarray(metrics.overshoot_pct, dtype=float) - weights.overshoot_limit, 0.0)
+    own = metrics.overshoot_pct if model_overshoot is None else model_overshoot
+    raw["overshoot_excess"] = np.maximum(np.asarray(own, dtype=float) - weights.overshoot_limit, 0.0)
     out = {}
     with np.errstate(invalid="ignore"):
         for name, x in raw.items():
@@ -229,7 +234,8 @@ def cost_terms(metrics: StepMetrics, weights: CostWeights = CostWeights(),
 
 def step_cost(metrics: StepMetrics, weights: CostWeights = CostWeights(),
               divergence_time: np.ndarray | None = None, *, shortfall: np.ndarray | None = None,
-              band: float = SETTLING_BAND, settling_error: np.ndarray | None = None) -> np.ndarray:
+              band: float = SETTLING_BAND, settling_error: np.ndarray | None = None,
+              model_overshoot: np.ndarray | None = None) -> np.ndarray:
     """Cost of each lane (shape of the metrics' lanes), finite; see the module doc.
 
     ``metrics`` are those to score (the objective puts the plant set's worst
@@ -239,7 +245,7 @@ def step_cost(metrics: StepMetrics, weights: CostWeights = CostWeights(),
     how long they lasted; without it every diverged lane costs 4 J_cap.
     """
     T = metrics.horizon
-    terms = cost_terms(metrics, weights, band, settling_error)
+    terms = cost_terms(metrics, weights, band, settling_error, model_overshoot)
     j = sum(terms.values()) if terms else np.zeros(np.shape(metrics.overshoot_pct))
     cap = cost_cap(weights, T)
     j = np.where(np.isfinite(j), j, cap)
@@ -369,10 +375,11 @@ class StepObjective:
         plant_sse = np.abs(sse[:P]).max(axis=0)
         costs = step_cost(scored, self.weights, blocks(tr.divergence_time).min(axis=0),
                           shortfall=shortfall if self._margins is not None else None, band=band,
-                          settling_error=plant_sse)
+                          settling_error=plant_sse, model_overshoot=nominal.overshoot_pct)
         traj = tr if B == 1 else tr.lanes_of(slice(0, S))
         return Evaluation(g[:, self._axis, :], costs, nominal, scored,
-                          cost_terms(scored, self.weights, band, plant_sse), traj, margins, shortfall)
+                          cost_terms(scored, self.weights, band, plant_sse, nominal.overshoot_pct), traj, margins,
+                          shortfall)
 
     def __call__(self, gains: np.ndarray) -> np.ndarray:
         """(S, 3) gains -> (S,) costs."""
