@@ -139,8 +139,9 @@ def _errors(loop: ClosedLoop, steps: Sequence[HeldStep], variants: Sequence[Plan
             full[:, i] = st.gains.as_array() if name == loop.tuned else Gains.of(hold[name]).as_array()
         tr = set_loop.simulate(full, sp, load=(np.tile(lam, V), np.tile(tau, V)))
         e = tr.output(loop.tuned) - st.y[:n]
-        err = np.where(tr.diverged, np.inf, np.sum(e * e, axis=1))
-        total += np.nan_to_num(err, nan=np.inf)
+        with np.errstate(over="ignore", invalid="ignore"):
+            err = np.where(tr.diverged, np.inf, np.sum(e * e, axis=1))
+            total = total + np.nan_to_num(err, nan=np.inf, posinf=np.inf)
     return total
 
 
@@ -172,13 +173,15 @@ def calibrate(loop: ClosedLoop, steps: Sequence[HeldStep]) -> Calibration:
     k = int(np.argmin(err))
     rate0, tau0 = float(rate[k]), float(tau[k])
 
-    # 3. all three together on a finer grid around that
+    # 3. all four together on a finer grid around that (the load bends the
+    # rise a little, so the delay is searched again beside its first fit)
     dg, dr = 0.025, LOAD_RATES[1] - LOAD_RATES[0]
     ratio = LOAD_TAUS[1] / LOAD_TAUS[0]
     gains = [round(best.gain + i * dg, 4) for i in (-2, -1, 0, 1, 2) if best.gain + i * dg > 0.05]
     rg, tg = np.meshgrid(rate0 + dr * np.linspace(-1.0, 1.0, 9), tau0 * ratio ** np.linspace(-1.0, 1.0, 7))
     lam, tau = (rg * tg).ravel(), tg.ravel()
-    fine_variants = [PlantVariant(g, best.delay) for g in gains]
+    delays = [d for d in (best.delay - 1, best.delay, best.delay + 1) if d in DELAYS]
+    fine_variants = [PlantVariant(g, d) for d in delays for g in gains]
     err = _errors(loop, steps, fine_variants, lam, tau, None)
     k = int(np.argmin(err))
     v = fine_variants[k // len(lam)]

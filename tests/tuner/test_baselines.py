@@ -14,6 +14,7 @@ from tuner.baselines import (
     arx_coefficients,
     arx_design,
     manual,
+    second_order,
     ultimate_gain,
     ziegler_nichols,
 )
@@ -156,9 +157,20 @@ def test_gmvc_deadbeat_pole_needs_a_large_kd_on_an_attitude_plant():
     assert auto.gains is None and "no rise-time parameter" in auto.note
 
 
-def test_arx_design_refuses_what_it_cannot_design():
+def test_a_higher_order_model_is_designed_on_its_2nd_order_fit():
     third = arx_design(ClosedLoop(lagged_plant()))
-    assert third.gains is None and "ny = 3" in third.note
+    assert third.gains is not None and "fitted to the ny = 3 model" in third.note
+    # the fit of a 2nd-order model is that model
+    a, b = arx_coefficients(ClosedLoop(roll_plant()))
+    a2, b2 = second_order(a, b, 0.01)
+    np.testing.assert_allclose(np.r_[a2, b2], np.r_[a, b], rtol=1e-6, atol=1e-12)
+    # and the fit of the lagged plant keeps its static gain and slow pole
+    a3, b3 = arx_coefficients(ClosedLoop(lagged_plant()))
+    a2, b2 = second_order(a3, b3, 0.01)
+    assert b2.sum() / (1 + a2.sum()) == pytest.approx(b3.sum() / (1 + a3.sum()), rel=0.05) or abs(1 + a2.sum()) < 1e-3
+
+
+def test_arx_design_refuses_what_it_cannot_design():
     dead = LinearNarx([1.9, -0.9, 0.0], 2, 1, 0.01, ("roll",), ("roll_cmd",))
     none = arx_design(ClosedLoop(dead))
     assert none.gains is None and "static gain B(1) is zero" in none.note

@@ -182,11 +182,13 @@ def test_every_method_on_the_same_model_and_cost(tuned):
                 assert m.prediction is None and m.note  # says why not
                 assert math.isnan(m.cost)
             else:
-                # each prediction is the cost DE minimised, recomputed for these gains
+                # each prediction is the cost DE minimised (margins included), recomputed for these gains
                 loop = tuning.build_loop(tuning.select_models(tuning.load_model_file(tuned.model_path)[0],
                                                               modes=[a.mode], axes=[a.axis])[0].model,
                                          a.mode, a.axis, FAST, airspeed=a.airspeed_mps)
-                assert tuning.predict(loop, m.gains).cost == pytest.approx(m.cost, rel=1e-12)
+                assert tuning.predict(loop, m.gains, margin=FAST.margin).cost == pytest.approx(m.cost, rel=1e-12)
+                assert set(m.prediction.margins) == {"gain_db", "phase_deg", "delay_s", "stable"}
+                assert m.prediction.decides in m.prediction.terms
         assert a.tuned.cost <= a.method("manual").cost
         assert a.de.history.best_cost[-1] == pytest.approx(a.de.cost)
 
@@ -204,8 +206,39 @@ def test_tuned_gains_are_float32_and_scored_as_rounded(tuned):
             assert np.float32(v) == np.float32(r)   # the float32 of DE's optimum: what the autopilot stores
             assert repr(v) == str(np.float32(v))    # written as that float32's shortest text
         assert a.tuned.cost == pytest.approx(a.de.cost, rel=1e-5, abs=1e-6)
-        lo, hi = FAST.de.bounds[:, 0], FAST.de.bounds[:, 1]
-        assert np.all(g.as_array() >= lo) and np.all(g.as_array() <= hi + 1e-6)
+        box = np.array(a.bounds.as_tuple())  # the plant's box, within the autopilot's ranges
+        assert a.bounds.source == "plant" and np.all(box[:, 1] <= [10.0, 10.0, 2.0])
+        assert np.all(g.as_array() >= box[:, 0]) and np.all(g.as_array() <= box[:, 1] + 1e-6)
+
+
+def test_paper_bounds_keep_the_papers_box_and_say_when_a_gain_sits_on_it(model_path):
+    paper = tuning.tune_file(model_path, modes=["quad"], axes=["roll"],
+                             options=dataclasses.replace(FAST, bounds="paper", compare=()))
+    a = paper.axes[0]
+    assert a.bounds.as_tuple() == ((0.0, 5.0), (0.0, 1.0), (0.0, 1.0)) and a.bounds.source == "paper"
+    g = a.tuned.gains
+    for name, value, (lo, hi) in zip(("kp", "ki", "kd"), g.as_array(), a.bounds.as_tuple()):
+        if value >= hi - 0.005 * (hi - lo):
+            assert any(n.startswith(f"{name} = ") and "upper bound" in n for n in a.bound_notes)
+    doc = a.to_json()
+    assert doc["bounds"]["source"] == "paper" and doc["on_bounds"] == list(a.bound_notes)
+
+
+def test_a_held_step_corrects_the_model_and_is_recorded(model_path):
+    from tests.tuner.test_stepfit import held_step_of
+
+    mf, _ = tuning.load_model_file(model_path)
+    choice = tuning.select_models(mf, modes=["quad"], axes=["roll"])[0]
+    loop = tuning.build_loop(choice.model, "quad", "roll", FAST, airspeed=0.0)
+    step = held_step_of(loop, Gains(2.0, 0.2, 0.3), load=(-1.5, 4.0))
+    r = tuning.tune_file(model_path, modes=["quad"], axes=["roll"], options=dataclasses.replace(FAST, compare=()),
+                         held={"quad/roll": [step]})
+    cal = r.axes[0].calibration
+    assert cal.steps == 1 and cal.rms_after < 0.2 * cal.rms_before
+    assert cal.load.gain / cal.load.tau == pytest.approx(-1.5 / 4.0, rel=0.2)
+    prov = r.provenance()
+    assert tuning.calibration_from(prov, "quad", "roll").load == cal.load
+    assert tuning.calibration_from(prov, "quad", "pitch").is_identity
 
 
 def test_damper_and_airspeed_per_entry(tuned):
@@ -260,7 +293,9 @@ def test_paper_settings_by_default_and_progress_per_generation(model_path):
     result = tuning.tune_file(model_path, modes=["fw"], options=tuning.TuneOptions(compare=()),
                               progress=lambda label, g, n, best: seen.append((label, g, n, best)))
     (a,) = result.axes
-    assert a.de.evaluations == 20 * 51 and a.de.settings == DESettings()
+    box = a.bounds
+    assert a.de.evaluations == 20 * 51
+    assert a.de.settings == dataclasses.replace(DESettings(), kp_bounds=box.kp, ki_bounds=box.ki, kd_bounds=box.kd)
     assert [s[1] for s in seen] == list(range(51)) and {s[0] for s in seen} == {"fw/roll"}
     assert [m.method for m in a.methods] == ["de"]
     # stopping from the progress callback keeps the best so far
@@ -290,19 +325,25 @@ def test_bad_options_are_one_line():
         tuning.TuneOptions(compare=("pso",))
     with pytest.raises(TunerError, match="TuneOptions.robustness must be a Robustness"):
         tuning.TuneOptions(robustness=0.2)
+    with pytest.raises(TunerError, match="bounds must be one of plant, paper"):
+        tuning.TuneOptions(bounds="wide")
+    with pytest.raises(TunerError, match="bounds from the plant need margins"):
+        tuning.TuneOptions(margin=None)
 
 
-def test_robust_overshoots_are_reported_and_nominal_robustness_is_the_model_alone(model_path, tuned):
+def test_robust_metrics_are_reported_and_nominal_robustness_is_the_model_alone(model_path, tuned):
     de = tuned.axis("quad", "roll").tuned
     p = de.prediction
-    assert p.load_overshoot_pct > 0   # the worst plant's overshoot: tests/tuner/test_cost.py
-    doc = de.to_json()["robust_overshoot_pct"]
-    assert doc == {"worst_plant": p.worst_overshoot_pct, "with_load": p.load_overshoot_pct}
+    assert p.scored["overshoot_pct"] >= p.metrics["overshoot_pct"]  # the worst plant's: tests/tuner/test_cost.py
+    doc = de.to_json()
+    assert doc["scored"]["overshoot_pct"] == p.scored["overshoot_pct"] and doc["decides"] == p.decides
+    assert sum(doc["terms"].values()) == pytest.approx(p.cost)
     plain = tuning.tune_file(model_path, modes=["quad"], axes=["roll"],
                              options=dataclasses.replace(FAST, robustness=NOMINAL))
     q = plain.axes[0].method("manual").prediction
     m = tuned.axis("quad", "roll").method("manual").prediction
-    assert q.metrics == pytest.approx(m.metrics, rel=1e-9) and q.load_overshoot_pct == 0.0 and q.cost < m.cost
+    assert q.metrics == pytest.approx(m.metrics, rel=1e-9) and q.cost <= m.cost
+    assert q.scored["overshoot_pct"] == pytest.approx(q.metrics["overshoot_pct"])
 
 
 def test_model_file_of_another_version_or_missing(model_path, tmp_path):
