@@ -211,7 +211,7 @@ def test_collect_scenario_follows_the_options(tmp_path):
                                             sweep_s=30))
     sc = parse_scenario(text, "collect.toml")
     tests = [(s.axis, s.signal) for s in sc.steps if s.action == "test"]
-    assert tests == [("pitch", "sweep"), ("pitch", "doublet")] * 2
+    assert tests == [("pitch", "sweep"), ("pitch", "doublet"), ("pitch", "step")] * 2  # the held step: tuner.stepfit
     actions = [s.action for s in sc.steps]
     assert actions.count("transition") == 2 and "back_transition" in actions
     assert sc.params == {"SID_T_REC": 30.0}

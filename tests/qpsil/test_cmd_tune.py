@@ -30,8 +30,11 @@ def test_tune_writes_gains_comparison_and_figures(model_path, tmp_path, capsys):
     for label in ("quad/roll: quad/roll (rbf, per-mode)", "quad/pitch: quad/pitch (rbf, per-mode)",
                   "fw/roll: fw/roll (arx, per-mode)"):
         assert label in out
-    for col in ("method", "kp", "cost", "overshoot %", "rise s", "peak s", "settling s"):
+    for col in ("method", "kp", "cost", "decides", "overshoot %", "rise s", "settling s", "steady err %", "GM dB",
+                "PM deg"):
         assert col in out
+    # what decides, where the box came from and what sits on it
+    assert "de: cost " in out and "bounds: kp [0, " in out and "from the plant" in out
     for method in ("manual", "current", "ziegler-nichols", "arx", "de"):
         assert f"│ {method}" in out
     assert "quad/roll" in err and "8 x 5, seed 2" in err  # progress bars and the plan on stderr

@@ -173,10 +173,10 @@ def test_plan_flies_what_the_file_holds(tuned_files):
     assert p.baseline_name == "manual" and p.baseline[("fw", "roll")] == PAPER_MANUAL["roll"]
     assert p.tuned_params["Q_RLL_P"] == gf.gains[0].gains.kp and p.tuned_params["Q_RLL_DAMP"] == gf.gains[0].gains.damp
     assert p.baseline_params["Q_PIT_P"] == 0.5 and p.baseline_params["F_RLL_DAMP"] == gf.gains[2].gains.damp
-    assert p.horizon_s == 3.0
+    assert p.horizon_s == 4.0  # the tuner's step: held 4 s, long enough to see a sag
     sc = parse_scenario(p.scenario_text, "validate.toml")
     tests = [(s.axis, s.amplitude, s.duration_s) for s in sc.steps if s.action == "test"]
-    assert tests == [("roll", 0.2, 5.0), ("pitch", 0.2, 5.0), ("roll", 0.2, 5.0)]
+    assert tests == [("roll", 0.2, 6.0), ("pitch", 0.2, 6.0), ("roll", 0.2, 6.0)]
     actions = [s.action for s in sc.steps]
     assert "transition" in actions and not any(s.hold_airspeed_mps for s in sc.steps)  # no transition steps
     current = validation.plan(gf, ValidationOptions(against="current", modes=("quad",), axes=("pitch",)))
@@ -316,8 +316,9 @@ def test_wrong_model_file_is_refused(tuned_files, tmp_path):
 
 
 @pytest.mark.parametrize("b, t, imp, verdict", [
-    (10.0, 4.0, 60.0, "better"), (0.0, 0.0, 0.0, "equal"), (0.0, 3.0, None, "worse"),
+    (10.0, 4.0, 60.0, "better"), (0.0, 0.0, None, "equal"), (0.0, 3.0, None, "worse"),
     (math.inf, 0.3, None, "better"), (0.3, math.inf, None, "worse"), (2.0, 3.0, -50.0, "worse"),
+    (math.inf, math.inf, None, "equal"), (0.500, 0.504, -0.8, "equal"),  # within a control period: equal
 ])
 def test_improvement_definition(b, t, imp, verdict):
     got = comparison.improvement(b, t)
