@@ -1,12 +1,15 @@
 """Benchmark: one differential-evolution tuning run (paper settings: 20
-individuals x 50 generations = 1,020 candidates, one axis) on the
-closed-loop step cost, 3 s at 100 Hz (300 control periods per candidate).
+individuals x 50 generations = 1,020 candidates, one axis) on the default
+closed-loop step cost: a 0.2 rad step held 4 s at 100 Hz (400 control
+periods per candidate) and the margin constraint (tuner.margins, 6 dB /
+45 deg on the linearised loop, every plant stable).
 
 The default cost is robust (tuner.cost.Robustness): every candidate is
-flown on the model, on the two corners of the plant set and with a load
-disturbance, 4 lanes per candidate (80 per generation) in one closed-loop
-run; each model is also timed with the model alone (tuner.cost.NOMINAL,
-20 lanes) to show what robustness costs.
+flown on the model, on the two corners of the plant set and under a load
+each way, 5 lanes per candidate (100 per generation) in one closed-loop
+run; each model is also timed with the model alone (tuner.cost.NOMINAL, no
+margins, 20 lanes) to show what robustness costs. The plant's bounds
+(tuner.bounds) are found once per mode/axis before DE and timed apart.
 
 Target (issue 6, section 6): at most 1 s per run on this machine. Run by
 hand: ``.venv/bin/python benchmarks/bench_de.py``. Prints the figures; no
@@ -43,9 +46,11 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from autopilot.pid import PID  # noqa: E402
 from tuner.baselines import PAPER_MANUAL  # noqa: E402
+from tuner.bounds import plant_bounds  # noqa: E402
 from tuner.closedloop import ClosedLoop  # noqa: E402
 from tuner.cost import NOMINAL, Robustness, StepObjective  # noqa: E402
 from tuner.de import DESettings, tune  # noqa: E402
+from tuner.margins import LoopMargins, MarginSpec  # noqa: E402
 
 DT = 0.01
 REPEATS = 5
@@ -119,8 +124,9 @@ def per_call_us(fn, n: int = 20000) -> float:
     return (time.perf_counter() - t0) / n * 1e6
 
 
-def bench(name: str, loop: ClosedLoop, robustness: Robustness = Robustness()) -> None:
-    obj = StepObjective(loop, robustness=robustness)
+def bench(name: str, loop: ClosedLoop, robustness: Robustness = Robustness(),
+          margin: MarginSpec | None = MarginSpec()) -> None:
+    obj = StepObjective(loop, robustness=robustness, margin=margin)
     settings = DESettings()
     times, res = [], None
     for _ in range(REPEATS):
@@ -183,9 +189,13 @@ def main() -> None:
     for label, loop in (("arx", ClosedLoop(Arx())), ("rbf", ClosedLoop(rbf_siso())), ("joint", joint),
                         ("RbfNarx", ClosedLoop(real))):
         bench(label, loop)
-        bench(label + " nominal", loop, NOMINAL)
+        bench(label + " nominal", loop, NOMINAL, None)
     for label, model in identified(sys.argv[1]) if len(sys.argv) > 1 else []:
         bench(label[:14], ClosedLoop(model))
+        loop = ClosedLoop(model)
+        t0 = time.perf_counter()
+        plant_bounds(LoopMargins(loop, Robustness().plants()))
+        print(f"               plant bounds (tuner.bounds) found in {time.perf_counter() - t0:.3f} s")
     print(f"load average at the end {os.getloadavg()[0]:.2f}")
 
 

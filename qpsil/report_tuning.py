@@ -31,9 +31,7 @@ def _value(metrics: Mapping[str, Any], m: str, amplitude: float) -> str:
     v = metrics.get(m)
     if m == "steady_state_error":
         return number(None if v is None else 100.0 * v / amplitude, "+.2f")
-    if m == "overshoot_pct":
-        return number(v, ".2f")
-    return number(v, ".3f", none="never")
+    return number(v, ".3f", none="never")  # overshoot too: three decimals, as the validation table
 
 
 def result_table(c: Context) -> list[str]:

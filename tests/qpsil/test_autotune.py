@@ -90,9 +90,14 @@ def test_report_numbers_come_from_the_logs(run_dir):
     saved_v = json.loads((out / "validate" / "validation.json").read_text())
     assert res.to_json()["results"] == saved_v["results"]
     a = res.axis("quad", "roll")
-    for m in ("overshoot_pct", "rise_time", "peak_time"):
-        assert f"{a.tuned.metrics[m]:.3f}" in md
-        assert f"{a.baseline.metrics[m]:.3f}" in md
+    for m in ("overshoot_pct", "rise_time", "peak_time", "settling_time"):
+        for v in (a.tuned.metrics[m], a.baseline.metrics[m]):
+            assert (f"{v:.3f}" if np.isfinite(v) else "never") in md
+    # the other methods flew too, and the report shows them beside the targets and the anchor
+    assert "## The methods compared in flight" in md and "| quad/roll | arx |" in md
+    assert "## The tuned steps against the targets" in md and "QAUTOTUNE" in md
+    assert "## Bounds, margins and what decides each gain" in md
+    assert len(saved_v["methods"]) == 2 and {m["method"] for m in saved_v["methods"]} == {"ziegler-nichols", "arx"}
 
 
 @pytest.mark.sil

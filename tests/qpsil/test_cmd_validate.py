@@ -77,7 +77,8 @@ def test_validate_flies_and_reports(tuned, tmp_path, capsys):
     assert code == 0, err
     for word in ("mode", "axis", "metric", "manual", "tuned", "improvement", "paper", "predicted",
                  "prediction error", "overshoot (%)", "rise time (s)", "peak time (s)", "58.5 %", "74.0 %",
-                 "65.0 %", "mean improvement over 1 mode/axis"):
+                 "65.0 %", "settling time (s)", "steady-state error (rad)", "over 1 of 1",
+                 "0 -> 0 and never left out", "not the same experiment", "on every metric shown in"):
         assert word in text, word
     doc = json.loads((out / "validation.json").read_text())
     (r,) = doc["results"]
