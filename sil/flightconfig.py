@@ -17,6 +17,10 @@ EXIT_USAGE = 2
 #: The SIL link to qpsil's autopilot, or ArduPilot SITL's JSON physics interface (sil.ardupilot.backend).
 BACKENDS = ("sil", "ardupilot-json")
 JSON_PORT = 9002
+#: ``--sensors``: a small autopilot's sensors (sil.sensors.SensorSpec.typical) or the truth.
+SENSOR_SETS = ("typical", "ideal")
+#: ``--airframe``: drawn from the seed (sil.airframe.Airframe.draw) or the nominal one.
+AIRFRAMES = ("varied", "nominal")
 
 
 @dataclass(frozen=True)
@@ -26,6 +30,7 @@ class FlightConfig:
 
     bind: Address = ("127.0.0.1", 0)
     autopilot: Address | None = None
+    control: Address | None = None
     lockstep: bool = True
     speed: float = 1.0
     physics_rate_hz: float = 400.0
@@ -33,7 +38,8 @@ class FlightConfig:
     ic: InitialCondition = field(default_factory=lambda: InitialCondition("ground"))
     wind: Wind = field(default_factory=Wind)
     seed: int = 0
-    noise: float = 0.0
+    sensors: str = "typical"
+    airframe: str = "varied"
     duration_s: float | None = None
     timeout_s: float = 10.0
     resend_s: float = 0.5
@@ -69,8 +75,10 @@ class FlightConfig:
         check_seed(self.seed, "--seed")
         if self.backend not in BACKENDS:
             raise ConfigError(f"--backend: expected one of {', '.join(BACKENDS)}, got {self.backend!r}")
-        if not (math.isfinite(self.noise) and self.noise >= 0):
-            raise ConfigError(f"--noise: must be a number >= 0, got {self.noise!r}")
+        if self.sensors not in SENSOR_SETS:
+            raise ConfigError(f"--sensors: expected one of {', '.join(SENSOR_SETS)}, got {self.sensors!r}")
+        if self.airframe not in AIRFRAMES:
+            raise ConfigError(f"--airframe: expected one of {', '.join(AIRFRAMES)}, got {self.airframe!r}")
 
     @property
     def substeps(self) -> int:
@@ -114,6 +122,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="ardupilot-json: copy every servo frame and reply here (the logger's json tap)")
     p.add_argument("--autopilot", type=_endpoint_arg, default=None, metavar="udp:HOST:PORT",
                    help="the autopilot's address (default: the first sender of a HEARTBEAT)")
+    p.add_argument("--control", type=_endpoint_arg, default=None, metavar="udp:HOST:PORT",
+                   help="the supervisor: the only sender whose MAV_CMD_DO_PAUSE_CONTINUE is obeyed "
+                        "(default: any sender)")
     clock = p.add_mutually_exclusive_group()
     clock.add_argument("--lockstep", dest="lockstep", action="store_true", default=True,
                        help="advance only when the autopilot has answered (default)")
@@ -130,9 +141,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--wind", default="0,0,0", metavar="N,E,D",
                    help="steady wind towards N, E, D in m/s (default 0,0,0)")
     p.add_argument("--turbulence", default="none", choices=TURBULENCE)
-    p.add_argument("--seed", type=int, default=0, help="seed of turbulence and sensor noise (default 0)")
-    p.add_argument("--noise", type=float, default=0.0, metavar="SCALE",
-                   help="sensor noise, times typical small-UAV sensors (default 0 = none)")
+    p.add_argument("--seed", type=int, default=0,
+                   help="seed of the turbulence, the sensor errors and the airframe's variation (default 0)")
+    p.add_argument("--sensors", default="typical", choices=SENSOR_SETS,
+                   help="HIL_SENSOR errors: a small autopilot's (default) or none (ideal)")
+    p.add_argument("--airframe", default="varied", choices=AIRFRAMES,
+                   help="mass, CG and thrust within their spread, drawn from the seed (default), or nominal")
     p.add_argument("--duration", type=float, default=None, metavar="S",
                    help="simulated seconds to fly, then exit 0 (default: until stopped)")
     p.add_argument("--timeout", type=float, default=10.0, metavar="S",
@@ -167,10 +181,10 @@ def parse_args(argv: Sequence[str]) -> FlightConfig:
         ("127.0.0.1", JSON_PORT) if a.backend == "ardupilot-json" else ("127.0.0.1", 0))
     return FlightConfig(
         backend=a.backend, parm=a.parm, tap=a.tap,
-        bind=bind, autopilot=a.autopilot, lockstep=a.lockstep,
+        bind=bind, autopilot=a.autopilot, control=a.control, lockstep=a.lockstep,
         speed=1.0 if a.speed is None else a.speed,
         physics_rate_hz=a.physics_rate, control_rate_hz=a.control_rate, ic=ic,
-        wind=wind, seed=a.seed, noise=a.noise,
+        wind=wind, seed=a.seed, sensors=a.sensors, airframe=a.airframe,
         duration_s=a.duration, timeout_s=a.timeout, resend_s=a.resend, paused=a.paused,
         aircraft_dir=a.aircraft, port_file=a.port_file, stats_path=a.stats,
     )

@@ -121,7 +121,8 @@ MANUAL = {"Q_RLL_P": 1.5, "Q_RLL_I": 0.08, "Q_RLL_D": 0.0, "Q_PIT_P": 0.5, "Q_PI
 
 
 def fly_steps(tmp_path, params):
-    with SilRig(tmp_path, params=params) as rig:
+    # the nominal airframe: what the gains' character (Table 7 against the defaults) is about
+    with SilRig(tmp_path, params=params, flight_args=("--airframe", "nominal")) as rig:
         items = rig.upload_scenario(STEP)
         rig.command(M.MAV_CMD_MISSION_START, 0, len(items) - 1)
         rig.release()
@@ -186,7 +187,7 @@ def _mavutil(port: int):
     os.environ["MAVLINK20"] = "1"
     from pymavlink import mavutil
 
-    return mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=250,
+    return mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=255,
                                       source_component=190, dialect="common")
 
 
@@ -240,7 +241,12 @@ def test_parameter_round_trip_with_mavutil_takes_effect_in_flight(tmp_path):
         flown = a["roll_kp"][t > t_set + 0.5]
         before = a["roll_kp"][t < t_set - 0.5]
         assert before[-1] == pytest.approx(2.5) and np.all(flown == pytest.approx(1.8))
-        saved = (tmp_path / "params.json").read_text()
+        # saved off the control loop: on disk within about a second (10 s:
+        # generous for a loaded machine)
+        path, end, saved = tmp_path / "params.json", time.monotonic() + 10.0, ""
+        while '"Q_RLL_P": 1.8' not in saved and time.monotonic() < end:
+            saved = path.read_text() if path.exists() else ""
+            time.sleep(0.05)
         assert '"Q_RLL_P": 1.8' in saved
         rig.stop()
 
@@ -252,7 +258,12 @@ def test_ground_link_loss_lands_the_vehicle(tmp_path):
         rig.gcs.send(hb, to=rig.ap_addr)
         assert rig.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == 0
         assert rig.command(M.MAV_CMD_NAV_VTOL_TAKEOFF, 0, 0, 0, 0, 0, 0, 10) == 0
-        assert rig.run_until(lambda r: rig.mode() == FlightMode.HOVER and r.t > 8.0, 60.0)
+
+        def beating(r) -> bool:  # the GCS lives until the hover (however long the machine takes)
+            rig.gcs.send(hb, to=rig.ap_addr)
+            return rig.mode() == FlightMode.HOVER and r.t > 8.0
+
+        assert rig.run_until(beating, 120.0)
         # the GCS falls silent: after FS_GCS_TMO wall seconds the vehicle lands and disarms
         assert rig.run_until(lambda r: rig.mode() == FlightMode.LAND, 10.0)
         assert rig.run_until(lambda r: rig.mode() == FlightMode.DISARMED, 120.0)

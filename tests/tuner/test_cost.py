@@ -5,9 +5,19 @@ import pytest
 
 from tests.tuner.plants import lagged_plant, roll_plant
 from tuner.closedloop import ClosedLoop, PidOptions
-from tuner.cost import CAPS, NOMINAL, CostWeights, Robustness, StepObjective, StepTest, cost_cap, cost_terms, step_cost
-from tuner.margins import MarginSpec
+from tuner.cost import (
+    CAPS,
+    NOMINAL,
+    CostWeights,
+    Robustness,
+    StepObjective,
+    StepTest,
+    cost_cap,
+    cost_terms,
+    step_cost,
+)
 from tuner.errors import TunerError
+from tuner.margins import MarginSpec
 from tuner.stepmetrics import StepMetrics
 
 T = 4.0
