@@ -61,8 +61,8 @@ class AutotuneOptions:
     ``sweep_s``: sweep record time T_rec, s (None = the autopilot's
     SID_T_REC, 60 s); ``doublet_s``: doublet window, s (None = SID_DBL_WIN);
     ``hold_airspeed_mps``: the airspeed the transition test point is held at;
-    ``turbulence``: MIL-F-8785C level of the collection flights (light by
-    default: a real flight is never calm); ``sensors``: "typical" (the
+    ``turbulence``: MIL-F-8785C level of the collection and validation
+    flights (light by default: a real flight is never calm); ``sensors``: "typical" (the
     estimator flies on HIL_SENSOR) or "ideal" (the truth, as before);
     ``heldout``: fly the held-out collection, with seed ``heldout_seed``
     (None: ``seed`` + 1).
@@ -396,7 +396,8 @@ class Autotune:
 
         options = validation.ValidationOptions(modes=self.opts.modes, axes=self.opts.axes, seed=self.opts.seed,
                                                sensors=self.opts.sensors, signing_key=self.opts.signing_key,
-                                               methods=FLOWN_METHODS, designs=self.out / "tune.json")
+                                               methods=FLOWN_METHODS, designs=self.out / "tune.json",
+                                               turbulence=self.opts.turbulence)
 
         def status(name: str, s: Any) -> None:
             self._p("validate", s["step"], s["steps"], f"{name}: {s['label']} (t = {s['sim_time']:.0f} s)")
@@ -450,8 +451,8 @@ class Autotune:
                            [self.model, self.log]),
                   self._tune, out(self.gains, self.out / "tune.json")),
             Stage("validate",
-                  lambda: ({**common, "modes": o.modes, "axes": o.axes, "seed": o.seed,
-                            "code": _code_digest("autotune.py", "validation.py", "comparison.py", "methodflights.py",
+                  lambda: ({**common, "modes": o.modes, "axes": o.axes, "seed": o.seed, "turbulence": o.turbulence,
+                            "sensors": o.sensors, "code": _code_digest("autotune.py", "validation.py", "comparison.py", "methodflights.py",
                                                  "predictioncheck.py")}, [self.gains, self.out / "tune.json"]),
                   self._validate, out(self.validate_dir / "validation.json")),
             Stage("report",

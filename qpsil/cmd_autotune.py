@@ -22,7 +22,7 @@ def register(p: argparse.ArgumentParser) -> None:
     p.add_argument("--doublet-s", type=float, default=None, metavar="S",
                    help="doublet window (default: the autopilot's SID_DBL_WIN, 6 s)")
     p.add_argument("--turbulence", choices=("none", "light", "moderate"), default="light",
-                   help="MIL-F-8785C turbulence of the collection flights (default light)")
+                   help="MIL-F-8785C turbulence of the collection and validation flights (default light)")
     p.add_argument("--sensors", choices=("typical", "ideal"), default="typical",
                    help="a small autopilot's sensors with the estimator (default) or the truth")
     p.add_argument("--heldout-seed", type=int, default=None, metavar="N",

@@ -57,6 +57,8 @@ def register(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, default=0, metavar="N", help="session seed (default 0)")
     p.add_argument("--sensors", choices=("typical", "ideal"), default="typical",
                    help="a small autopilot's sensors with the estimator (default) or the truth")
+    p.add_argument("--turbulence", choices=("none", "light", "moderate", "severe"), default="none",
+                   help="MIL-F-8785C turbulence the steps are flown in (default none: calm air)")
     p.add_argument("--amplitude", type=float, default=0.2, metavar="RAD", help="step size (default 0.2 rad)")
     p.add_argument("--horizon", type=float, metavar="S",
                    help="metrics window after each step (default: the tuning step's duration, 3 s)")
@@ -175,7 +177,8 @@ def run(args: argparse.Namespace) -> int:
                                 against=args.against, amplitude=args.amplitude, horizon_s=args.horizon,
                                 seed=args.seed, parallel=not args.sequential, model=args.model,
                                 predict=not args.no_predict, signing_key=args.signing_key, sensors=args.sensors,
-                                methods=tuple(split_list(args.methods)), designs=args.designs)
+                                methods=tuple(split_list(args.methods)), designs=args.designs,
+                                turbulence=args.turbulence)
     tuned = gainsfile.load(args.gains)
     profile = args.profile or args.autopilot
     if profile != args.autopilot:

@@ -104,11 +104,25 @@ def targets(c: Context) -> list[str]:
     return ["## The tuned steps against the targets", "",
             _table(["mode/axis", "overshoot %", "rise s", "2 % settling s", "steady error %", "target", "",
                     "QAUTOTUNE (overshoot / rise / settling)"], rows), "",
-            f"Flown in the SIL in calm air (the validation scenario has no wind), {A:g} rad steps held for the "
+            f"Flown in the SIL in {_air(c)}, {A:g} rad steps held for the "
             "window. The anchor: ArduPilot's "
             "QAUTOTUNE on ArduPilot's own SITL quadplane, 0.2 rad hover steps with input shaping off: another "
             "airframe (no wing in hover, so none of the sideslip roll moment that makes this quadplane's hover "
             "roll sag) and a cascade of angle and rate loops instead of qpsil's one PID per axis.", ""]
+
+
+def _air(c: Context) -> str:
+    """The air and sensors the validation flew with, from its own scenario file."""
+    import tomllib
+
+    try:
+        wind = tomllib.loads((c.out / "validate" / "validate.toml").read_text()).get("wind", {})
+    except (OSError, tomllib.TOMLDecodeError):
+        return "the air of the validation scenario (its file is missing)"
+    level = str(wind.get("turbulence", "none"))
+    air = "calm air" if level == "none" else f"{level} MIL-F-8785C turbulence"
+    return f"{air} with {c.opts.sensors} sensors (the autopilot flies its estimate; the metrics are of it)" \
+        if c.opts.sensors == "typical" else f"{air} with ideal sensors"
 
 
 def _meets(value: Any, limit: float) -> bool:

@@ -131,6 +131,7 @@ class ValidationOptions:
     sensors: str = "typical"  # the flights' sensors: "typical" (the estimator flies) or "ideal" (the truth)
     methods: tuple[str, ...] = ()
     designs: Path | None = None
+    turbulence: str = "none"  # MIL-F-8785C level the steps are flown in (kernel.state.TURBULENCE)
 
     def __post_init__(self) -> None:
         for name, one, allowed in (("modes", "mode", MODE_ORDER), ("axes", "axis", VALIDATE_AXES)):
@@ -164,6 +165,10 @@ class ValidationOptions:
         if bad:
             raise ValidationError(f"cannot fly method {bad[0]!r}: choose from {', '.join(FLYABLE)}")
         object.__setattr__(self, "methods", tuple(dict.fromkeys(self.methods)))
+        from kernel.state import TURBULENCE
+
+        if self.turbulence not in TURBULENCE:
+            raise ValidationError(f"turbulence must be one of {', '.join(TURBULENCE)}, got {self.turbulence!r}")
 
 
 # -- the plan ------------------------------------------------------------------------
@@ -266,7 +271,7 @@ def _dampers(entries: Mapping[tuple[str, str], gainsfile.GainsEntry]) -> dict[st
 
 def validation_scenario(steps: Sequence[tuple[str, str]], *, amplitude: float = 0.2, horizon_s: float = 3.0,
                         settle_s: float = SETTLE_S, transition_mps: float = TRANSITION_HOLD_MPS,
-                        cruise_mps: float = CRUISE_MPS, seed: int = 0) -> str:
+                        cruise_mps: float = CRUISE_MPS, seed: int = 0, turbulence: str = "none") -> str:
     """Scenario TOML flying a step on each (mode, axis) of ``steps`` (see the module doc).
 
     The test window is the step test's quiet lead-in
@@ -319,7 +324,8 @@ def validation_scenario(steps: Sequence[tuple[str, str]], *, amplitude: float = 
             else:
                 step("cruise", duration_s=hold)
             tests("fw", "cruise")
-    return "\n".join(head) + "\n\n" + "".join(parts).rstrip("\n") + "\n"
+    wind = f'[wind]\nturbulence = "{turbulence}"\n\n' if turbulence != "none" else ""
+    return "\n".join(head) + "\n\n" + wind + "".join(parts).rstrip("\n") + "\n"
 
 
 def plan(tuned: gainsfile.GainsFile, options: ValidationOptions = ValidationOptions()) -> Plan:
@@ -351,7 +357,8 @@ def plan(tuned: gainsfile.GainsFile, options: ValidationOptions = ValidationOpti
 
     text = validation_scenario(steps, amplitude=options.amplitude, horizon_s=horizon, settle_s=options.settle_s,
                                transition_mps=airspeed("transition", TRANSITION_HOLD_MPS),
-                               cruise_mps=airspeed("fw", CRUISE_MPS), seed=options.seed)
+                               cruise_mps=airspeed("fw", CRUISE_MPS), seed=options.seed,
+                               turbulence=options.turbulence)
     extra: tuple[Any, ...] = ()
     if options.methods:
         from .methodflights import load_designs, method_pushes

@@ -46,7 +46,12 @@ def test_the_targets_table_judges_hover_and_forward_flight_and_shows_the_anchor(
     assert "**not met**" in rows[0] and "never" in rows[0] and "0.6 % / 0.20 s / 0.33 s" in rows[0]
     assert "| met |" in rows[1] and "0.2 % / 0.21 s / 0.38 s" in rows[1]
     assert "settling ≤ 1.0 s" in rows[2] and "**not met**" in rows[2]
-    assert "calm air" in md and "QAUTOTUNE" in md
+    assert "QAUTOTUNE" in md and "its file is missing" in md  # no scenario file: the air is not guessed
+    (tmp_path / "validate").mkdir()
+    (tmp_path / "validate" / "validate.toml").write_text('[scenario]\nname = "v"\n')
+    assert "in calm air with typical sensors" in "\n".join(report_tuning.targets(c))
+    (tmp_path / "validate" / "validate.toml").write_text('[scenario]\nname = "v"\n[wind]\nturbulence = "light"\n')
+    assert "in light MIL-F-8785C turbulence with typical sensors" in "\n".join(report_tuning.targets(c))
 
 
 def test_the_result_table_says_never_and_how_many_entries_a_mean_covers(tmp_path):

@@ -361,3 +361,12 @@ def test_a_named_mode_flies_the_axes_it_has(tmp_path):
     assert validation.select_steps(gf, ("fw",), None) == (("fw", "roll"),)
     assert validation.select_steps(gf, None, ("pitch",)) == (("quad", "pitch"),)
     assert validation.select_steps(gf, None, None) == (("quad", "roll"), ("quad", "pitch"), ("fw", "roll"))
+
+
+def test_the_steps_fly_in_the_turbulence_asked_for():
+    steps = (("quad", "roll"), ("fw", "pitch"))
+    assert parse_scenario(validation.validation_scenario(steps), "v.toml").wind.turbulence == "none"
+    sc = parse_scenario(validation.validation_scenario(steps, turbulence="light"), "v.toml")
+    assert sc.wind.turbulence == "light"
+    with pytest.raises(validation.ValidationError, match="turbulence must be one of"):
+        validation.ValidationOptions(turbulence="gale")
