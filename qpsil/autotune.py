@@ -41,6 +41,9 @@ from .pipeline import Pipeline, Stage, StageRecord
 MODES = ("quad", "transition", "fw")
 #: Steady flight after each held step of the collect flight, s (as validation's SETTLE_S).
 HELD_STEP_SETTLE_S = 10.0
+#: Held steps per axis in turbulence, fitted together: one step fits the gusts
+#: as readily as the plant (measured: a destabilising load on hover pitch).
+HELD_STEPS_IN_GUSTS = 3
 #: The comparison methods the validate stage flies besides manual and DE.
 FLOWN_METHODS = ("ziegler-nichols", "arx")
 AXES = ("roll", "pitch")
@@ -137,10 +140,11 @@ def collect_scenario(opts: AutotuneOptions) -> str:
         for axis in opts.axes:
             s += toml_step("test", axis=axis, signal="sweep") + toml_step(hold, duration_s=3.0)
             s += toml_step("test", axis=axis, signal="doublet") + toml_step(hold, duration_s=3.0)
-        # a held 0.2 rad step per axis: the tuner corrects each model by it
-        # (tuner.stepfit), then 10 s for the flight path to settle again
+        # held 0.2 rad steps per axis: the tuner corrects each model by them
+        # (tuner.stepfit), each followed by 10 s for the flight path to settle
         for axis in opts.axes:
-            s += toml_step("test", axis=axis, signal="step") + toml_step(hold, duration_s=HELD_STEP_SETTLE_S)
+            for _ in range(HELD_STEPS_IN_GUSTS if opts.turbulence != "none" else 1):
+                s += toml_step("test", axis=axis, signal="step") + toml_step(hold, duration_s=HELD_STEP_SETTLE_S)
         return s
 
     head = ('[scenario]\nname = "autotune-collect"\n'

@@ -9,7 +9,7 @@ and the model under a slow load in each direction. The cost prices what an
 engineer reads off a step, on the worst plant of the set::
 
     J = w_os  * overshoot [%] + w_ex * overshoot past 2 % [%]   (worst of the set and the loads)
-      + w_tr  * 10-90 % rise time [s]       (the model)
+      + w_tr  * 10-90 % rise time [s] + w_rx * rise past 0.5 s [s]   (the model)
       + w_ts  * 2 % settling time [s]       (worst of the set)
       + w_sse * |steady error| / |A| [%]    (worst of the set and the loads, the last second)
       + w_u * int u^2 dt + w_du * sum |du| + w_sat * time saturated   (the model)
@@ -52,6 +52,7 @@ CAPS = {
     "overshoot": 1000.0,        # %
     "overshoot_excess": 1000.0,  # % past the limit
     "rise_time": 1.0,           # x T
+    "rise_excess": 1.0,         # x T past the limit
     "peak_time": 1.0,           # x T
     "settling_time": 2.0,       # x T (never settled: T and more, see cost_terms)
     "steady_state_error": 1000.0,  # % of A
@@ -60,7 +61,11 @@ CAPS = {
     "variation": 1.0e4,         # normalised
     "saturation": 1.0,          # x T
 }
-_SCALE_T = {"rise_time": 1, "peak_time": 1, "settling_time": 1, "itae": 2, "effort": 1, "saturation": 1}
+_SCALE_T = {"rise_time": 1, "rise_excess": 1, "peak_time": 1, "settling_time": 1, "itae": 2, "effort": 1, "saturation": 1}
+
+
+#: Fields of CostWeights that are limits of a term, not weights.
+_LIMITS = ("overshoot_limit", "rise_limit")
 
 
 @dataclass(frozen=True)
@@ -68,12 +73,16 @@ class CostWeights:
     """Weights of the default cost. Units: per %, per s, per s^2 (ITAE),
     per normalised^2 s (effort), per unit (variation); ``overshoot_excess``
     is per % of overshoot past ``overshoot_limit`` (%), on top of
-    ``overshoot``. Why each value: docs/tuning.md, "The cost"."""
+    ``overshoot``; ``rise_excess`` per s of rise time past ``rise_limit``
+    (s), on top of ``rise_time``. Why each value: docs/tuning.md, "The
+    cost"."""
 
     overshoot: float = 0.1
     overshoot_excess: float = 1.0
     overshoot_limit: float = 2.0
     rise_time: float = 1.0
+    rise_excess: float = 10.0
+    rise_limit: float = 0.5
     settling_time: float = 1.0
     steady_state_error: float = 0.1
     peak_time: float = 0.0
@@ -89,7 +98,7 @@ class CostWeights:
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
                 raise TunerError(f"cost weight {f.name} must be a finite number >= 0, got {v!r}")
             object.__setattr__(self, f.name, float(v))
-            total += float(v) if f.name != "overshoot_limit" else 0.0
+            total += float(v) if f.name not in _LIMITS else 0.0
         if total == 0.0:
             raise TunerError("cost weights are all zero: the cost would not rank anything")
 
@@ -98,7 +107,7 @@ class CostWeights:
 
     def terms(self) -> tuple[str, ...]:
         """The names of the cost's terms (the weights, without the limit)."""
-        return tuple(f.name for f in fields(self) if f.name != "overshoot_limit")
+        return tuple(f.name for f in fields(self) if f.name not in _LIMITS)
 
 
 @dataclass(frozen=True)
@@ -222,6 +231,8 @@ def cost_terms(metrics: StepMetrics, weights: CostWeights = CostWeights(),
            "saturation": metrics.saturation_time}
     own = metrics.overshoot_pct if model_overshoot is None else model_overshoot
     raw["overshoot_excess"] = np.maximum(np.asarray(own, dtype=float) - weights.overshoot_limit, 0.0)
+    with np.errstate(invalid="ignore"):  # never risen: inf, capped at the horizon below
+        raw["rise_excess"] = np.maximum(np.asarray(metrics.rise_time, dtype=float) - weights.rise_limit, 0.0)
     out = {}
     with np.errstate(invalid="ignore"):
         for name, x in raw.items():

@@ -461,7 +461,21 @@ def tune_axis(choice: ModelChoice, options: TuneOptions = TuneOptions(), *,
     raw = build_loop(choice.model, mode, axis, options, airspeed=airspeed, trim_cmd=trim)
     cal = calibrate(raw, held) if held else Calibration()
     loop = calibrated(raw, cal)
-    bounds = search_bounds(loop, options, mode, axis)
+    dropped = ()
+    try:
+        bounds = search_bounds(loop, options, mode, axis)
+    except TunerError as exc:
+        if cal.is_identity:
+            raise TunerError(f"{choice.label}: {exc}") from None
+        # A held step in gusts can fit the air, not the plant: a load no
+        # stabilising design survives. The model as identified decides then.
+        dropped = (f"the held-step correction ({cal}) leaves no P or PD design with {options.margin}: "
+                   "not used (a fit of the gusts more likely than of the plant); tuned on the model as identified",)
+        cal, loop = Calibration(), raw
+        try:
+            bounds = search_bounds(loop, options, mode, axis)
+        except TunerError as again:
+            raise TunerError(f"{choice.label}: {again}") from None
     settings = replace(options.de, kp_bounds=bounds.kp, ki_bounds=bounds.ki, kd_bounds=bounds.kd)
     objective = StepObjective(loop, options.test, options.weights, options.robustness, options.margin)
 
@@ -501,7 +515,7 @@ def tune_axis(choice: ModelChoice, options: TuneOptions = TuneOptions(), *,
                                       + ("; stopped early" if de.stopped_early else "")))
     damp, damp_source = plant_damper(choice)
     ev = objective.evaluate(tuned)
-    notes = on_bounds(tuned, bounds, ev.margins, options.margin)
+    notes = dropped + on_bounds(tuned, bounds, ev.margins, options.margin)
     return AxisTuning(mode, axis, choice.key, choice.kind, choice.scope, choice.reason, choice.arx_key,
                       float(choice.model.dt), damp, damp_source, airspeed, trim,
                       MappingProxyType(dict(loop.hold)), tuple(results), de, cal, bounds, notes)

@@ -17,7 +17,7 @@ import pytest
 from kernel.errors import ConfigError
 from kernel.telemetry import ctrl_index
 from qpsil import autotune as at
-from qpsil.autotune import AutotuneOptions, collect_scenario
+from qpsil.autotune import HELD_STEPS_IN_GUSTS, AutotuneOptions, collect_scenario
 from sil.log.reader import LogReader
 from sil.scenario import parse_scenario
 
@@ -219,7 +219,11 @@ def test_collect_scenario_follows_the_options(tmp_path):
                                             sweep_s=30))
     sc = parse_scenario(text, "collect.toml")
     tests = [(s.axis, s.signal) for s in sc.steps if s.action == "test"]
-    assert tests == [("pitch", "sweep"), ("pitch", "doublet"), ("pitch", "step")] * 2  # the held step: tuner.stepfit
+    # the held steps (tuner.stepfit): three in turbulence (the default light), fitted together; one in calm air
+    assert tests == ([("pitch", "sweep"), ("pitch", "doublet")] + [("pitch", "step")] * HELD_STEPS_IN_GUSTS) * 2
+    calm = parse_scenario(collect_scenario(AutotuneOptions(out_dir=tmp_path, modes=("fw",), axes=("roll",),
+                                                           turbulence="none")), "calm.toml")
+    assert [s.signal for s in calm.steps if s.action == "test"] == ["sweep", "doublet", "step"]
     actions = [s.action for s in sc.steps]
     assert actions.count("transition") == 2 and "back_transition" in actions
     assert sc.params == {"SID_T_REC": 30.0}

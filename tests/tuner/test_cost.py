@@ -49,11 +49,14 @@ def test_each_term_moves_the_cost_the_documented_way():
     assert step_cost(metrics(overshoot_pct=1.0))[0] - base == pytest.approx(-1 * w.overshoot)
     assert step_cost(metrics(overshoot_pct=12.0))[0] - base == pytest.approx(10 * w.overshoot + 10 * w.overshoot_excess)
     assert step_cost(metrics(rise_time=0.3))[0] - base == pytest.approx(0.1 * w.rise_time)
+    # rise: w_rx more per s past the 0.5 s limit (the attitude loop is the inner loop of the outer ones)
+    assert step_cost(metrics(rise_time=0.8))[0] - base == pytest.approx(0.6 * w.rise_time + 0.3 * w.rise_excess)
     assert step_cost(metrics(settling_time=0.9))[0] - base == pytest.approx(0.3 * w.settling_time)
     assert step_cost(metrics(steady_state_error=-0.01))[0] - base == pytest.approx(4.5 * w.steady_state_error)
     assert step_cost(metrics(variation=51.0))[0] - base == pytest.approx(50 * w.variation)
     # never rising or settling counts the horizon
-    assert step_cost(metrics(rise_time=np.inf))[0] - base == pytest.approx((T - 0.2) * w.rise_time)
+    assert step_cost(metrics(rise_time=np.inf))[0] - base == pytest.approx(
+        (T - 0.2) * w.rise_time + T * w.rise_excess)
     assert step_cost(metrics(settling_time=np.inf))[0] - base == pytest.approx((T - 0.6) * w.settling_time)
     # peak time and ITAE weigh nothing by default (the engineer's four terms and the regularisers)
     assert step_cost(metrics(peak_time=2.0, itae=1.0))[0] == pytest.approx(base)
@@ -116,7 +119,7 @@ def test_cap_table_matches_the_weights():
     (dict(overshoot=-1.0), "overshoot must be a finite number >= 0"),
     (dict(itae=np.nan), "itae"),
     (dict(effort=True), "effort"),
-    (dict(overshoot=0, overshoot_excess=0, rise_time=0, peak_time=0, settling_time=0, steady_state_error=0,
+    (dict(overshoot=0, overshoot_excess=0, rise_time=0, rise_excess=0, peak_time=0, settling_time=0, steady_state_error=0,
           itae=0, effort=0, variation=0, saturation=0), "all zero"),
 ])
 def test_weights_are_validated(kwargs, message):

@@ -367,3 +367,28 @@ def test_predictions_say_where_they_leave_the_identified_range(tuned):
     assert hi < 0.2  # the synthetic sweep stays well inside the 0.2 rad step, as Table 2's do
     assert a.tuned.prediction.outside["roll"] == pytest.approx(frac)
     assert tuned.to_json()["results"][0]["methods"][-1]["outside_identified_range"]["roll"] == pytest.approx(frac)
+
+
+def test_a_held_step_no_stabilising_design_survives_is_not_used_and_said_so(model_path, monkeypatch):
+    """A single held step in gusts can fit a load that leaves no design with
+    the margins (measured: hover pitch in light turbulence, +10.6/rad over
+    141 s): the model as identified is tuned on, and the notes say why."""
+    from tests.tuner.test_stepfit import held_step_of
+
+    mf, _ = tuning.load_model_file(model_path)
+    choice = tuning.select_models(mf, modes=["quad"], axes=["roll"])[0]
+    loop = tuning.build_loop(choice.model, "quad", "roll", FAST, airspeed=0.0)
+    step = held_step_of(loop, Gains(2.0, 0.2, 0.3), load=(-1.5, 4.0))
+    real = tuning.search_bounds
+
+    def no_design_when_corrected(loop, options, mode, axis):
+        if loop.loads:  # the corrected model (its flight-path load)
+            raise TunerError("no P or PD design keeps the margins")
+        return real(loop, options, mode, axis)
+
+    monkeypatch.setattr(tuning, "search_bounds", no_design_when_corrected)
+    r = tuning.tune_file(model_path, modes=["quad"], axes=["roll"], options=dataclasses.replace(FAST, compare=()),
+                         held={"quad/roll": [step]})
+    a = r.axes[0]
+    assert a.calibration.is_identity and a.bounds.source == "plant"
+    assert any("held-step correction" in n and "not used" in n for n in a.bound_notes), a.bound_notes
