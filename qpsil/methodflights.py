@@ -83,6 +83,8 @@ def method_pushes(designs: Mapping[str, Mapping[tuple[str, str], tuple[Gains | N
         entries, notes = [], {}
         for mode, axis in steps:
             g, note = have.get((mode, axis), (None, "not designed for this mode/axis"))
+            if g is not None and (beyond := _beyond_range(g, mode, axis)):
+                g, note = None, f"its {beyond}: the autopilot refuses it, not flown"
             if g is None:
                 notes[f"{mode}/{axis}"] = note or "no design"
                 g = baseline[(mode, axis)]
@@ -90,6 +92,15 @@ def method_pushes(designs: Mapping[str, Mapping[tuple[str, str], tuple[Gains | N
         out.append((method, gainsfile.GainsFile(None, tuple(entries), MappingProxyType(dict(dampers)),
                                                 MappingProxyType({})), notes))
     return out
+
+
+def _beyond_range(g: Gains, mode: str, axis: str) -> str:
+    """The gains of ``g`` outside the autopilot's parameter ranges, as text ("" if none)."""
+    from tuner.tuning import parameter_ranges
+
+    return ", ".join(f"{k} {v:.4g} is beyond the range {lo:g}..{hi:g}"
+                     for k, (lo, hi) in parameter_ranges(mode, axis).items()
+                     if not lo <= (v := float(getattr(g, k))) <= hi)
 
 
 def flown_methods(flights: Sequence[FlightInfo], pushes: Sequence[tuple[str, gainsfile.GainsFile, dict[str, str]]],

@@ -370,3 +370,15 @@ def test_the_steps_fly_in_the_turbulence_asked_for():
     assert sc.wind.turbulence == "light"
     with pytest.raises(validation.ValidationError, match="turbulence must be one of"):
         validation.ValidationOptions(turbulence="gale")
+
+
+def test_a_method_design_the_autopilot_would_refuse_is_not_flown_and_said_so():
+    from qpsil.methodflights import method_pushes
+
+    steps = (("quad", "roll"), ("quad", "pitch"))
+    zn = {("quad", "roll"): (Gains(2.75, 19.9, 0.23), "classic ZN"), ("quad", "pitch"): (Gains(2.4, 7.1, 0.2), "")}
+    base = {k: Gains(1.5, 0.08, 0.0) for k in steps}
+    ((name, pushed, notes),) = method_pushes({"ziegler-nichols": zn}, ["ziegler-nichols"], steps, base, {}, {})
+    assert notes == {"quad/roll": "its ki 19.9 is beyond the range 0..10: the autopilot refuses it, not flown"}
+    assert pushed.by_key()[("quad", "roll")].gains.pid() == base[("quad", "roll")]  # the baseline flies there
+    assert pushed.by_key()[("quad", "pitch")].gains.ki == pytest.approx(7.1)
