@@ -59,6 +59,8 @@ def register(p: argparse.ArgumentParser) -> None:
                    help="a small autopilot's sensors with the estimator (default) or the truth")
     p.add_argument("--turbulence", choices=("none", "light", "moderate", "severe"), default="none",
                    help="MIL-F-8785C turbulence the steps are flown in (default none: calm air)")
+    p.add_argument("--repeats", type=int, metavar="N",
+                   help="fly each step N times and judge their mean (default: 1 in calm air, 3 in turbulence)")
     p.add_argument("--amplitude", type=float, default=0.2, metavar="RAD", help="step size (default 0.2 rad)")
     p.add_argument("--horizon", type=float, metavar="S",
                    help="metrics window after each step (default: the tuning step's duration, 3 s)")
@@ -178,7 +180,7 @@ def run(args: argparse.Namespace) -> int:
                                 seed=args.seed, parallel=not args.sequential, model=args.model,
                                 predict=not args.no_predict, signing_key=args.signing_key, sensors=args.sensors,
                                 methods=tuple(split_list(args.methods)), designs=args.designs,
-                                turbulence=args.turbulence)
+                                turbulence=args.turbulence, repeats=args.repeats)
     tuned = gainsfile.load(args.gains)
     profile = args.profile or args.autopilot
     if profile != args.autopilot:

@@ -60,7 +60,8 @@ class FlownStep:
     damper included); ``metrics`` over the horizon; ``complete`` False if the test
     ended before the horizon (the metrics then cover what there is);
     ``trim_cmd`` the plant command just before the step (the trim the
-    PID's integrator held), normalised.
+    PID's integrator held), normalised; ``repeats`` how many flown steps
+    this one is the mean of (:mod:`qpsil.ensemble`).
     """
 
     mode: str
@@ -78,6 +79,7 @@ class FlownStep:
     metrics: Mapping[str, float]
     complete: bool
     trim_cmd: float = 0.0
+    repeats: int = 1
 
     @property
     def label(self) -> str:
@@ -256,6 +258,7 @@ class AxisValidation:
         def step(s: FlownStep) -> dict[str, Any]:
             return {"test_id": s.test_id, "t_onset_s": s.t_onset, "amplitude_rad": s.amplitude, "trim_cmd": s.trim_cmd,
                     "reference_rad": s.reference, "initial_error_rad": s.initial_error, "complete": s.complete,
+                    "repeats": s.repeats,
                     "gains": {"kp": s.gains.kp, "ki": s.gains.ki, "kd": s.gains.kd}, "damp": s.gains.damp,
                     "metrics": {k: _num(s.metrics[k]) for k in COMPARED + ("itae", "effort", "saturation_time")},
                     "unstable": bool(s.metrics["unstable"])}

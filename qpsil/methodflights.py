@@ -108,7 +108,9 @@ def flown_methods(flights: Sequence[FlightInfo], pushes: Sequence[tuple[str, gai
     """Each method's flown steps from its session's log."""
     out = []
     for info, (method, _, notes) in zip(flights, pushes):
-        found = {s.label: s for s in steps_from_log(info.log, horizon_s)}
+        from .ensemble import averaged
+
+        found = {s.label: s for s in averaged(steps_from_log(info.log, horizon_s))}
         by_label: dict[str, FlownStep | None] = {}
         for mode, axis in steps:
             label = f"{mode}/{axis}"

@@ -104,11 +104,17 @@ def targets(c: Context) -> list[str]:
     return ["## The tuned steps against the targets", "",
             _table(["mode/axis", "overshoot %", "rise s", "2 % settling s", "steady error %", "target", "",
                     "QAUTOTUNE (overshoot / rise / settling)"], rows), "",
-            f"Flown in the SIL in {_air(c)}, {A:g} rad steps held for the "
-            "window. The anchor: ArduPilot's "
+            f"Flown in the SIL in {_air(c)}, {A:g} rad steps held for the window{_repeats(results)}. "
+            "The anchor: ArduPilot's "
             "QAUTOTUNE on ArduPilot's own SITL quadplane, 0.2 rad hover steps with input shaping off: another "
             "airframe (no wing in hover, so none of the sideslip roll moment that makes this quadplane's hover "
             "roll sag) and a cascade of angle and rate loops instead of qpsil's one PID per axis.", ""]
+
+
+def _repeats(results: list[dict[str, Any]]) -> str:
+    n = max((int(r["tuned"].get("repeats", 1)) for r in results), default=1)
+    return "" if n <= 1 else (f", each the mean of {n} flown steps (the gusts alone move the attitude by more "
+                              "than the 2 % band: qpsil.ensemble)")
 
 
 def _air(c: Context) -> str:

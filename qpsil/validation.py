@@ -75,6 +75,7 @@ from .comparison import (
     load_predictor,
     steps_from_log,
 )
+from .ensemble import averaged, repeats_for
 from .paramclient import ParamClient, PushError
 from .push import check_against_autopilot, gain_values, push_gains
 
@@ -132,6 +133,7 @@ class ValidationOptions:
     methods: tuple[str, ...] = ()
     designs: Path | None = None
     turbulence: str = "none"  # MIL-F-8785C level the steps are flown in (kernel.state.TURBULENCE)
+    repeats: int | None = None  # flights of each step, judged on their mean (None: qpsil.ensemble.repeats_for)
 
     def __post_init__(self) -> None:
         for name, one, allowed in (("modes", "mode", MODE_ORDER), ("axes", "axis", VALIDATE_AXES)):
@@ -169,6 +171,9 @@ class ValidationOptions:
 
         if self.turbulence not in TURBULENCE:
             raise ValidationError(f"turbulence must be one of {', '.join(TURBULENCE)}, got {self.turbulence!r}")
+        if self.repeats is not None and (isinstance(self.repeats, bool) or not isinstance(self.repeats, int)
+                                         or not 1 <= self.repeats <= 10):
+            raise ValidationError(f"repeats must be an integer 1..10, got {self.repeats!r}")
 
 
 # -- the plan ------------------------------------------------------------------------
@@ -271,7 +276,8 @@ def _dampers(entries: Mapping[tuple[str, str], gainsfile.GainsEntry]) -> dict[st
 
 def validation_scenario(steps: Sequence[tuple[str, str]], *, amplitude: float = 0.2, horizon_s: float = 3.0,
                         settle_s: float = SETTLE_S, transition_mps: float = TRANSITION_HOLD_MPS,
-                        cruise_mps: float = CRUISE_MPS, seed: int = 0, turbulence: str = "none") -> str:
+                        cruise_mps: float = CRUISE_MPS, seed: int = 0, turbulence: str = "none",
+                        repeats: int = 1) -> str:
     """Scenario TOML flying a step on each (mode, axis) of ``steps`` (see the module doc).
 
     The test window is the step test's quiet lead-in
@@ -294,7 +300,7 @@ def validation_scenario(steps: Sequence[tuple[str, str]], *, amplitude: float = 
         # sliding sideways, an aircraft turning back to its heading), and a
         # step flown from a transient is neither the tuned plant nor the
         # same start in both flights.
-        for m, axis in steps:
+        for m, axis in [s for s in steps for _ in range(repeats)]:
             if m == mode:
                 step("test", axis=axis, signal="step", injection="setpoint", amplitude=float(amplitude),
                      duration_s=float(window))
@@ -358,7 +364,8 @@ def plan(tuned: gainsfile.GainsFile, options: ValidationOptions = ValidationOpti
     text = validation_scenario(steps, amplitude=options.amplitude, horizon_s=horizon, settle_s=options.settle_s,
                                transition_mps=airspeed("transition", TRANSITION_HOLD_MPS),
                                cruise_mps=airspeed("fw", CRUISE_MPS), seed=options.seed,
-                               turbulence=options.turbulence)
+                               turbulence=options.turbulence,
+                               repeats=options.repeats or repeats_for(options.turbulence))
     extra: tuple[Any, ...] = ()
     if options.methods:
         from .methodflights import load_designs, method_pushes
@@ -499,8 +506,8 @@ def validate(gains: Path | gainsfile.GainsFile, out_dir: Path, options: Validati
     else:
         infos = fly(plan_, out_dir, options, status=status, event=event, extra=extra)
     baseline, tuned_flight = infos[0], infos[1]
-    b_steps = steps_from_log(baseline.log, plan_.horizon_s)
-    t_steps = steps_from_log(tuned_flight.log, plan_.horizon_s)
+    b_steps = averaged(steps_from_log(baseline.log, plan_.horizon_s))
+    t_steps = averaged(steps_from_log(tuned_flight.log, plan_.horizon_s))
     result = compare(plan_, b_steps, t_steps, predictor=predictor, flights=tuple(infos),
                      gains_path=tuned.path, no_prediction=note)
     if extra:

@@ -52,6 +52,9 @@ def test_the_targets_table_judges_hover_and_forward_flight_and_shows_the_anchor(
     assert "in calm air with typical sensors" in "\n".join(report_tuning.targets(c))
     (tmp_path / "validate" / "validate.toml").write_text('[scenario]\nname = "v"\n[wind]\nturbulence = "light"\n')
     assert "in light MIL-F-8785C turbulence with typical sensors" in "\n".join(report_tuning.targets(c))
+    for r in c.validation["results"]:
+        r["tuned"]["repeats"] = 3
+    assert "each the mean of 3 flown steps" in "\n".join(report_tuning.targets(c))
 
 
 def test_the_result_table_says_never_and_how_many_entries_a_mean_covers(tmp_path):

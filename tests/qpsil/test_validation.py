@@ -4,9 +4,11 @@ model's predictions; and one short validation flown in the SIL."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import tomllib
+from types import MappingProxyType
 
 import numpy as np
 import pytest
@@ -27,7 +29,7 @@ from kernel.telemetry import (
 )
 from kernel.testpoints import FORWARD_TEST_HEIGHT_M, FW_SETTLE_S
 from qpsil import comparison, validation
-from qpsil.comparison import ValidationError
+from qpsil.comparison import FlownStep, ValidationError, judged
 from qpsil.validation import ValidationOptions
 from sil.log.format import message_schema
 from sil.log.records import RecordEncoder
@@ -382,3 +384,28 @@ def test_a_method_design_the_autopilot_would_refuse_is_not_flown_and_said_so():
     assert notes == {"quad/roll": "its ki 19.9 is beyond the range 0..10: the autopilot refuses it, not flown"}
     assert pushed.by_key()[("quad", "roll")].gains.pid() == base[("quad", "roll")]  # the baseline flies there
     assert pushed.by_key()[("quad", "pitch")].gains.ki == pytest.approx(7.1)
+
+
+def test_in_turbulence_each_step_is_flown_three_times_and_judged_on_the_mean():
+    from qpsil.ensemble import averaged, repeats_for
+
+    steps = (("quad", "roll"), ("quad", "pitch"))
+    sc = parse_scenario(validation.validation_scenario(steps, turbulence="light", repeats=repeats_for("light")), "v")
+    assert [s.axis for s in sc.steps if s.action == "test"] == ["roll"] * 3 + ["pitch"] * 3
+    assert repeats_for("none") == 1
+    t = np.arange(400) * 0.01
+    clean = 0.2 * (1.0 - np.exp(-t / 0.1))
+    gust = 0.006 * np.sin(2 * np.pi * 0.7 * t)
+
+    def flown(y, test_id):
+        m = judged(step_metrics(t, y, 0.2, tail=0.25).as_dict())
+        return FlownStep("quad", "roll", test_id, 10.0 * test_id, 0.2, 0.0, 0.0, t, y, np.full_like(y, 0.2),
+                         np.zeros_like(y), Gains(2, 0.1, 0.3, 0.1), MappingProxyType(m), True)
+
+    reps = [flown(clean + gust, 1), flown(clean - gust, 2), flown(clean, 3)]
+    assert all(not math.isfinite(s.metrics["settling_time"]) for s in reps[:2])  # one step: the gust decides
+    (mean,) = averaged(reps)
+    assert mean.repeats == 3 and mean.metrics["settling_time"] == pytest.approx(0.39, abs=0.02)
+    assert averaged(reps[:1]) == reps[:1]
+    with pytest.raises(validation.ValidationError, match="different gains"):
+        averaged([reps[0], dataclasses.replace(reps[1], gains=Gains(3, 0.1, 0.3, 0.1))])
