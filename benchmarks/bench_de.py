@@ -173,6 +173,16 @@ def identified(path: str) -> list[tuple[str, object]]:
             if key in mf.entries and len(mf.entries[key].model.output_names) == 1]
 
 
+def held_steps_beside(path: str) -> dict:
+    """The held steps of collect/session.mcap beside an autotune's model.json, by MODE/AXIS ({} if none)."""
+    log = Path(path).resolve().parent / "collect" / "session.mcap"
+    if not log.exists():
+        return {}
+    from qpsil.comparison import held_steps
+
+    return held_steps([log])
+
+
 def main() -> None:
     print(f"bench_de: python {platform.python_version()}, numpy {np.__version__}, "
           f"{platform.machine()}, {os.cpu_count()} cores, load average {os.getloadavg()[0]:.2f} "
@@ -190,12 +200,21 @@ def main() -> None:
                         ("RbfNarx", ClosedLoop(real))):
         bench(label, loop)
         bench(label + " nominal", loop, NOMINAL, None)
+    held = held_steps_beside(sys.argv[1]) if len(sys.argv) > 1 else {}
     for label, model in identified(sys.argv[1]) if len(sys.argv) > 1 else []:
         bench(label[:14], ClosedLoop(model))
         loop = ClosedLoop(model)
         t0 = time.perf_counter()
         plant_bounds(LoopMargins(loop, Robustness().plants()))
         print(f"               plant bounds (tuner.bounds) found in {time.perf_counter() - t0:.3f} s")
+        if held.get(label):
+            from tuner.stepfit import calibrate, calibrated
+
+            t0 = time.perf_counter()
+            cal = calibrate(loop, held[label])
+            print(f"               held-step fit (tuner.stepfit, {len(held[label])} step(s)) in "
+                  f"{time.perf_counter() - t0:.3f} s: {cal}")
+            bench(label[:9] + " held", calibrated(loop, cal))  # the loop qpsil autotune tunes
     print(f"load average at the end {os.getloadavg()[0]:.2f}")
 
 
