@@ -142,7 +142,7 @@ def summary_lines(result: Any) -> list[str]:
         paper = PAPER_IMPROVEMENT_PCT.get(m)
         parts.append(f"{UNITS[m][0]} {_fmt(v, '+.1f')} % over {result.improvement_count(m)} of {n}"
                      + (f" (paper {paper:.1f} %)" if paper is not None else ""))
-    lines = ["mean improvement (0 -> 0 and never left out): " + ", ".join(parts), f"({PAPER_NOTE})"]
+    lines = ["mean improvement (0 -> 0 and never left out): " + ", ".join(parts), f"(the paper's figures are not the same experiment: {PAPER_NOTE})"]
     wins = [a.label for a in result.axes if a.beats_baseline]
     lines.append(f"tuned beats {result.baseline_name} on every metric shown in {len(wins)} of {n}"
                  + (" (not: " + "; ".join(f"{a.label} {', '.join(UNITS[m][0] for m in a.losses)}"

@@ -85,7 +85,8 @@ def test_report_numbers_come_from_the_logs(run_dir):
     assert np.any(np.isclose(flown, gains["kp"], rtol=1e-6))
     # validation: re-analysing the flight logs gives the numbers in the report
     res = validation.validate(out / "gains.toml", out / "validate",
-                              validation.ValidationOptions(modes=("quad",), axes=("roll",), seed=3),
+                              validation.ValidationOptions(modes=("quad",), axes=("roll",), seed=3,
+                                                           turbulence=AutotuneOptions(out).turbulence),
                               reanalyse=True)
     saved_v = json.loads((out / "validate" / "validation.json").read_text())
     assert res.to_json()["results"] == saved_v["results"]
@@ -161,6 +162,14 @@ def test_the_reports_commands_rewrite_the_same_files(run_dir, tmp_path):
     for stage in ("sysid", "tune"):
         names = sorted(p.name for p in (out / "figures" / stage).glob("*.png"))
         assert names and names == sorted(p.name for p in (copy / "figures" / stage).glob("*.png")), stage
+    # the validation tables from the flights' logs: the same plan (turbulence, repeats) as the stage flew
+    args = commands["validate"]
+    assert "--reanalyse" in args
+    r = subprocess.run([sys.executable, "-m", "qpsil.cli", *args[1:]], cwd=copy, capture_output=True, text=True,
+                       timeout=600)
+    assert r.returncode == 0, r.stderr
+    again = json.loads((copy / "validate" / "validation.json").read_text())
+    assert again["results"] == json.loads((out / "validate" / "validation.json").read_text())["results"]
 
 
 def test_every_stage_fingerprints_all_the_code(tmp_path, monkeypatch):
