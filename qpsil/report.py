@@ -287,8 +287,8 @@ def _regenerate(c: Context) -> list[str]:
             "--validate-on heldout/session.mcap   # the held-out table",
             f"qpsil tune model.json -o gains.toml --seed {seed}{pick} --steps collect/session.mcap --json tune.json "
             "--plots figures/tune   # gains, methods, bounds, margins",
-            f"qpsil validate gains.toml --out validate --methods ziegler-nichols,arx --turbulence {opts.turbulence} "
-            "--reanalyse   # the validation tables, from its logs",
+            f"qpsil validate gains.toml --out validate --methods ziegler-nichols,arx --seed {seed} "
+            f"--turbulence {opts.turbulence} --reanalyse   # the validation tables, from its logs",
             f"qpsil validate gains.toml --out validate-again --methods ziegler-nichols,arx --seed {seed} "
             f"--turbulence {opts.turbulence} --sensors {opts.sensors}   # or fly it again",
             "```", "",

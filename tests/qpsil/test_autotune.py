@@ -84,11 +84,12 @@ def test_report_numbers_come_from_the_logs(run_dir):
     flown = ctrl[:, ctrl_index("roll_kp")]
     assert np.any(np.isclose(flown, gains["kp"], rtol=1e-6))
     # validation: re-analysing the flight logs gives the numbers in the report
+    saved_v = json.loads((out / "validate" / "validation.json").read_text())
     res = validation.validate(out / "gains.toml", out / "validate",
                               validation.ValidationOptions(modes=("quad",), axes=("roll",), seed=3,
-                                                           turbulence=AutotuneOptions(out).turbulence),
+                                                           turbulence=AutotuneOptions(out).turbulence,
+                                                           methods=at.FLOWN_METHODS),
                               reanalyse=True)
-    saved_v = json.loads((out / "validate" / "validation.json").read_text())
     assert res.to_json()["results"] == saved_v["results"]
     a = res.axis("quad", "roll")
     for m in ("overshoot_pct", "rise_time", "peak_time", "settling_time"):
