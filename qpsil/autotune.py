@@ -39,6 +39,13 @@ from . import __version__
 from .pipeline import Pipeline, Stage, StageRecord
 
 MODES = ("quad", "transition", "fw")
+#: Steady flight after each held step of the collect flight, s (as validation's SETTLE_S).
+HELD_STEP_SETTLE_S = 10.0
+#: Held steps per axis in turbulence, fitted together: one step fits the gusts
+#: as readily as the plant (measured: a destabilising load on hover pitch).
+HELD_STEPS_IN_GUSTS = 3
+#: The comparison methods the validate stage flies besides manual and DE.
+FLOWN_METHODS = ("ziegler-nichols", "arx")
 AXES = ("roll", "pitch")
 STAGES = ("collect", "sysid", "heldout", "tune", "validate", "report")
 TURBULENCE = ("none", "light", "moderate")
@@ -57,8 +64,8 @@ class AutotuneOptions:
     ``sweep_s``: sweep record time T_rec, s (None = the autopilot's
     SID_T_REC, 60 s); ``doublet_s``: doublet window, s (None = SID_DBL_WIN);
     ``hold_airspeed_mps``: the airspeed the transition test point is held at;
-    ``turbulence``: MIL-F-8785C level of the collection flights (light by
-    default: a real flight is never calm); ``sensors``: "typical" (the
+    ``turbulence``: MIL-F-8785C level of the collection and validation
+    flights (light by default: a real flight is never calm); ``sensors``: "typical" (the
     estimator flies on HIL_SENSOR) or "ideal" (the truth, as before);
     ``heldout``: fly the held-out collection, with seed ``heldout_seed``
     (None: ``seed`` + 1).
@@ -133,6 +140,11 @@ def collect_scenario(opts: AutotuneOptions) -> str:
         for axis in opts.axes:
             s += toml_step("test", axis=axis, signal="sweep") + toml_step(hold, duration_s=3.0)
             s += toml_step("test", axis=axis, signal="doublet") + toml_step(hold, duration_s=3.0)
+        # held 0.2 rad steps per axis: the tuner corrects each model by them
+        # (tuner.stepfit), each followed by 10 s for the flight path to settle
+        for axis in opts.axes:
+            for _ in range(HELD_STEPS_IN_GUSTS if opts.turbulence != "none" else 1):
+                s += toml_step("test", axis=axis, signal="step") + toml_step(hold, duration_s=HELD_STEP_SETTLE_S)
         return s
 
     head = ('[scenario]\nname = "autotune-collect"\n'
@@ -369,8 +381,10 @@ class Autotune:
             done = (len(seen) - 1) + gen / max(generations, 1)
             self._p("tune", done, n_pairs, f"{label} generation {gen}/{generations}, cost {best:.3f}")
 
+        from .comparison import held_steps
+
         result = tuning.tune_file(self.model, modes=self.opts.mode_filter, axes=self.opts.axis_filter,
-                                  options=options, progress=progress)
+                                  options=options, progress=progress, held=held_steps([self.log]))
         result.write_gains(self.gains)
         # What ``qpsil tune model.json -o gains.toml --json tune.json`` run in
         # the folder writes: the folder's files name each other relative to it.
@@ -385,7 +399,9 @@ class Autotune:
         from qpsil import comparison, validation
 
         options = validation.ValidationOptions(modes=self.opts.modes, axes=self.opts.axes, seed=self.opts.seed,
-                                               sensors=self.opts.sensors, signing_key=self.opts.signing_key)
+                                               sensors=self.opts.sensors, signing_key=self.opts.signing_key,
+                                               methods=FLOWN_METHODS, designs=self.out / "tune.json",
+                                               turbulence=self.opts.turbulence)
 
         def status(name: str, s: Any) -> None:
             self._p("validate", s["step"], s["steps"], f"{name}: {s['label']} (t = {s['sim_time']:.0f} s)")
@@ -393,8 +409,8 @@ class Autotune:
         result = validation.validate(self.gains, self.validate_dir, options, status=status)
         figs = validation.figures(result, self.out / "figures" / "validate")
         pushed = sum(len(f.pushed) for f in result.flights if f.name == "tuned")
-        parts = [f"{m} {v:+.1f} %" for m in comparison.PAPER_METRICS
-                 if (v := result.mean_improvement(m)) is not None]
+        parts = [f"{m} {v:+.1f} % ({result.improvement_count(m)} of {len(result.axes)})"
+                 for m in comparison.PAPER_METRICS if (v := result.mean_improvement(m)) is not None]
         verdict = "beats manual everywhere" if result.beats_baseline else "does not beat manual everywhere"
         return (f"pushed {pushed} gains (verified); mean improvement {', '.join(parts) or 'n/a'}; tuned {verdict}",
                 {"pushed": pushed, "figures": [str(f) for f in (figs or [])]})
@@ -435,14 +451,16 @@ class Autotune:
         return stages + [
             Stage("tune",
                   lambda: ({**common, "modes": o.modes, "axes": o.axes, "seed": o.seed,
-                            "code": _code_digest("autotune.py", "cmd_tune.py")}, [self.model]),
+                            "code": _code_digest("autotune.py", "cmd_tune.py", "comparison.py")},
+                           [self.model, self.log]),
                   self._tune, out(self.gains, self.out / "tune.json")),
             Stage("validate",
-                  lambda: ({**common, "modes": o.modes, "axes": o.axes, "seed": o.seed,
-                            "code": _code_digest("autotune.py")}, [self.gains]),
+                  lambda: ({**common, "modes": o.modes, "axes": o.axes, "seed": o.seed, "turbulence": o.turbulence,
+                            "sensors": o.sensors, "code": _code_digest("autotune.py", "validation.py", "comparison.py", "methodflights.py",
+                                                 "predictioncheck.py")}, [self.gains, self.out / "tune.json"]),
                   self._validate, out(self.validate_dir / "validation.json")),
             Stage("report",
-                  lambda: ({**common, "code": _code_digest("autotune.py", "report.py", "_text.py")},
+                  lambda: ({**common, "code": _code_digest("autotune.py", "report.py", "report_tuning.py", "_text.py")},
                            [self.out / "sysid.json", self.out / "tune.json", self.validate_dir / "validation.json",
                             *([self.out / "heldout.json"] if o.heldout else [])]),
                   self._report, out(self.out / "report.md", self.out / "report.html")),

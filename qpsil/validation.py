@@ -45,6 +45,7 @@ here adjusts them.
 from __future__ import annotations
 
 import asyncio
+import dataclasses
 import json
 import math
 import signal
@@ -74,6 +75,7 @@ from .comparison import (
     load_predictor,
     steps_from_log,
 )
+from .ensemble import averaged, repeats_for
 from .paramclient import ParamClient, PushError
 from .push import check_against_autopilot, gain_values, push_gains
 
@@ -108,7 +110,10 @@ class ValidationOptions:
     seed; ``parallel``: fly both sessions at once; ``model``: the model
     file for predictions (default: the provenance's, beside the gains file
     or in the working directory, checked by hash); ``predict``: False skips
-    predictions.
+    predictions; ``methods``: other tuning methods to fly too
+    (:mod:`qpsil.methodflights`), their gains from ``designs`` (a
+    ``tune.json``; default ``tune.json`` or ``GAINS.tune.json`` beside the
+    gains file).
     """
 
     modes: tuple[str, ...] | None = None
@@ -125,6 +130,10 @@ class ValidationOptions:
     control_rate_hz: float = 100.0
     signing_key: Path | None = None  # the sessions' ground-link key (supervisor, autopilot, push)
     sensors: str = "typical"  # the flights' sensors: "typical" (the estimator flies) or "ideal" (the truth)
+    methods: tuple[str, ...] = ()
+    designs: Path | None = None
+    turbulence: str = "none"  # MIL-F-8785C level the steps are flown in (kernel.state.TURBULENCE)
+    repeats: int | None = None  # flights of each step, judged on their mean (None: qpsil.ensemble.repeats_for)
 
     def __post_init__(self) -> None:
         for name, one, allowed in (("modes", "mode", MODE_ORDER), ("axes", "axis", VALIDATE_AXES)):
@@ -152,6 +161,19 @@ class ValidationOptions:
             raise ValidationError(f"seed must be an integer >= 0, got {self.seed!r}")
         if not isinstance(self.against, str) or not self.against:
             raise ValidationError("against must be 'manual', 'current' or a gains file path")
+        from .methodflights import FLYABLE
+
+        bad = [m for m in self.methods if m not in FLYABLE]
+        if bad:
+            raise ValidationError(f"cannot fly method {bad[0]!r}: choose from {', '.join(FLYABLE)}")
+        object.__setattr__(self, "methods", tuple(dict.fromkeys(self.methods)))
+        from kernel.state import TURBULENCE
+
+        if self.turbulence not in TURBULENCE:
+            raise ValidationError(f"turbulence must be one of {', '.join(TURBULENCE)}, got {self.turbulence!r}")
+        if self.repeats is not None and (isinstance(self.repeats, bool) or not isinstance(self.repeats, int)
+                                         or not 1 <= self.repeats <= 10):
+            raise ValidationError(f"repeats must be an integer 1..10, got {self.repeats!r}")
 
 
 # -- the plan ------------------------------------------------------------------------
@@ -177,6 +199,7 @@ class Plan:
     scenario_text: str
     horizon_s: float
     amplitude: float
+    method_pushes: tuple[Any, ...] = ()
 
     @property
     def tuned_params(self) -> Mapping[str, float]:
@@ -253,7 +276,8 @@ def _dampers(entries: Mapping[tuple[str, str], gainsfile.GainsEntry]) -> dict[st
 
 def validation_scenario(steps: Sequence[tuple[str, str]], *, amplitude: float = 0.2, horizon_s: float = 3.0,
                         settle_s: float = SETTLE_S, transition_mps: float = TRANSITION_HOLD_MPS,
-                        cruise_mps: float = CRUISE_MPS, seed: int = 0) -> str:
+                        cruise_mps: float = CRUISE_MPS, seed: int = 0, turbulence: str = "none",
+                        repeats: int = 1) -> str:
     """Scenario TOML flying a step on each (mode, axis) of ``steps`` (see the module doc).
 
     The test window is the step test's quiet lead-in
@@ -276,7 +300,7 @@ def validation_scenario(steps: Sequence[tuple[str, str]], *, amplitude: float = 
         # sliding sideways, an aircraft turning back to its heading), and a
         # step flown from a transient is neither the tuned plant nor the
         # same start in both flights.
-        for m, axis in steps:
+        for m, axis in [s for s in steps for _ in range(repeats)]:
             if m == mode:
                 step("test", axis=axis, signal="step", injection="setpoint", amplitude=float(amplitude),
                      duration_s=float(window))
@@ -306,7 +330,8 @@ def validation_scenario(steps: Sequence[tuple[str, str]], *, amplitude: float = 
             else:
                 step("cruise", duration_s=hold)
             tests("fw", "cruise")
-    return "\n".join(head) + "\n\n" + "".join(parts).rstrip("\n") + "\n"
+    wind = f'[wind]\nturbulence = "{turbulence}"\n\n' if turbulence != "none" else ""
+    return "\n".join(head) + "\n\n" + wind + "".join(parts).rstrip("\n") + "\n"
 
 
 def plan(tuned: gainsfile.GainsFile, options: ValidationOptions = ValidationOptions()) -> Plan:
@@ -338,9 +363,29 @@ def plan(tuned: gainsfile.GainsFile, options: ValidationOptions = ValidationOpti
 
     text = validation_scenario(steps, amplitude=options.amplitude, horizon_s=horizon, settle_s=options.settle_s,
                                transition_mps=airspeed("transition", TRANSITION_HOLD_MPS),
-                               cruise_mps=airspeed("fw", CRUISE_MPS), seed=options.seed)
+                               cruise_mps=airspeed("fw", CRUISE_MPS), seed=options.seed,
+                               turbulence=options.turbulence,
+                               repeats=options.repeats or repeats_for(options.turbulence))
+    extra: tuple[Any, ...] = ()
+    if options.methods:
+        from .methodflights import load_designs, method_pushes
+
+        designs = options.designs or _designs_beside(tuned)
+        extra = tuple(method_pushes(load_designs(designs), options.methods, steps, base, dampers,
+                                    {k: e.gains.damp for k, e in used.items()}))
     return Plan(steps, MappingProxyType(used), MappingProxyType(base), name, tuned_push, baseline_push, text,
-                float(horizon), float(options.amplitude))
+                float(horizon), float(options.amplitude), extra)
+
+
+def _designs_beside(tuned: gainsfile.GainsFile) -> Path:
+    """The tuning comparison beside the gains file: GAINS.tune.json, else tune.json."""
+    if tuned.path is None:
+        raise ValidationError("flying other methods needs their designs: give the tune.json (--designs)")
+    stem = tuned.path.name[:-5] if tuned.path.name.endswith(".toml") else tuned.path.name
+    for candidate in (tuned.path.with_name(stem + ".tune.json"), tuned.path.with_name("tune.json")):
+        if candidate.is_file():
+            return candidate
+    raise ValidationError(f"no tuning comparison beside {tuned.path} ({stem}.tune.json or tune.json): give --designs")
 
 
 # -- flying --------------------------------------------------------------------------
@@ -371,9 +416,12 @@ def push_hook(gains: gainsfile.GainsFile, pushed: dict[str, float],
 
 
 def fly(plan_: Plan, out_dir: Path, options: ValidationOptions = ValidationOptions(), *,
-        status: StatusFn | None = None, event: Callable[[str, float, str], None] | None = None
-        ) -> tuple[FlightInfo, FlightInfo]:
-    """Fly the baseline and the tuned session (see the module doc); returns their info.
+        status: StatusFn | None = None, event: Callable[[str, float, str], None] | None = None,
+        extra: Sequence[tuple[str, gainsfile.GainsFile]] = ()) -> tuple[FlightInfo, ...]:
+    """Fly the baseline and the tuned session (see the module doc), and a
+    session per ``extra`` (name, gains to push: the other methods' gains);
+    returns their info in that order. Parallel flights go two at a time
+    (the machine's two cores).
 
     Raises ValidationError naming the flight if a session fails (its
     directory keeps the logs).
@@ -383,7 +431,7 @@ def fly(plan_: Plan, out_dir: Path, options: ValidationOptions = ValidationOptio
 
     out_dir = Path(out_dir)
     scenario = parse_scenario(plan_.scenario_text, str(out_dir / "validate.toml"))
-    flights = (("baseline", plan_.baseline_push), ("tuned", plan_.tuned_push))
+    flights = (("baseline", plan_.baseline_push), ("tuned", plan_.tuned_push)) + tuple(extra)
     pushed: dict[str, dict[str, float]] = {name: {} for name, _ in flights}
     sessions = []
     for name, values in flights:
@@ -407,7 +455,13 @@ def fly(plan_: Plan, out_dir: Path, options: ValidationOptions = ValidationOptio
                 loop.add_signal_handler(sig, task.cancel)  # type: ignore[union-attr]
         try:
             if options.parallel:
-                return list(await asyncio.gather(*(s.run() for _, s in sessions)))
+                two = asyncio.Semaphore(2)
+
+                async def one(s: Any) -> Any:
+                    async with two:
+                        return await s.run()
+
+                return list(await asyncio.gather(*(one(s) for _, s in sessions)))
             return [await s.run() for _, s in sessions]
         finally:
             if handlers:
@@ -427,7 +481,7 @@ def fly(plan_: Plan, out_dir: Path, options: ValidationOptions = ValidationOptio
         _write(Path(res.out_dir) / "pushed.json", json.dumps(pushed[name], indent=1, sort_keys=True) + "\n")
         if not res.ok:
             raise ValidationError(f"the {name} flight failed: {res.reason} (logs in {res.out_dir})")
-    return infos[0], infos[1]
+    return tuple(infos)
 
 
 def validate(gains: Path | gainsfile.GainsFile, out_dir: Path, options: ValidationOptions = ValidationOptions(),
@@ -446,14 +500,21 @@ def validate(gains: Path | gainsfile.GainsFile, out_dir: Path, options: Validati
     tuned = gains if isinstance(gains, gainsfile.GainsFile) else gainsfile.load(gains)
     plan_ = plan(tuned, options)
     predictor, note = load_predictor(tuned, options)
+    extra = [(m, push) for m, push, _ in plan_.method_pushes]
     if reanalyse:
-        baseline, tuned_flight = flown(plan_, out_dir)
+        infos = flown(plan_, out_dir, tuple(m for m, _ in extra))
     else:
-        baseline, tuned_flight = fly(plan_, out_dir, options, status=status, event=event)
-    b_steps = steps_from_log(baseline.log, plan_.horizon_s)
-    t_steps = steps_from_log(tuned_flight.log, plan_.horizon_s)
-    result = compare(plan_, b_steps, t_steps, predictor=predictor, flights=(baseline, tuned_flight),
+        infos = fly(plan_, out_dir, options, status=status, event=event, extra=extra)
+    baseline, tuned_flight = infos[0], infos[1]
+    b_steps = averaged(steps_from_log(baseline.log, plan_.horizon_s))
+    t_steps = averaged(steps_from_log(tuned_flight.log, plan_.horizon_s))
+    result = compare(plan_, b_steps, t_steps, predictor=predictor, flights=tuple(infos),
                      gains_path=tuned.path, no_prediction=note)
+    if extra:
+        from .methodflights import flown_methods
+
+        result = dataclasses.replace(result, methods=flown_methods(infos[2:], plan_.method_pushes, plan_.steps,
+                                                                   plan_.horizon_s))
     _write(Path(out_dir) / "validation.json", json.dumps(result.to_json(), indent=1, allow_nan=False) + "\n")
     return result
 
@@ -467,9 +528,10 @@ def _write(path: Path, text: str) -> None:
         raise ValidationError(f"{path}: cannot write: {exc.strerror or exc}") from None
 
 
-def flown(plan_: Plan, out_dir: Path) -> tuple[FlightInfo, FlightInfo]:
-    """The two sessions an earlier :func:`fly` left in ``out_dir`` (ValidationError
-    if they are missing, failed, or flew another plan)."""
+def flown(plan_: Plan, out_dir: Path, extra: Sequence[str] = ()) -> tuple[FlightInfo, ...]:
+    """The sessions an earlier :func:`fly` left in ``out_dir``, baseline,
+    tuned and ``extra`` (ValidationError if they are missing, failed, or
+    flew another plan)."""
     out_dir = Path(out_dir)
     try:
         text = (out_dir / "validate.toml").read_text()
@@ -479,7 +541,7 @@ def flown(plan_: Plan, out_dir: Path) -> tuple[FlightInfo, FlightInfo]:
         raise ValidationError(f"{out_dir}: the sessions here flew another plan (modes, axes, amplitude or "
                               f"airspeeds differ from these options)")
     infos = []
-    for name in ("baseline", "tuned"):
+    for name in ("baseline", "tuned", *extra):
         folder = out_dir / name
         try:
             summary = json.loads((folder / "summary.json").read_text())
@@ -491,7 +553,7 @@ def flown(plan_: Plan, out_dir: Path) -> tuple[FlightInfo, FlightInfo]:
         infos.append(FlightInfo(name, folder, folder / "session.mcap", True, str(summary.get("reason", "")),
                                 float(summary.get("sim_time_s", 0.0)), float(summary.get("wall_time_s", 0.0)),
                                 MappingProxyType({str(k): float(v) for k, v in pushed.items()})))
-    return infos[0], infos[1]
+    return tuple(infos)
 
 
 # -- figures -------------------------------------------------------------------------
