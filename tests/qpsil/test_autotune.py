@@ -17,7 +17,7 @@ import pytest
 from kernel.errors import ConfigError
 from kernel.telemetry import ctrl_index
 from qpsil import autotune as at
-from qpsil.autotune import AutotuneOptions, collect_scenario
+from qpsil.autotune import HELD_STEPS_IN_GUSTS, AutotuneOptions, collect_scenario
 from sil.log.reader import LogReader
 from sil.scenario import parse_scenario
 
@@ -84,15 +84,22 @@ def test_report_numbers_come_from_the_logs(run_dir):
     flown = ctrl[:, ctrl_index("roll_kp")]
     assert np.any(np.isclose(flown, gains["kp"], rtol=1e-6))
     # validation: re-analysing the flight logs gives the numbers in the report
-    res = validation.validate(out / "gains.toml", out / "validate",
-                              validation.ValidationOptions(modes=("quad",), axes=("roll",), seed=3),
-                              reanalyse=True)
     saved_v = json.loads((out / "validate" / "validation.json").read_text())
+    res = validation.validate(out / "gains.toml", out / "validate",
+                              validation.ValidationOptions(modes=("quad",), axes=("roll",), seed=3,
+                                                           turbulence=AutotuneOptions(out).turbulence,
+                                                           methods=at.FLOWN_METHODS),
+                              reanalyse=True)
     assert res.to_json()["results"] == saved_v["results"]
     a = res.axis("quad", "roll")
-    for m in ("overshoot_pct", "rise_time", "peak_time"):
-        assert f"{a.tuned.metrics[m]:.3f}" in md
-        assert f"{a.baseline.metrics[m]:.3f}" in md
+    for m in ("overshoot_pct", "rise_time", "peak_time", "settling_time"):
+        for v in (a.tuned.metrics[m], a.baseline.metrics[m]):
+            assert (f"{v:.3f}" if np.isfinite(v) else "never") in md
+    # the other methods flew too, and the report shows them beside the targets and the anchor
+    assert "## The methods compared in flight" in md and "| quad/roll | arx |" in md
+    assert "## The tuned steps against the targets" in md and "QAUTOTUNE" in md
+    assert "## Bounds, margins and what decides each gain" in md
+    assert len(saved_v["methods"]) == 2 and {m["method"] for m in saved_v["methods"]} == {"ziegler-nichols", "arx"}
 
 
 @pytest.mark.sil
@@ -156,6 +163,14 @@ def test_the_reports_commands_rewrite_the_same_files(run_dir, tmp_path):
     for stage in ("sysid", "tune"):
         names = sorted(p.name for p in (out / "figures" / stage).glob("*.png"))
         assert names and names == sorted(p.name for p in (copy / "figures" / stage).glob("*.png")), stage
+    # the validation tables from the flights' logs: the same plan (turbulence, repeats) as the stage flew
+    args = commands["validate"]
+    assert "--reanalyse" in args
+    r = subprocess.run([sys.executable, "-m", "qpsil.cli", *args[1:]], cwd=copy, capture_output=True, text=True,
+                       timeout=600)
+    assert r.returncode == 0, r.stderr
+    again = json.loads((copy / "validate" / "validation.json").read_text())
+    assert again["results"] == json.loads((out / "validate" / "validation.json").read_text())["results"]
 
 
 def test_every_stage_fingerprints_all_the_code(tmp_path, monkeypatch):
@@ -214,7 +229,11 @@ def test_collect_scenario_follows_the_options(tmp_path):
                                             sweep_s=30))
     sc = parse_scenario(text, "collect.toml")
     tests = [(s.axis, s.signal) for s in sc.steps if s.action == "test"]
-    assert tests == [("pitch", "sweep"), ("pitch", "doublet")] * 2
+    # the held steps (tuner.stepfit): three in turbulence (the default light), fitted together; one in calm air
+    assert tests == ([("pitch", "sweep"), ("pitch", "doublet")] + [("pitch", "step")] * HELD_STEPS_IN_GUSTS) * 2
+    calm = parse_scenario(collect_scenario(AutotuneOptions(out_dir=tmp_path, modes=("fw",), axes=("roll",),
+                                                           turbulence="none")), "calm.toml")
+    assert [s.signal for s in calm.steps if s.action == "test"] == ["sweep", "doublet", "step"]
     actions = [s.action for s in sc.steps]
     assert actions.count("transition") == 2 and "back_transition" in actions
     assert sc.params == {"SID_T_REC": 30.0}

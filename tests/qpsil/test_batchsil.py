@@ -14,7 +14,7 @@ import pytest
 from kernel.gains import Gains
 from kernel.state import Wind
 from kernel.telemetry import CTRL_FIELDS
-from qpsil.batchsil import BatchError, BatchSIL, TestFlight, gains_file, outcome, push_values
+from qpsil.batchsil import BatchError, BatchSIL, TestFlight, flown_cost, gains_file, outcome, push_values
 from qpsil.comparison import extract_steps
 from qpsil.validation import push_hook
 from qpsil.variations import Variation, VariationLimits, draw, nominal, of_session
@@ -102,7 +102,7 @@ def test_step_outcome_and_stop_at_the_horizon(sim):
     assert rec.sim_s == pytest.approx(0.5 + 1.0 + 2.0 + 0.01, abs=0.011)
     out = outcome(rec)
     assert out.ok and out.label == "quad/pitch"
-    assert len(out.y) == 200 and 0 < out.cost < 10
+    assert len(out.y) == 200 and 0 < out.cost < flown_cost(None, flight.horizon_s)  # below a missing step's
     assert 0.05 < out.metrics["rise_time"] < 1.0
     i = CTRL_FIELDS.index("pitch_kp")
     assert rec.ctrl[-1, i] == pytest.approx(1.0)

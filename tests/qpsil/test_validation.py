@@ -4,9 +4,11 @@ model's predictions; and one short validation flown in the SIL."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import tomllib
+from types import MappingProxyType
 
 import numpy as np
 import pytest
@@ -27,7 +29,7 @@ from kernel.telemetry import (
 )
 from kernel.testpoints import FORWARD_TEST_HEIGHT_M, FW_SETTLE_S
 from qpsil import comparison, validation
-from qpsil.comparison import ValidationError
+from qpsil.comparison import FlownStep, ValidationError, judged
 from qpsil.validation import ValidationOptions
 from sil.log.format import message_schema
 from sil.log.records import RecordEncoder
@@ -173,10 +175,10 @@ def test_plan_flies_what_the_file_holds(tuned_files):
     assert p.baseline_name == "manual" and p.baseline[("fw", "roll")] == PAPER_MANUAL["roll"]
     assert p.tuned_params["Q_RLL_P"] == gf.gains[0].gains.kp and p.tuned_params["Q_RLL_DAMP"] == gf.gains[0].gains.damp
     assert p.baseline_params["Q_PIT_P"] == 0.5 and p.baseline_params["F_RLL_DAMP"] == gf.gains[2].gains.damp
-    assert p.horizon_s == 3.0
+    assert p.horizon_s == 4.0  # the tuner's step: held 4 s, long enough to see a sag
     sc = parse_scenario(p.scenario_text, "validate.toml")
     tests = [(s.axis, s.amplitude, s.duration_s) for s in sc.steps if s.action == "test"]
-    assert tests == [("roll", 0.2, 5.0), ("pitch", 0.2, 5.0), ("roll", 0.2, 5.0)]
+    assert tests == [("roll", 0.2, 6.0), ("pitch", 0.2, 6.0), ("roll", 0.2, 6.0)]
     actions = [s.action for s in sc.steps]
     assert "transition" in actions and not any(s.hold_airspeed_mps for s in sc.steps)  # no transition steps
     current = validation.plan(gf, ValidationOptions(against="current", modes=("quad",), axes=("pitch",)))
@@ -316,8 +318,9 @@ def test_wrong_model_file_is_refused(tuned_files, tmp_path):
 
 
 @pytest.mark.parametrize("b, t, imp, verdict", [
-    (10.0, 4.0, 60.0, "better"), (0.0, 0.0, 0.0, "equal"), (0.0, 3.0, None, "worse"),
+    (10.0, 4.0, 60.0, "better"), (0.0, 0.0, None, "equal"), (0.0, 3.0, None, "worse"),
     (math.inf, 0.3, None, "better"), (0.3, math.inf, None, "worse"), (2.0, 3.0, -50.0, "worse"),
+    (math.inf, math.inf, None, "equal"), (0.500, 0.504, -0.8, "equal"),  # within a control period: equal
 ])
 def test_improvement_definition(b, t, imp, verdict):
     got = comparison.improvement(b, t)
@@ -360,3 +363,49 @@ def test_a_named_mode_flies_the_axes_it_has(tmp_path):
     assert validation.select_steps(gf, ("fw",), None) == (("fw", "roll"),)
     assert validation.select_steps(gf, None, ("pitch",)) == (("quad", "pitch"),)
     assert validation.select_steps(gf, None, None) == (("quad", "roll"), ("quad", "pitch"), ("fw", "roll"))
+
+
+def test_the_steps_fly_in_the_turbulence_asked_for():
+    steps = (("quad", "roll"), ("fw", "pitch"))
+    assert parse_scenario(validation.validation_scenario(steps), "v.toml").wind.turbulence == "none"
+    sc = parse_scenario(validation.validation_scenario(steps, turbulence="light"), "v.toml")
+    assert sc.wind.turbulence == "light"
+    with pytest.raises(validation.ValidationError, match="turbulence must be one of"):
+        validation.ValidationOptions(turbulence="gale")
+
+
+def test_a_method_design_the_autopilot_would_refuse_is_not_flown_and_said_so():
+    from qpsil.methodflights import method_pushes
+
+    steps = (("quad", "roll"), ("quad", "pitch"))
+    zn = {("quad", "roll"): (Gains(2.75, 19.9, 0.23), "classic ZN"), ("quad", "pitch"): (Gains(2.4, 7.1, 0.2), "")}
+    base = {k: Gains(1.5, 0.08, 0.0) for k in steps}
+    ((name, pushed, notes),) = method_pushes({"ziegler-nichols": zn}, ["ziegler-nichols"], steps, base, {}, {})
+    assert notes == {"quad/roll": "its ki 19.9 is beyond the range 0..10: the autopilot refuses it, not flown"}
+    assert pushed.by_key()[("quad", "roll")].gains.pid() == base[("quad", "roll")]  # the baseline flies there
+    assert pushed.by_key()[("quad", "pitch")].gains.ki == pytest.approx(7.1)
+
+
+def test_in_turbulence_each_step_is_flown_three_times_and_judged_on_the_mean():
+    from qpsil.ensemble import averaged, repeats_for
+
+    steps = (("quad", "roll"), ("quad", "pitch"))
+    sc = parse_scenario(validation.validation_scenario(steps, turbulence="light", repeats=repeats_for("light")), "v")
+    assert [s.axis for s in sc.steps if s.action == "test"] == ["roll"] * 3 + ["pitch"] * 3
+    assert repeats_for("none") == 1
+    t = np.arange(400) * 0.01
+    clean = 0.2 * (1.0 - np.exp(-t / 0.1))
+    gust = 0.006 * np.sin(2 * np.pi * 0.7 * t)
+
+    def flown(y, test_id):
+        m = judged(step_metrics(t, y, 0.2, tail=0.25).as_dict())
+        return FlownStep("quad", "roll", test_id, 10.0 * test_id, 0.2, 0.0, 0.0, t, y, np.full_like(y, 0.2),
+                         np.zeros_like(y), Gains(2, 0.1, 0.3, 0.1), MappingProxyType(m), True)
+
+    reps = [flown(clean + gust, 1), flown(clean - gust, 2), flown(clean, 3)]
+    assert all(not math.isfinite(s.metrics["settling_time"]) for s in reps[:2])  # one step: the gust decides
+    (mean,) = averaged(reps)
+    assert mean.repeats == 3 and mean.metrics["settling_time"] == pytest.approx(0.39, abs=0.02)
+    assert averaged(reps[:1]) == reps[:1]
+    with pytest.raises(validation.ValidationError, match="different gains"):
+        averaged([reps[0], dataclasses.replace(reps[1], gains=Gains(3, 0.1, 0.3, 0.1))])
