@@ -21,7 +21,6 @@ from typing import Any, Sequence
 
 from autopilot.param_service import MAV_TYPE_VTOL_FIXEDROTOR, ParamService
 from kernel import __version__ as _version
-from kernel.channels import N_CHANNELS
 from kernel.dialect import Message, mavlink
 from kernel.errors import ConfigError, QpsilError
 from kernel.files import write_json_atomic
@@ -30,11 +29,9 @@ from kernel.telemetry import CTRL_ARRAY_ID, CTRL_NAME, FlightMode, Regime
 from sil.wire.ids import AP_COMPONENT, AP_SYSTEM, FLIGHT_COMPONENT, VEHICLE_SYSTEM
 from sil.wire.link import Address, Link, format_endpoint
 from sil.wire.messages import (
-    ARMED_FLAG,
     HIL_ACTUATORS,
     HIL_SENSOR,
     HIL_STATE,
-    LOCKSTEP_FLAG,
     SensorSample,
     StateSample,
 )
@@ -50,6 +47,7 @@ from .mission import MissionRunner, MissionServer, command_name, int_params
 from .modes import CRITICAL, INFO, WARNING
 from .paramsaver import ParamSaver
 from .processconfig import EXIT_USAGE, ProcessConfig, parse_args
+from .step import control_step
 
 EXIT_OK, EXIT_ERROR, EXIT_SIL_LOST = 0, 1, 3
 
@@ -59,7 +57,6 @@ _POLL_MAX_S = 0.05
 # PARAM_SETs (or any flood) never holds a state back by more than a slice.
 _GCS_SLICE_S = 0.002
 _GCS_BACKLOG = 256  # messages read ahead at most; the socket buffer holds the rest
-_PAD = (0.0,) * (16 - N_CHANNELS)
 _M = mavlink
 _CAPABILITIES = (_M.MAV_PROTOCOL_CAPABILITY_MISSION_INT | _M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
                  | _M.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | _M.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT)
@@ -357,15 +354,12 @@ class AutopilotProcess:
         if sample is None:
             c.sensors_missing += 1
         ap = self.ap
-        u = ap.step(state, sample)
+        args = control_step(ap, self.runner, state, sample, self.cfg.lockstep)
         if not ap.nav.valid:
             c.bad_states += 1
-        self.runner.step(ap.nav.t)
         c.steps += 1
-        armed = ap.modes.armed
         sil = self.sil
-        reply = sil.pack_fields(HIL_ACTUATORS, t_us, (u[0], u[1], u[2], u[3], u[4], u[5], u[6], u[7]) + _PAD,
-                                ARMED_FLAG if armed else 0, LOCKSTEP_FLAG if self.cfg.lockstep else 0)
+        reply = sil.pack_fields(HIL_ACTUATORS, *args)
         end = self._end_of_session(ap.nav.t)
         if end:
             reply = end + reply  # the pause first: the flight holds before the next step

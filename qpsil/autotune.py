@@ -47,7 +47,7 @@ HELD_STEPS_IN_GUSTS = 3
 #: The comparison methods the validate stage flies besides manual and DE.
 FLOWN_METHODS = ("ziegler-nichols", "arx")
 AXES = ("roll", "pitch")
-STAGES = ("collect", "sysid", "heldout", "tune", "validate", "report")
+STAGES = ("collect", "sysid", "heldout", "tune", "refine", "validate", "montecarlo", "report")
 TURBULENCE = ("none", "light", "moderate")
 SENSORS = ("typical", "ideal")
 #: Repeats of each doublet of the held-out collection (averaged when scored).
@@ -84,6 +84,12 @@ class AutotuneOptions:
     sensors: str = "typical"
     heldout: bool = True
     heldout_seed: int | None = None
+    # the batch-SIL stages (qpsil/autotune_scale.py): refine the gains in the
+    # SIL, prove both sets over a Monte Carlo campaign, on this Dask cluster
+    refine: bool = True
+    montecarlo_runs: int = 10
+    cluster: str = "local"
+    workers: int | None = None
 
     def __post_init__(self) -> None:
         for name, allowed in (("axes", AXES), ("modes", MODES)):
@@ -108,6 +114,12 @@ class AutotuneOptions:
         h = self.heldout_seed
         if h is not None and (isinstance(h, bool) or not isinstance(h, int) or h < 0):
             raise ConfigError(f"--heldout-seed must be an integer >= 0, got {h!r}")
+        from .cluster import ClusterSpec
+
+        ClusterSpec(address=self.cluster, workers=self.workers)  # a bad --cluster fails now, not at refine
+        if isinstance(self.montecarlo_runs, bool) or not isinstance(self.montecarlo_runs, int) \
+                or not 0 <= self.montecarlo_runs <= 100_000:
+            raise ConfigError(f"--montecarlo-runs must be an integer 0..100000, got {self.montecarlo_runs!r}")
         if not isinstance(self.force, bool):
             bad = [s for s in self.force if s not in STAGES]
             if bad:
@@ -423,9 +435,12 @@ class Autotune:
 
     # -- the run --------------------------------------------------------------
     def stages(self) -> list[Stage]:
+        from . import autotune_scale
+
         o = self.opts
         scen = collect_scenario(o)
         common = {"qpsil": __version__}
+        scale = autotune_scale.stages(self, common, _code_digest)
 
         def out(*paths: Path) -> Callable[[], list[Path]]:
             return lambda: list(paths)
@@ -454,15 +469,19 @@ class Autotune:
                             "code": _code_digest("autotune.py", "cmd_tune.py", "comparison.py")},
                            [self.model, self.log]),
                   self._tune, out(self.gains, self.out / "tune.json")),
+            scale["refine"],
             Stage("validate",
                   lambda: ({**common, "modes": o.modes, "axes": o.axes, "seed": o.seed, "turbulence": o.turbulence,
                             "sensors": o.sensors, "code": _code_digest("autotune.py", "validation.py", "comparison.py", "methodflights.py",
                                                  "predictioncheck.py")}, [self.gains, self.out / "tune.json"]),
                   self._validate, out(self.validate_dir / "validation.json")),
+            scale["montecarlo"],
             Stage("report",
-                  lambda: ({**common, "code": _code_digest("autotune.py", "report.py", "report_tuning.py", "_text.py")},
+                  lambda: ({**common, "code": _code_digest("autotune.py", "report.py", "report_tuning.py", "_text.py",
+                                                             "report_robustness.py")},
                            [self.out / "sysid.json", self.out / "tune.json", self.validate_dir / "validation.json",
-                            *([self.out / "heldout.json"] if o.heldout else [])]),
+                            *([self.out / "heldout.json"] if o.heldout else [])]
+                           + autotune_scale.report_files(self)),
                   self._report, out(self.out / "report.md", self.out / "report.html")),
         ]
 
@@ -471,8 +490,13 @@ class Autotune:
         pipe = Pipeline(self.out, force=self.opts.force, on_start=self.on_stage_start,
                         on_done=self._done)
         t0 = time.perf_counter()
-        for stage in self.stages():
-            pipe.run(stage)  # the record arrives through _done, run or skipped
+        from .autotune_scale import close
+
+        try:
+            for stage in self.stages():
+                pipe.run(stage)  # the record arrives through _done, run or skipped
+        finally:
+            close(self)
         self.total_s = time.perf_counter() - t0
         timing = {name: {"seconds": r.seconds, "skipped": r.skipped, "summary": r.summary}
                   for name, r in self.records.items()}

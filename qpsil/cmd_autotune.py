@@ -30,7 +30,13 @@ def register(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-heldout", action="store_true", help="skip the held-out collection")
     p.add_argument("--force", nargs="?", const="all", default=None, metavar="STAGES",
                    help="redo all stages, or the comma-separated ones "
-                        "(collect,sysid,heldout,tune,validate,report)")
+                        "(collect,sysid,heldout,tune,refine,validate,montecarlo,report)")
+    p.add_argument("--no-refine", action="store_true", help="skip the refine stage (DE scored by batch-SIL flights)")
+    p.add_argument("--montecarlo-runs", type=int, default=10, metavar="N",
+                   help="varied flights per mode/axis and gain set in the montecarlo stage (default 10; 0 = off)")
+    from .cmd_montecarlo import add_cluster_arguments
+
+    add_cluster_arguments(p)
     add_verbosity(p, quiet="only the final line and errors",
                   verbose="each stage's progress as lines, also when stderr is not a terminal")
     p.add_argument("--signing-key", type=Path, metavar="FILE",
@@ -55,7 +61,9 @@ def run(args: argparse.Namespace) -> int:
     opts = AutotuneOptions(out_dir=args.out, axes=split_list(args.axes), modes=split_list(args.modes),
                            seed=args.seed, sweep_s=args.sweep_s, doublet_s=args.doublet_s, force=force,
                            turbulence=args.turbulence, sensors=args.sensors, heldout=not args.no_heldout,
-                           heldout_seed=args.heldout_seed, signing_key=args.signing_key)
+                           heldout_seed=args.heldout_seed, signing_key=args.signing_key,
+                           refine=not args.no_refine, montecarlo_runs=args.montecarlo_runs, cluster=args.cluster,
+                           workers=args.workers)
     from ._text import consoles
 
     console = consoles()[1]  # not a terminal: wide and unwrapped, whatever COLUMNS says

@@ -33,6 +33,7 @@ from tuner.baselines import PAPER_DE
 
 from . import __version__, report_tuning
 from ._text import number
+from .report_robustness import section as robustness
 
 if TYPE_CHECKING:
     from .autotune import AutotuneOptions
@@ -299,7 +300,8 @@ def _regenerate(c: Context) -> list[str]:
 Section = Callable[[Context], list[str]]
 #: The report's sections in order: the answer first, how it was found after.
 SECTIONS: list[Section] = [_title, _result, report_tuning.targets, report_tuning.methods_flown, _gains,
-                           report_tuning.bounds_margins, _tuning, _identification, _collection, _stages, _regenerate]
+                           robustness, report_tuning.bounds_margins, _tuning, _identification, _collection, _stages,
+                           _regenerate]
 
 
 def build_markdown(out: Path, opts: AutotuneOptions, records: Mapping[str, Any],

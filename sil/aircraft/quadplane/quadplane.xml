@@ -301,31 +301,35 @@
          rate limit 300 deg/s = 15 full-scale units/s (Est.: hobby servo
          0.1-0.2 s/60 deg under load). -->
     <property value="0.349"> fcs/surface/max-deflection-rad </property>
+    <!-- The servos' lag and rate limit as properties (the values above), so
+         a Monte Carlo campaign can vary them (qpsil/variations.py). -->
+    <property value="54.0"> fcs/surface/lag-per-s </property>
+    <property value="15.0"> fcs/surface/rate-limit-per-s </property>
 
     <channel name="lift rotors">
       <!-- Normalised rotor speed n/n_max follows the command with a first
            order lag (the ESC maps command to speed linearly, sil/channels.py). -->
       <actuator name="rotor_fr_speed">
         <input> fcs/channel/motor_fr </input>
-        <lag> 20.0 </lag> <!-- PK, PPZ: tau 0.05 s, see lag-per-s above -->
+        <lag> propulsion/rotors/lag-per-s </lag> <!-- PK, PPZ: tau 0.05 s, see above -->
         <clipto> <min> 0 </min> <max> 1 </max> </clipto>
         <output> propulsion/rotor[0]/speed-norm </output>
       </actuator>
       <actuator name="rotor_rl_speed">
         <input> fcs/channel/motor_rl </input>
-        <lag> 20.0 </lag> <!-- PK, PPZ -->
+        <lag> propulsion/rotors/lag-per-s </lag> <!-- PK, PPZ -->
         <clipto> <min> 0 </min> <max> 1 </max> </clipto>
         <output> propulsion/rotor[1]/speed-norm </output>
       </actuator>
       <actuator name="rotor_fl_speed">
         <input> fcs/channel/motor_fl </input>
-        <lag> 20.0 </lag> <!-- PK, PPZ -->
+        <lag> propulsion/rotors/lag-per-s </lag> <!-- PK, PPZ -->
         <clipto> <min> 0 </min> <max> 1 </max> </clipto>
         <output> propulsion/rotor[2]/speed-norm </output>
       </actuator>
       <actuator name="rotor_rr_speed">
         <input> fcs/channel/motor_rr </input>
-        <lag> 20.0 </lag> <!-- PK, PPZ -->
+        <lag> propulsion/rotors/lag-per-s </lag> <!-- PK, PPZ -->
         <clipto> <min> 0 </min> <max> 1 </max> </clipto>
         <output> propulsion/rotor[3]/speed-norm </output>
       </actuator>
@@ -541,7 +545,7 @@
     <channel name="pusher">
       <actuator name="pusher_speed">
         <input> fcs/channel/pusher </input>
-        <lag> 20.0 </lag> <!-- PPZ, PK: see pusher lag-per-s above -->
+        <lag> propulsion/pusher/lag-per-s </lag> <!-- PPZ, PK: see above -->
         <clipto> <min> 0 </min> <max> 1 </max> </clipto>
         <output> propulsion/pusher/speed-norm </output>
       </actuator>
@@ -584,22 +588,22 @@
     <channel name="surfaces">
       <actuator name="aileron_servo">
         <input> fcs/channel/aileron </input>
-        <lag> 54.0 </lag>        <!-- PPZ rotwing3 surfaces -->
-        <rate_limit> 15.0 </rate_limit> <!-- Est. 300 deg/s over +-20 deg -->
+        <lag> fcs/surface/lag-per-s </lag> <!-- PPZ rotwing3 surfaces -->
+        <rate_limit> fcs/surface/rate-limit-per-s </rate_limit> <!-- Est. 300 deg/s over +-20 deg -->
         <clipto> <min> -1 </min> <max> 1 </max> </clipto>
         <output> fcs/surface/aileron-norm </output>
       </actuator>
       <actuator name="elevator_servo">
         <input> fcs/channel/elevator </input>
-        <lag> 54.0 </lag>        <!-- PPZ -->
-        <rate_limit> 15.0 </rate_limit> <!-- Est. -->
+        <lag> fcs/surface/lag-per-s </lag> <!-- PPZ -->
+        <rate_limit> fcs/surface/rate-limit-per-s </rate_limit> <!-- Est. -->
         <clipto> <min> -1 </min> <max> 1 </max> </clipto>
         <output> fcs/surface/elevator-norm </output>
       </actuator>
       <actuator name="rudder_servo">
         <input> fcs/channel/rudder </input>
-        <lag> 54.0 </lag>        <!-- PPZ -->
-        <rate_limit> 15.0 </rate_limit> <!-- Est. -->
+        <lag> fcs/surface/lag-per-s </lag> <!-- PPZ -->
+        <rate_limit> fcs/surface/rate-limit-per-s </rate_limit> <!-- Est. -->
         <clipto> <min> -1 </min> <max> 1 </max> </clipto>
         <output> fcs/surface/rudder-norm </output>
       </actuator>
