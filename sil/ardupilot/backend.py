@@ -53,11 +53,13 @@ from sil.wire.apjson import FrameError, format_state, parse_servo
 from sil.wire.link import Address, format_endpoint
 
 from . import default_parm
+from .injection import Injector
 from .parmfile import read_parm
 from .servos import ServoMap
 
 EXIT_OK, EXIT_ERROR, EXIT_TIMEOUT, EXIT_DIVERGED = 0, 1, 3, 4
 _POLL_S = 0.05
+_CONTROL_EVERY = 30  # frames between polls of the injection control socket (0.05 s at 600 Hz)
 
 
 @dataclass
@@ -125,6 +127,9 @@ class JsonBackend:
         self.sock = sock
         self.address: Address = sock.getsockname()
         self.tap = config.tap
+        self.injector = Injector()
+        self._inject_line = b""
+        self._since_poll = 0
         self._reset()
 
     # -- state -------------------------------------------------------------
@@ -171,6 +176,7 @@ class JsonBackend:
             try:
                 data, addr = recv(512)
             except socket.timeout:
+                self.injector.poll(self.sim_time_s)
                 if self._wall_first and time.monotonic() - self._wall_last > cfg.timeout_s:
                     self._exit(EXIT_TIMEOUT, "lockstep timeout",
                                f"no servo frame from ArduPilot ({format_endpoint(self.peer or ('?', 0))}) "
@@ -240,7 +246,7 @@ class JsonBackend:
             c.reply_errors += 1
         if self.tap is not None:
             try:
-                self.sock.sendto(data + self._reply, self.tap)
+                self.sock.sendto(data + self._reply + self._inject_line, self.tap)
             except OSError:
                 c.tap_errors += 1
 
@@ -251,8 +257,16 @@ class JsonBackend:
             self._live = True
             print(f"flight: ArduPilot drives its outputs from frame {self._last_count} "
                   f"({c.guarded} placeholder frames held at SAFE)", file=sys.stderr, flush=True)
+        self._since_poll += 1
+        if self._since_poll >= _CONTROL_EVERY:
+            self._since_poll = 0
+            self.injector.poll(self.model.time_s)
+        self._inject_line = b""
         if self._live:
-            self.model.set_controls(servos.apply(pwm))
+            u = servos.apply(pwm)
+            if self.injector.active is not None:
+                self._inject_line = self.injector.apply(u, self.model.time_s)
+            self.model.set_controls(u)
         else:
             c.guarded += 1
         if rate <= 0:
@@ -285,6 +299,7 @@ class JsonBackend:
             "bind": format_endpoint(self.address),
             "servo_map": self.servos.describe(),
             "counters": asdict(self.counters),
+            "injection": self.injector.stats(),
             "link": {"rx_msgs": self.counters.frames, "tx_msgs": self.counters.replies},  # frames in, replies out
         }
 
@@ -300,6 +315,7 @@ class JsonBackend:
 
     def close(self) -> None:
         self.sock.close()
+        self.injector.close()
 
     def __enter__(self) -> "JsonBackend":
         return self
@@ -337,7 +353,8 @@ def main(cfg: FlightConfig) -> int:
             print(f"flight: ardupilot-json on {format_endpoint(backend.address)}; {backend.servos.describe()}",
                   file=sys.stderr, flush=True)
             if cfg.port_file is not None:
-                write_json_atomic(cfg.port_file, {"json": format_endpoint(backend.address)})
+                write_json_atomic(cfg.port_file, {"json": format_endpoint(backend.address),
+                                                  "control": format_endpoint(backend.injector.address)})
             try:
                 code = backend.run()
             finally:

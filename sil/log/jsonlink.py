@@ -11,7 +11,11 @@ tap. :class:`JsonLinkEncoder` turns it into two records:
   previous reply's timestamp: the outputs ArduPilot computed from it);
 * ``ardupilot/state``: the reply's own fields (``timestamp`` s, ``imu.gyro``,
   ``imu.accel_body``, ``position``, ``velocity``, ``quaternion``,
-  ``airspeed``) and ``"_link": "json"``, stamped with its ``timestamp``.
+  ``airspeed``) and ``"_link": "json"``, stamped with its ``timestamp``;
+* ``ardupilot/injection``, while a physics-side test signal runs
+  (:mod:`sil.ardupilot.injection`: a third line in the datagram):
+  ``{"inject": test id, "value": the signal, "u": [the 8 commands flown]}``,
+  stamped as the servo record (the step the commands were applied over).
 
 It has the interface of :class:`sil.log.records.RecordEncoder` (records
 with ``seq`` -1: not MAVLink, no sequence to account for) and counts what
@@ -30,6 +34,7 @@ from .records import EncodedRecord
 
 SERVO_TOPIC = "ardupilot/servo"
 STATE_TOPIC = "ardupilot/state"
+INJECTION_TOPIC = "ardupilot/injection"
 VEHICLE_SYSID = 1  # the physics is the vehicle's own: its timestamps are simulation time
 
 SERVO_SCHEMA: dict[str, Any] = {
@@ -55,6 +60,16 @@ STATE_SCHEMA: dict[str, Any] = {
 }
 
 
+INJECTION_SCHEMA: dict[str, Any] = {
+    "type": "object", "title": "Physics-side test signal",
+    "properties": {"inject": {"type": "integer", "description": "test id"},
+                   "value": {"type": "number", "description": "the injected signal"},
+                   "u": {"type": "array", "items": {"type": "number"}, "minItems": 8, "maxItems": 8,
+                         "description": "the 8 actuator commands flown (PWM-derived + injection)"},
+                   "_link": {"type": "string"}},
+}
+
+
 class _Topic:
     """A codec-like handle for the logger: topic, name, schema, channel cache."""
 
@@ -76,6 +91,7 @@ class JsonLinkEncoder:
         self.last_error = ""
         self.servo = _Topic(SERVO_TOPIC, "SERVO", SERVO_SCHEMA)
         self.state = _Topic(STATE_TOPIC, "STATE", STATE_SCHEMA)
+        self.injection = _Topic(INJECTION_TOPIC, "INJECTION", INJECTION_SCHEMA)
         self._tail = (',"_link":"%s"}' % link).encode()
         self._t_ns = 0
         self.watched: list[tuple[int, tuple, int, int]] = []  # the logger's derived channels: none from here
@@ -100,7 +116,11 @@ class JsonLinkEncoder:
         servo = ('{"frame_rate":%d,"frame_count":%d,"pwm":[%s],"_link":"%s"}'
                  % (frame.frame_rate, frame.frame_count, ",".join(map(str, frame.pwm)), self.link)).encode()
         out = [EncodedRecord(self.servo, servo, self._t_ns, VEHICLE_SYSID, 0, -1)]
-        text = data[size:].strip()
+        text, _, extra = data[size:].strip().partition(b"\n")
+        if extra.startswith(b'{"inject":') and extra.endswith(b"}"):
+            out.append(EncodedRecord(self.injection, extra[:-1] + self._tail, self._t_ns, VEHICLE_SYSID, 0, -1))
+        elif extra:
+            self._bad("json tap: unreadable third line")
         if text:
             try:
                 t_s = _timestamp(text)
@@ -129,4 +149,4 @@ def _timestamp(text: bytes) -> float:
     return float(obj["timestamp"])
 
 
-__all__ = ["JsonLinkEncoder", "SERVO_TOPIC", "STATE_TOPIC"]
+__all__ = ["JsonLinkEncoder", "SERVO_TOPIC", "STATE_TOPIC", "INJECTION_TOPIC"]
