@@ -91,6 +91,23 @@ class Sticks:
         cd = control_in / 4500.0 * self.angle_scale_cd(axis, control_in >= 0)
         return math.radians(cd / 100.0)
 
+    def fbwa_pwm(self, axis: str, angle_rad: float) -> tuple[int, float]:
+        """(stick pwm, the demand it makes in rad) in FBWA: roll = norm x
+        ROLL_LIMIT_DEG, pitch = norm x PTCH_LIM_MAX_DEG up, x -PTCH_LIM_MIN_DEG
+        down (ModeFBWA, RC_Channel::norm_input: a float, no dead zone; the
+        centidegrees truncated as ArduPlane's int32 nav_roll_cd/nav_pitch_cd).
+        ValueError past full stick."""
+        if axis == "roll":
+            scale = self.roll_limit_deg * 100.0
+        else:
+            scale = self.pitch_max_deg * 100.0 if angle_rad >= 0 else -self.pitch_min_deg * 100.0
+        cd = math.degrees(angle_rad) * 100.0
+        if abs(cd) > scale:
+            raise ValueError(f"{axis} demand {angle_rad:g} rad is beyond full stick ({scale / 100:g} deg)")
+        delta = round(cd / scale * (STICK_MAX - STICK_TRIM))
+        flown = int(delta / (STICK_MAX - STICK_TRIM) * scale)  # C truncation toward zero
+        return STICK_TRIM + delta, math.radians(flown / 100.0)
+
     def airspeed_pwm(self, airspeed_mps: float) -> int:
         """The throttle stick that asks CRUISE for ``airspeed_mps``
         (clamped to AIRSPEED_MIN..MAX)."""

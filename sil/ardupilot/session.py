@@ -23,22 +23,27 @@ The same scenario files as qpsil's own autopilot flies, through MAVLink:
                        within 0.3 m and 0.3 m/s of the height; then QLOITER
    hover duration_s    QLOITER, sticks centred (holds position and height)
    climb height_m      QLOITER, throttle stick up or down, then centred
-   test (steps)        QSTABILIZE, throttle centred (the hover throttle):
-                       1 s level, then the roll or pitch stick at the demand
-                       (sil.ardupilot.plane.Sticks) for the rest of the
-                       test; sticks centred; QLOITER
+   test                a step: QSTABILIZE in hover, FBWA in forward flight,
+                       the stick at the demand after 1 s level; a sweep in
+                       hover: ArduPilot's SystemID in QHOVER; any other
+                       test: injected on the physics side of the JSON link
+                       (sil.ardupilot.flighttests has them all)
    transition          CRUISE with the throttle stick at AIRSPEED_CRUISE;
-                       done at "Transition done"
-   cruise duration_s   CRUISE (airspeed_mps: the throttle stick asks for it)
+                       done at "Transition done"; with hold_airspeed_mps:
+                       FBWA below AIRSPEED_MIN (ArduPlane's transition
+                       airspeed wait), the throttle stick on an airspeed
+                       loop until the airspeed holds
+   cruise duration_s   CRUISE (airspeed_mps: the throttle stick asks for it);
+                       in a held transition, FBWA holding the airspeed
    back_transition     QLOITER; done below 1 m/s ground speed in a VTOL mode
    land                QLAND; done when ArduPilot disarms
    disarm              disarm
    ==================  =======================================================
 
    Not flown by ArduPilot, refused before anything starts (file:line): a
-   held transition (``hold_airspeed_mps``), a climb in fixed-wing flight,
-   tests other than setpoint steps on roll or pitch in hover, an initial
-   condition other than the ground.
+   climb in forward flight, yaw tests, setpoint sweeps or doublets outside
+   the hover, an initial condition other than the ground. ``after_step``
+   hooks run a program after a step (QAUTOTUNE, QUIKTUNE).
 
 The physics answers every servo frame (lockstep); ``--realtime --speed X``
 paces SITL itself at X times real time (its ``--speedup``), the default
@@ -61,7 +66,7 @@ import os
 import signal
 import time
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any, Awaitable, Callable, Mapping
 
 from kernel import __version__
 from kernel.dialect import Message, mavlink
@@ -77,6 +82,7 @@ from sil.wire.params import param_id_text
 from sil.wire.stream import StreamLink
 
 from . import default_parm
+from .flighttests import Control, FlightTests, Planner
 from .parmfile import read_parm
 from .plane import MODES, VTOL_MODES, Sticks, mode_name, ready_to_arm
 from .sitl import Instance, Reservation, command, find_binary, reserve_instance
@@ -112,27 +118,29 @@ def check_scenario(scenario: Scenario) -> None:
     if scenario.initial.kind != "ground":
         raise ConfigError(f"{where}: [initial] kind {scenario.initial.kind!r}: with --autopilot ardupilot a "
                           "session starts on the ground (ArduPilot boots there)")
-    fixed_wing = False
+    regime = "quad"
     for i, step in enumerate(scenario.steps):
         at = f"{where}:{step.line}: step {i + 1} ({step.describe()})"
         if step.action not in _SUPPORTED:
             raise ConfigError(f"{at}: not flown with --autopilot ardupilot")
         if step.action == "transition":
-            if step.hold_airspeed_mps is not None:
-                raise ConfigError(f"{at}: ArduPilot has no held transition (hold_airspeed_mps); it "
-                                  "transitions to fixed-wing flight or not at all")
-            fixed_wing = True
+            if step.hold_airspeed_mps is not None and regime != "quad":
+                raise ConfigError(f"{at}: a held transition starts from the hover")
+            regime = "transition" if step.hold_airspeed_mps is not None else "fw"
         elif step.action == "back_transition":
-            fixed_wing = False
-        elif step.action == "climb" and fixed_wing:
-            raise ConfigError(f"{at}: a climb in fixed-wing flight is not flown with --autopilot ardupilot "
+            regime = "quad"
+        elif step.action == "climb" and regime != "quad":
+            raise ConfigError(f"{at}: a climb in forward flight is not flown with --autopilot ardupilot "
                               "(climb in hover, before the transition)")
         elif step.action == "test":
-            if fixed_wing:
-                raise ConfigError(f"{at}: ArduPilot step tests are flown in hover (QSTABILIZE)")
-            if step.signal != "step" or (step.injection or "setpoint") != "setpoint" or step.axis == "yaw":
-                raise ConfigError(f"{at}: with --autopilot ardupilot a test is a setpoint step on roll or "
-                                  "pitch (for sweeps use ArduPilot's own SystemID mode, SID_AXIS)")
+            if step.axis == "yaw":
+                raise ConfigError(f"{at}: with --autopilot ardupilot tests are on roll or pitch")
+            inj = step.injection or ("setpoint" if step.signal == "step" else "output")
+            if step.signal == "step" and inj != "setpoint":
+                raise ConfigError(f"{at}: with --autopilot ardupilot a step is a setpoint step (the stick)")
+            if step.signal == "sweep" and inj == "setpoint" and regime != "quad":
+                raise ConfigError(f"{at}: a setpoint sweep is flown only in hover (SystemID, SID_AXIS 1/2); "
+                                  "in forward flight sweeps are injected on the outputs")
             if step.duration_s is not None and step.duration_s <= LEAD_IN_S:
                 raise ConfigError(f"{at}: duration_s must exceed the {LEAD_IN_S:g} s level lead-in")
 
@@ -164,17 +172,22 @@ class _Firmware(_Child):
                 raise SessionFailed(f"arduplane would not start: {exc}") from None
 
 
-class ArduPilotSession:
+class ArduPilotSession(FlightTests):
     """One session flown by ArduPlane SITL (see the module doc);
     ``await ArduPilotSession(cfg).run()`` returns a SessionResult."""
 
     def __init__(self, cfg: SessionConfig, *, status: Callable[[dict[str, Any]], None] | None = None,
                  event: Callable[[float, str], None] | None = None,
                  before_release: Callable[[dict[str, str]], Any] | None = None,
-                 ready: Callable[[dict[str, Any]], None] | None = None) -> None:
+                 ready: Callable[[dict[str, Any]], None] | None = None,
+                 planner: Planner | None = None,
+                 after_step: Mapping[int, Callable[["ArduPilotSession"], Awaitable[Any]]] | None = None) -> None:
         """``ready(ports)`` is called once ArduPilot's ports are known (``gcs``:
         where a ground station or ``qpsil push`` reaches it), as for the
-        Python autopilot's session."""
+        Python autopilot's session. ``planner``: who plans its test signals
+        (:class:`sil.ardupilot.flighttests.Planner`); ``after_step``:
+        coroutines run after the step of that index (0-based), e.g. a tuning
+        program (:meth:`FlightTests.qautotune`)."""
         check_scenario(cfg.scenario)
         self.ready_cb = ready
         self.binary = find_binary(cfg.ardupilot_bin)
@@ -223,6 +236,15 @@ class ArduPilotSession:
         self.last_telemetry = time.monotonic()
         self.t_release = 0.0
         self.t_end = 0.0
+        self.planner = planner
+        self.after_step = dict(after_step or {})
+        self.control: Control | None = None
+        self.regime = "quad"
+        self.throttle = 0.0
+        self.hold_stick: int | None = None
+        self.hold_target = 0.0
+        self.hold_i = 0.0
+        self.tuning_runs: list[dict[str, Any]] = []
 
     # -- messages --------------------------------------------------------------
     def _on_readable(self) -> None:
@@ -256,7 +278,7 @@ class ArduPilotSession:
             self.height, self.vz = -msg.z, -msg.vz
             self.has_position = True
         elif kind == "VFR_HUD":
-            self.groundspeed, self.airspeed = msg.groundspeed, msg.airspeed
+            self.groundspeed, self.airspeed, self.throttle = msg.groundspeed, msg.airspeed, msg.throttle
         elif kind == "RC_CHANNELS":
             self.rc_echo.append((msg.time_boot_ms / 1000.0, msg.chan1_raw, msg.chan2_raw))
             del self.rc_echo[:-400]
@@ -452,12 +474,17 @@ class ArduPilotSession:
         elif a == "climb":
             await self._climb(float(step.height_m or 0.0), t, what)
         elif a == "test":
-            await self._test(step, what)
+            await self._flight_test(i, step, what)
+        elif a == "transition" and step.hold_airspeed_mps is not None:
+            await self._held_transition(step, what)
         elif a == "transition":
             self.rc = [1500, 1500, self.sticks.airspeed_pwm(self.params.get("AIRSPEED_CRUISE", 18.0)), 1500]
             n = len(self.texts)
             await self._set_mode("CRUISE")
             await self._until(lambda: any(x == "Transition done" for _, x in self.texts[n:]), t, what)
+            self.regime = "fw"
+        elif a == "cruise" and self.regime == "transition":
+            await self._hold_airspeed(t, what, duration=float(step.duration_s or 0.0))
         elif a == "cruise":
             v = step.airspeed_mps if step.airspeed_mps is not None else self.params.get("AIRSPEED_CRUISE", 18.0)
             self.rc = [1500, 1500, self.sticks.airspeed_pwm(v), 1500]
@@ -466,6 +493,7 @@ class ArduPilotSession:
             await self._sim_sleep(float(step.duration_s or 0.0), what)
         elif a == "back_transition":
             self.rc = [1500, 1500, 1500, 1500]
+            self.regime, self.hold_stick = "quad", None
             await self._set_mode("QLOITER")
             await self._until(lambda: self.groundspeed < STOPPED_MPS and self.mode in VTOL_MODES, t, what)
         elif a == "land":
@@ -499,7 +527,8 @@ class ArduPilotSession:
         self.rc = [1500, 1500, 1500, 1500]
         t_end = self.sim_time
         onset = next((t for t, c1, c2 in self.rc_echo if t >= t_cmd - 0.5 and (c1, c2)[ch] == pwm), None)
-        self.tests.append({"mode": "quad", "axis": axis, "amplitude_rad": demand, "requested_rad": step.amplitude,
+        self.tests.append({"mode": "quad", "axis": axis, "signal": "step", "injection": "setpoint",
+                           "amplitude_rad": demand, "requested_rad": step.amplitude,
                            "stick_pwm": pwm, "channel": ch + 1, "t_start": t_start, "t_command": t_cmd,
                            "t_onset": onset, "t_end": t_end, "flight_mode": "QSTABILIZE"})
         if onset is None:
@@ -524,6 +553,7 @@ class ArduPilotSession:
             "ardupilot_defaults": json.dumps([str(p) for p in self.parm]),
             "physics_rate_hz": format_number(self.sim_rate_hz),
             "params": json.dumps(self.params, sort_keys=True), "ardupilot_tests": json.dumps(self.tests),
+            "ardupilot_tuning": json.dumps(self.tuning_runs),
             "qpsil_version": __version__,
         }
         write_json_atomic(self.out / "metadata.json", meta)
@@ -561,7 +591,9 @@ class ArduPilotSession:
             self._tap_gcs = parse_endpoint(ports["tap_gcs"], what="logger port file")
             self._write_metadata()
             await flight.start(self.cfg.python, "sil.flight", self._flight_args(inst.json_port, ports["tap_json"]))
-            await flight.ports(self.cfg.startup_timeout_s)
+            flight_ports = await flight.ports(self.cfg.startup_timeout_s)
+            if "control" in flight_ports:
+                self.control = Control(parse_endpoint(flight_ports["control"], what="flight port file"))
             serial2 = None
             if self.cfg.gcs_targets:
                 host, port = parse_endpoint(self.cfg.gcs_targets[0], what="--telemetry")
@@ -584,6 +616,9 @@ class ArduPilotSession:
                 self._send(mavlink.MAVLink_command_long_message(*_AP, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
                                                                 msg_id, 1e6 / hz, 0, 0, 0, 0, 0))
             params = {**self.scenario.params, **self.cfg.extra_params}
+            if any(k.startswith("SID_") for k in params):
+                # SID_AXIS enables the other SID_* parameters: it goes first
+                params = {"SID_AXIS": params.get("SID_AXIS", 10.0), **params}
             if params:
                 await self._set_params(params)
             self.autopilot_ports = {"gcs": f"tcp:127.0.0.1:{inst.gcs_port}",
@@ -608,6 +643,9 @@ class ArduPilotSession:
                 status_task = asyncio.create_task(self._status_loop())
                 try:
                     await self._step(i, step)
+                    hook = self.after_step.get(i)
+                    if hook is not None:
+                        await hook(self)
                 finally:
                     status_task.cancel()
                 self.step_times.append((i, step.describe(), start, self.sim_time))
@@ -630,6 +668,8 @@ class ArduPilotSession:
                 w.cancel()
             if rc_task is not None:
                 rc_task.cancel()
+            if self.control is not None:
+                self.control.close()
             if self.link is not None:
                 with contextlib.suppress(Exception):
                     loop.remove_reader(self.link.fileno())
@@ -653,6 +693,7 @@ class ArduPilotSession:
         summary = res.to_json()
         summary["autopilot"] = "ardupilot"
         summary["ardupilot_tests"] = self.tests
+        summary["ardupilot_tuning"] = self.tuning_runs
         write_json_atomic(self.out / "summary.json", summary)
         return res
 
