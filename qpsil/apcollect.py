@@ -11,10 +11,10 @@ regime     training flight                          held-out flight
 ========== ======================================== ===========================================
 quad       SystemID chirp on the mixer (SID_AXIS     a mixer doublet on the physics side, 1.5x
            MIX_ROLL/MIX_PITCH), SID_MAGNITUDE =      the chirp's amplitude, 0.3 s pulses; a
-           Table 2's amplitude x the mixer scale     stick doublet of 0.15 rad, 1.5 s pulses
+           Table 2's amplitude x the mixer scale     stick doublet of 0.15 rad, 2 s pulses
            (qpsil's unit command is 0.45 of
            ArduPilot's: tuner.profiles); a stick
-           doublet of 0.2 rad, 2 s pulses
+           doublet of 0.2 rad, 3 s pulses
 transition the paper's sweep on the surface and      a surface doublet on the physics side; a
 (held)     one on the lift motors' mixer (physics    stick doublet of 0.15 rad
            side); a stick doublet of 0.2 rad
@@ -54,10 +54,11 @@ SID_T_FADE_IN, SID_T_FADE_OUT = 2.0, 1.0
 #: Physics-side sweeps (rad/s) and fades (s).
 SWEEP_OMEGA = (1.0, 40.0)
 SWEEP_FADE_S = 1.0
-STICK_DOUBLET = {"train": (0.2, 6.0), "held_out": (0.15, 5.0)}  # rad, test window s (1 s lead-in, 1 s settle)
+STICK_DOUBLET = {"train": (0.2, 8.0), "held_out": (0.15, 6.0)}  # rad, test window s (1 s lead-in, 1 s settle)
 PULSE_S = 0.3  # physics-side doublets' pulses
 PULSE_WINDOW_S = 3.0
 SETTLE_S = 2.0
+FW_SETTLE_S = 5.0  # CRUISE between forward-flight tests (it recovers height and airspeed)
 CRUISE_SETTLE_S = 15.0
 _REGIME = {"quad": Regime.QUAD, "transition": Regime.TRANSITION, "fw": Regime.FW}
 _AXIS = {"roll": Axis.ROLL, "pitch": Axis.PITCH}
@@ -157,18 +158,19 @@ def plan(opts: CollectOptions, *, held_out: bool = False) -> tuple[str, Planner]
                                      "window_s": float(opts.sweep_s)},
                             axis=axis, signal="sweep", injection="output", amplitude=amp,
                             duration_s=float(opts.sweep_s) + 2.0)
-                        add(hold, duration_s=SETTLE_S)
+                        add(hold, duration_s=FW_SETTLE_S if mode == "fw" else SETTLE_S)
             else:
                 target = "mixer" if mode == "quad" else "surface"
                 amp = round(1.5 * TABLE2_AMPLITUDE[(Regime.QUAD, _AXIS[axis])] * scale, 4) if mode == "quad" \
                     else round(0.5 * a2, 4)
                 add("test", {"signal": "doublet", "target": target, "amplitude": amp, "window_s": PULSE_WINDOW_S},
                     axis=axis, signal="doublet", injection="output", amplitude=amp, duration_s=PULSE_WINDOW_S + 2.0)
+                add(hold, duration_s=FW_SETTLE_S if mode == "fw" else SETTLE_S)
             if mode == "quad" and not held_out:
                 add(hold, duration_s=SETTLE_S)
             amp, window = STICK_DOUBLET[role]
             add("test", None, axis=axis, signal="doublet", injection="setpoint", amplitude=amp, duration_s=window)
-            add(hold, duration_s=SETTLE_S)
+            add(hold, duration_s=FW_SETTLE_S if mode == "fw" else SETTLE_S)
 
     name = "ap-collect-heldout" if held_out else "ap-collect"
     head = ('[scenario]\n'

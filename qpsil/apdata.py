@@ -24,7 +24,8 @@ airspeed) and the servo frame it answered with. Read here:
   of controller output), ``airspeed`` (m/s);
 * ``vx``, ``vy``, ``vz``: the velocity over the ground in body axes (m/s,
   forward, right, down), which couples the attitude back into the moments
-  (a tilted hover accelerates sideways; the sideslip rolls the wing).
+  (a tilted hover accelerates sideways; the sideslip rolls the wing), and
+  ``vx_sq``, ``vy_sq``, ``vz_sq`` their signed squares ``v |v|``.
 
 :func:`loop_rate` keeps one sample per firmware loop (``SCHED_LOOP_RATE``;
 the outputs change on every other frame at 600/300 Hz): the samples where
@@ -87,6 +88,9 @@ class FlightData:
             return getattr(self, name)
         if name in ("vx", "vy", "vz"):
             return self.v_body[:, "xyz".index(name[1])]
+        if name in ("vx_sq", "vy_sq", "vz_sq"):  # signed square: the drag-like law of a sideslip's moment
+            v = self.v_body[:, "xyz".index(name[1])]
+            return v * np.abs(v)
         if name in channels.NAMES:
             return self.u[:, channels.NAMES.index(name)]
         if name.startswith("mix_"):

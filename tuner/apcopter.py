@@ -72,6 +72,7 @@ class CopterConfig:
     mix_limit: float = 0.9
     divergence_bound: float = 1.5
     slew_tau: float = 1.0
+    delay: int = 0
 
     @classmethod
     def of(cls, params: Mapping[str, float]) -> "CopterConfig":
@@ -138,7 +139,9 @@ class CopterLoop:
     default its first output, rad/s) and whose inputs include the mixer input
     of this axis (``control``, default its first); where it also takes the
     attitude as an input (``attitude``, e.g. ``roll``), the loop feeds it the
-    attitude it integrates. ``base``: the vehicle's values of the model keys
+    attitude it integrates; ``drift``: a model from the attitude to a
+    velocity whose value (or signed square, for an input named ``<v>_sq``)
+    the rate model takes. ``base``: the vehicle's values of the model keys
     (:func:`axis_params`), which each run may override per lane.
     """
 
@@ -161,12 +164,14 @@ class CopterLoop:
 
     def run(self, setpoint: np.ndarray, gains: Mapping[str, np.ndarray | float] | None = None, *,
             injection: np.ndarray | None = None, exogenous: np.ndarray | None = None,
-            lanes: int | None = None) -> Response:
+            lanes: int | None = None, plant_gain: np.ndarray | float = 1.0) -> Response:
         """Fly ``setpoint`` (N,) rad (the attitude target, deviation from the
         level before) with ``gains`` (model keys -> (S,) arrays or scalars,
         over :attr:`base`); ``injection`` (N,) mixer units added to the
         controller's output (a physics-side test signal); ``exogenous`` (N,
-        n_in) values of the model's other inputs (deviations)."""
+        n_in) values of the model's other inputs (deviations);
+        ``plant_gain`` (S,) scales the command into the plant (a robustness
+        variant of the identified control effectiveness)."""
         sp = np.asarray(setpoint, dtype=float)
         n = len(sp)
         g = {**self.base, **dict(gains or {})}
@@ -188,7 +193,10 @@ class CopterLoop:
             # that the rate model takes as an input
             drift = NarxPlant(self.drift, S)
             d_in = np.zeros((S, drift.n_in))
-            vel_index = tuple(str(x) for x in self.model.input_names).index(str(self.drift.output_names[0]))
+            names = tuple(str(x) for x in self.model.input_names)
+            vel = str(self.drift.output_names[0])
+            squared = vel not in names  # the rate model takes v |v| (named <v>_sq)
+            vel_index = names.index(f"{vel}_sq" if squared else vel)
         att = np.zeros(S)
         rate_prev = np.zeros(S)
         limited = np.zeros(S, dtype=bool)
@@ -201,39 +209,43 @@ class CopterLoop:
         ex = None if exogenous is None else np.asarray(exogenous, dtype=float)
         inj = None if injection is None else np.asarray(injection, dtype=float)
         lim = cfg.mix_limit
+        pg = np.broadcast_to(np.asarray(plant_gain, dtype=float), (S,))
+        seen = [(att, rate_prev)] * cfg.delay  # what the controller measures: ``delay`` periods old
         with np.errstate(over="ignore", invalid="ignore"):
             for k in range(n):
                 y = plant.predict()
                 rate = y[:, self.rate_index]
                 att = att + 0.5 * dt * (rate + rate_prev)
                 rate_prev = rate
-                err = sp[k] - att
+                seen.append((att, rate))
+                att_m, rate_m = seen.pop(0)
+                err = sp[k] - att_m
                 target = sqrt_controller(err, g["angle_p"], accel, dt)
                 target = np.where(rate_max > 0, np.clip(target, -rate_max, rate_max), target)
-                out = pid.update(target, gyro(rate), limited) + pid.ff
+                out = pid.update(target, gyro(rate_m), limited) + pid.ff
                 if inj is not None:
                     out = out + inj[k]
                 u = np.clip(out, -lim, lim)
                 limited = np.abs(out) >= lim
                 if ex is not None:
                     inputs[:] = ex[k]
-                inputs[:, self.input_index] = u
+                inputs[:, self.input_index] = u * pg
                 if self.attitude_index is not None:
                     inputs[:, self.attitude_index] = att
                 if drift is not None:
                     v = drift.predict()
                     d_in[:, 0] = att
                     drift.push(v, d_in)
-                    inputs[:, vel_index] = v[:, 0]
+                    inputs[:, vel_index] = v[:, 0] * np.abs(v[:, 0]) if squared else v[:, 0]
                 plant.push(y, inputs)
                 A[:, k], R[:, k], T[:, k], U[:, k], sat[:, k] = att, rate, target, u, limited
         return _freeze(np.arange(n) * dt, A, R, T, U, sat, cfg.divergence_bound)
 
     def step(self, amplitude: float, duration_s: float, gains: Mapping[str, np.ndarray | float] | None = None,
-             lanes: int | None = None) -> Response:
+             lanes: int | None = None, plant_gain: np.ndarray | float = 1.0) -> Response:
         """The step test: the target steps to ``amplitude`` rad at t = 0."""
         n = int(round(duration_s / self.config.dt))
-        return self.run(np.full(n, float(amplitude)), gains, lanes=lanes)
+        return self.run(np.full(n, float(amplitude)), gains, lanes=lanes, plant_gain=plant_gain)
 
 
 def _freeze(t, A, R, T, U, sat, bound) -> Response:

@@ -167,14 +167,14 @@ class FixedWingLoop:
 
     def run(self, setpoint: np.ndarray, gains: Mapping[str, np.ndarray | float] | None = None, *,
             injection: np.ndarray | None = None, exogenous: np.ndarray | None = None,
-            lanes: int | None = None) -> Response:
+            lanes: int | None = None, plant_gain: np.ndarray | float = 1.0) -> Response:
         """As :meth:`tuner.apcopter.CopterLoop.run`; ``injection`` in surface units."""
-        return _run(self, setpoint, gains, None, injection, exogenous, lanes)
+        return _run(self, setpoint, gains, None, injection, exogenous, lanes, plant_gain=plant_gain)
 
     def step(self, amplitude: float, duration_s: float, gains: Mapping[str, np.ndarray | float] | None = None,
-             lanes: int | None = None) -> Response:
+             lanes: int | None = None, plant_gain: np.ndarray | float = 1.0, **kw) -> Response:
         n = int(round(duration_s / self.config.dt))
-        return self.run(np.full(n, float(amplitude)), gains, lanes=lanes)
+        return self.run(np.full(n, float(amplitude)), gains, lanes=lanes, plant_gain=plant_gain, **kw)
 
 
 class TransitionLoop(FixedWingLoop):
@@ -195,12 +195,17 @@ class TransitionLoop(FixedWingLoop):
 
     def run(self, setpoint: np.ndarray, gains: Mapping[str, np.ndarray | float] | None = None, *,
             injection: np.ndarray | None = None, exogenous: np.ndarray | None = None,
-            lanes: int | None = None, copter: Mapping[str, np.ndarray | float] | None = None) -> Response:
-        """``copter`` overrides the multicopter rate gains per lane."""
-        return _run(self, setpoint, gains, {**self.copter, **dict(copter or {})}, injection, exogenous, lanes)
+            lanes: int | None = None, copter: Mapping[str, np.ndarray | float] | None = None,
+            mixer_injection: np.ndarray | None = None, plant_gain: np.ndarray | float = 1.0) -> Response:
+        """``copter`` overrides the multicopter rate gains per lane;
+        ``mixer_injection`` (N,) is added to the mixer input (a physics-side
+        signal on the lift motors)."""
+        return _run(self, setpoint, gains, {**self.copter, **dict(copter or {})}, injection, exogenous, lanes,
+                    mixer_injection, plant_gain)
 
 
-def _run(loop: FixedWingLoop, setpoint, gains, copter, injection, exogenous, lanes) -> Response:
+def _run(loop: FixedWingLoop, setpoint, gains, copter, injection, exogenous, lanes, mixer_injection=None,
+         plant_gain: np.ndarray | float = 1.0) -> Response:
     sp = np.asarray(setpoint, dtype=float)
     n = len(sp)
     g = {**loop.base, **dict(gains or {})}
@@ -229,6 +234,7 @@ def _run(loop: FixedWingLoop, setpoint, gains, copter, injection, exogenous, lan
     inputs = np.zeros((S, plant.n_in))
     ex = None if exogenous is None else np.asarray(exogenous, dtype=float)
     inj = None if injection is None else np.asarray(injection, dtype=float)
+    pg = np.broadcast_to(np.asarray(plant_gain, dtype=float), (S,))
     with np.errstate(over="ignore", invalid="ignore"):
         for k in range(n):
             y = plant.predict()
@@ -242,12 +248,14 @@ def _run(loop: FixedWingLoop, setpoint, gains, copter, injection, exogenous, lan
                 u = np.clip(u + inj[k], -1.0, 1.0)
             if ex is not None:
                 inputs[:] = ex[k]
-            inputs[:, loop.input_index] = u
+            inputs[:, loop.input_index] = u * pg
             if qpid is not None:
                 out = qpid.update(np.radians(desired), meas, q_limited) + qpid.ff
+                if mixer_injection is not None:
+                    out = out + mixer_injection[k]
                 mix = np.clip(out, -mix_lim, mix_lim)
                 q_limited = np.abs(out) >= mix_lim
-                inputs[:, mix_idx] = mix
+                inputs[:, mix_idx] = mix * pg
             plant.push(y, inputs)
             A[:, k], R[:, k], T[:, k], U[:, k] = att, rate, np.radians(desired), u
             sat[:, k] = np.abs(axis.last_out) >= FW_OUT_MAX_DEG

@@ -63,6 +63,8 @@ ARDUPILOT_RANGES: Mapping[str, ParamRange] = MappingProxyType({
     "Q_A_ANG_RLL_P": ParamRange(3.0, 12.0),
     "Q_A_ANG_PIT_P": ParamRange(3.0, 12.0),
     "Q_A_ANG_YAW_P": ParamRange(3.0, 12.0),
+    "Q_A_ACCEL_R_MAX": ParamRange(0.0, 180000.0),
+    "Q_A_ACCEL_P_MAX": ParamRange(0.0, 180000.0),
     "RLL2SRV_TCONST": ParamRange(0.4, 1.0),
     "PTCH2SRV_TCONST": ParamRange(0.4, 1.0),
 })

@@ -73,6 +73,7 @@ SID_PARAMS = ("SID_F_START_HZ", "SID_F_STOP_HZ", "SID_T_FADE_IN", "SID_T_FADE_OU
 AUTOTUNE_AXES = {"roll": 1, "pitch": 2, "yaw": 4}
 LEAD_IN_S = 1.0
 DOUBLET_SETTLE_S = 1.0
+FBWA_SETTLE_S = 3.0  # FBWA after CRUISE, before a test's lead-in
 #: The airspeed loop of a held transition (throttle stick us, m/s, s), and when it is held.
 HOLD_BASE_US, HOLD_KP_US, HOLD_KI_US, HOLD_I_BAND_MPS = 1450.0, 40.0, 15.0, 4.0
 HOLD_MARGIN_MPS = 1.5
@@ -279,6 +280,8 @@ class FlightTests:
         self.hold_stick = None  # the airspeed loop stops: the throttle is held
         if self.mode != MODES["FBWA"]:
             await self._set_mode("FBWA")
+            # from CRUISE: FBWA levels the pitch to its own demand first
+            await self._sim_sleep(FBWA_SETTLE_S, what)
         return "FBWA"
 
     def _forward_throttle_stick(self) -> int:

@@ -1,0 +1,257 @@
+"""Differential evolution over the gains ArduPilot exposes, on qpsil's model
+of its own loops around the identified plant (the loops of
+:mod:`tuner.aploops`, given here as :class:`Plant` s).
+
+What is tuned (model key: ArduPilot's parameter, bounds from its documented
+``@Range``, :mod:`tuner.paramranges`):
+
+* **quad**, per axis: the angle P (``Q_A_ANG_*_P``, 3..12), the rate PID's
+  P (0.01..0.5), I (0.01..2), D (0..0.05) and FF (0..0.5) (``Q_A_RAT_*``),
+  and the angle loop's acceleration limit ``Q_A_ACCEL_*_MAX`` (20000..
+  180000 cdeg/s^2; 0, no limit, is left out: the square-root controller is
+  part of the structure tuned);
+* **fixed wing** (and the transition, which flies the same fixed-wing
+  gains with the multicopter rate loop beside them), per axis: the time
+  constant (``RLL2SRV_TCONST``/``PTCH2SRV_TCONST``, 0.4..1), the rate
+  PID's P (0.08..0.35), I (0.01..0.6), D (0..0.03) and FF (0..3)
+  (``RLL_RATE_*``/``PTCH_RATE_*``). ArduPlane has one fixed-wing gain set
+  for both: its cost is the sum over the cruise plant and the held
+  transition's (at the hover gains just tuned).
+
+The cost of a candidate, per plant (the identified one and two variants of
+its control effectiveness, x0.8 and x1.25, whose worst counts), of the
+paper's 0.2 rad step over the validation horizon:
+``J = settling + 0.05 overshoot% + 2 ITAE / (A T) + 2 |steady error| / A
++ 0.5 saturation time``, with an unsettled response counted as
+``T + 5 |error at T| / A`` and a diverged or unstable one as ``10 + T``:
+the 2 % settling time and the overshoot first (what the comparison with
+ArduPilot's own tuners is judged on), the ITAE to rank responses that do
+not yet settle. The vehicle's own gains are one member of the initial
+population, so DE never returns worse than them on the model.
+
+Pure numpy and scipy; the population is one vectorised run of the loop.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Callable, Mapping, Sequence
+
+import numpy as np
+from scipy.optimize import differential_evolution
+from scipy.stats import qmc
+
+from . import apcopter, apfixedwing
+from .de import _QMC_RNG_KEYWORD, _RNG_KEYWORD
+from .errors import TunerError
+from .paramranges import ARDUPILOT_RANGES
+from .stepmetrics import step_metrics
+
+STEP_RAD = 0.2
+HORIZON_S = 3.0
+PLANT_GAINS = (1.0, 0.8, 1.25)
+QUAD_KEYS = ("angle_p", "rate_p", "rate_i", "rate_d", "rate_ff", "accel_max")
+FW_KEYS = ("tconst", "rate_p", "rate_i", "rate_d", "rate_ff")
+ACCEL_BOUNDS = (20000.0, 180000.0)
+
+
+def bounds(mode: str, axis: str) -> dict[str, tuple[float, float]]:
+    """The DE bounds of each tuned key (module doc), from the documented ranges."""
+    if mode == "quad":
+        names = apcopter.param_names(axis)
+        out = {}
+        for k in QUAD_KEYS:
+            if k == "accel_max":
+                out[k] = ACCEL_BOUNDS
+            else:
+                r = ARDUPILOT_RANGES[names[k]]
+                out[k] = (r.lo, r.hi)
+        return out
+    names = apfixedwing.param_names(axis)
+    out = {}
+    for k in FW_KEYS:
+        r = ARDUPILOT_RANGES[names[k]]
+        out[k] = (0.0 if k == "rate_d" else r.lo, r.hi)
+    return out
+
+
+def param_name(mode: str, axis: str, key: str) -> str:
+    """ArduPilot's name of a tuned key."""
+    return (apcopter.param_names(axis) if mode == "quad" else apfixedwing.param_names(axis))[key]
+
+
+@dataclass(frozen=True)
+class TuneSettings:
+    """DE settings (population, generations, F, CR, seed) and the step test."""
+
+    population: int = 30
+    generations: int = 60
+    mutation: float = 0.7
+    recombination: float = 0.9
+    seed: int = 0
+    amplitude: float = STEP_RAD
+    horizon_s: float = HORIZON_S
+    plant_gains: tuple[float, ...] = PLANT_GAINS
+
+    def __post_init__(self) -> None:
+        if self.population < 5 or self.generations < 0:
+            raise TunerError(f"DE needs population >= 5 and generations >= 0, got {self.population}, "
+                             f"{self.generations}")
+        if not (0 < self.mutation <= 2 and 0 <= self.recombination <= 1):
+            raise TunerError(f"DE mutation in (0, 2] and recombination in [0, 1], got {self.mutation}, "
+                             f"{self.recombination}")
+
+
+def cost(t: np.ndarray, attitude: np.ndarray, saturated: np.ndarray, diverged: np.ndarray, amplitude: float
+         ) -> tuple[np.ndarray, Any]:
+    """J per lane (module doc) and the step metrics it used (StepMetrics)."""
+    m = step_metrics(t, attitude, amplitude, saturated=saturated, diverged=diverged)
+    T = m.horizon
+    err_end = np.abs(amplitude - attitude[:, -1]) / abs(amplitude)
+    settle = np.where(np.isfinite(m.settling_time), m.settling_time, T + 5.0 * err_end)
+    j = (settle + 0.05 * np.nan_to_num(m.overshoot_pct, posinf=200.0) + 2.0 * m.itae / (abs(amplitude) * T)
+         + 2.0 * np.abs(m.steady_state_error) / abs(amplitude) + 0.5 * m.saturation_time)
+    bad = m.diverged | m.unstable | ~np.isfinite(j)
+    j = np.where(bad, 10.0 + T, j)
+    return j, m
+
+
+@dataclass(frozen=True)
+class Plant:
+    """One plant the cost flies: a built loop (:func:`tuner.aploops.build`),
+    its weight, and for the transition the multicopter gains beside it."""
+
+    loop: Any
+    weight: float = 1.0
+    copter: Mapping[str, float] = field(default_factory=dict)
+    label: str = ""
+
+
+@dataclass(frozen=True, eq=False)
+class TuneResult:
+    mode: str
+    axis: str
+    keys: tuple[str, ...]
+    best: dict[str, float]
+    stock: dict[str, float]
+    cost: float
+    stock_cost: float
+    history: np.ndarray
+    evaluations: int
+    predicted: dict[str, dict[str, Any]]  # plant label -> {"stock": metrics, "tuned": metrics, "t", "stock_y", "tuned_y"}
+
+    def params(self) -> dict[str, float]:
+        """ArduPilot's names and the tuned values (rounded as ArduPilot stores
+        them: float32); a fixed-wing rate D below its documented 0.001 is 0
+        (the term off, as AC_PID reads it)."""
+        out = {}
+        for k, v in self.best.items():
+            name = param_name(self.mode, self.axis, k)
+            r = ARDUPILOT_RANGES.get(name)
+            if r is not None and r.zero_off and 0.0 <= v < r.lo:
+                v = 0.0
+            out[name] = float(np.float32(v))
+        return out
+
+
+class Objective:
+    """The vectorised cost of candidates over ``plants`` (module doc)."""
+
+    def __init__(self, keys: Sequence[str], plants: Sequence[Plant], settings: TuneSettings) -> None:
+        self.keys, self.plants, self.s = tuple(keys), tuple(plants), settings
+        self.n = int(round(settings.horizon_s / plants[0].loop.config.dt))
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        """(S, D) candidates -> (S,) costs."""
+        S = x.shape[0]
+        g = {k: x[:, i] for i, k in enumerate(self.keys)}
+        total = np.zeros(S)
+        for pl in self.plants:
+            worst = np.zeros(S)
+            reps = len(self.s.plant_gains)
+            gg = {k: np.tile(v, reps) for k, v in g.items()}
+            pg = np.repeat(np.asarray(self.s.plant_gains, dtype=float), S)
+            kw: dict[str, Any] = {}
+            if pl.copter:
+                kw["copter"] = {k: np.full(S * reps, v) for k, v in pl.copter.items()}
+            r = pl.loop.step(self.s.amplitude, self.s.horizon_s, gg, lanes=S * reps, plant_gain=pg, **kw)
+            j, _ = cost(r.t, r.attitude, r.saturated, r.diverged, self.s.amplitude)
+            worst = j.reshape(reps, S).max(axis=0)
+            total += pl.weight * worst
+        return total
+
+    def response(self, values: Mapping[str, float], plant: Plant) -> tuple[np.ndarray, np.ndarray, dict[str, Any]]:
+        """The nominal step of one gain set on one plant: t, attitude, metrics."""
+        kw: dict[str, Any] = {"copter": dict(plant.copter)} if plant.copter else {}
+        r = plant.loop.step(self.s.amplitude, self.s.horizon_s, dict(values), lanes=1, **kw)
+        j, metrics = cost(r.t, r.attitude, r.saturated, r.diverged, self.s.amplitude)
+        m: dict[str, Any] = metrics.lane(0).as_dict()
+        m["cost"] = float(j[0])
+        return r.t, r.attitude[0], m
+
+
+def tune(mode: str, axis: str, plants: Sequence[Plant], stock: Mapping[str, float], settings: TuneSettings = TuneSettings(),
+         *, progress: Callable[[int, int, float], None] | None = None) -> TuneResult:
+    """DE over the tuned keys of ``mode``/``axis`` (module doc); ``stock``:
+    the vehicle's values of those keys (one member of the first population)."""
+    b = bounds(mode, axis)
+    keys = tuple(b)
+    lo = np.array([b[k][0] for k in keys])
+    hi = np.array([b[k][1] for k in keys])
+    obj = Objective(keys, plants, settings)
+    seeds = np.random.SeedSequence(settings.seed).spawn(2)
+    unit = qmc.LatinHypercube(d=len(keys), **{_QMC_RNG_KEYWORD: np.random.default_rng(seeds[0])}).random(
+        settings.population)
+    init = lo + unit * (hi - lo)
+    x_stock = np.clip(np.array([float(stock[k]) for k in keys]), lo, hi)
+    init[0] = x_stock
+    history: list[float] = []
+    evaluations = [0]
+
+    def func(x: np.ndarray) -> np.ndarray:
+        c = obj(np.asarray(x, dtype=float).T)
+        evaluations[0] += len(c)
+        return c
+
+    def callback(intermediate_result: Any) -> None:
+        history.append(float(intermediate_result.fun))
+        if progress is not None:
+            progress(len(history), settings.generations, history[-1])
+
+    res = differential_evolution(func, list(zip(lo, hi)), strategy="rand1bin", maxiter=settings.generations,
+                                 popsize=settings.population, init=init, mutation=settings.mutation,
+                                 recombination=settings.recombination, tol=0.0, atol=0.0, polish=False,
+                                 vectorized=True, updating="deferred", callback=callback,
+                                 **{_RNG_KEYWORD: np.random.default_rng(seeds[1])})
+    best = {k: float(v) for k, v in zip(keys, res.x)}
+    stock_vals = {k: float(v) for k, v in zip(keys, x_stock)}
+    c_best = float(obj(np.asarray(res.x)[None, :])[0])
+    c_stock = float(obj(x_stock[None, :])[0])
+    if c_stock <= c_best:  # DE found nothing better on the model: keep the vehicle's gains
+        best, c_best = dict(stock_vals), c_stock
+    predicted = {}
+    for pl in plants:
+        t, y_s, m_s = obj.response(stock_vals, pl)
+        _, y_t, m_t = obj.response(best, pl)
+        predicted[pl.label or mode] = {"t": t, "stock_y": y_s, "tuned_y": y_t, "stock": m_s, "tuned": m_t}
+    return TuneResult(mode, axis, keys, best, stock_vals, c_best, c_stock, np.array(history), evaluations[0],
+                      predicted)
+
+
+def stock_values(mode: str, axis: str, params: Mapping[str, float]) -> dict[str, float]:
+    """The vehicle's values of the tuned keys."""
+    base = apcopter.axis_params(axis, params) if mode == "quad" else apfixedwing.axis_params(axis, params)
+    return {k: base[k] for k in bounds(mode, axis)}
+
+
+def copter_rate_gains(params: Mapping[str, float], axis: str, tuned: Mapping[str, float] | None = None
+                      ) -> dict[str, float]:
+    """The multicopter rate loop's model keys the transition flies: the
+    vehicle's, with the tuned hover values over them."""
+    base = apcopter.axis_params(axis, params)
+    base.update({k: v for k, v in (tuned or {}).items() if k.startswith("rate_")})
+    return base
+
+
+__all__ = ["TuneSettings", "TuneResult", "Plant", "Objective", "tune", "bounds", "param_name", "stock_values",
+           "copter_rate_gains", "cost", "QUAD_KEYS", "FW_KEYS", "STEP_RAD", "HORIZON_S"]
