@@ -60,6 +60,7 @@ from kernel import channels
 from kernel.dialect import mavlink
 from sil.scenario import Step
 from sil.supervisor import SessionFailed
+from sil.wire.params import param_id_text
 
 from .plane import MODES, STICK_TRIM, Sticks
 
@@ -188,6 +189,8 @@ class FlightTests:
     async def _command(self, cmd: int, *params: float, tries: int = 5) -> int: ...  # noqa: E704
     async def _set_params(self, params: dict[str, float]) -> None: ...  # noqa: E704
     async def _test(self, step: Step, what: str) -> None: ...  # noqa: E704
+    async def _reply(self, pred: Callable[[Any], bool], timeout_s: float) -> Any: ...  # noqa: E704
+    def _send(self, msg: Any) -> None: ...  # noqa: E704
     def _last_text(self) -> str: ...  # noqa: E704
 
     # -- dispatch ----------------------------------------------------------------
@@ -424,7 +427,22 @@ class FlightTests:
                                     f"{self.hold_stick} us)")
 
     # -- tuning programs ArduPilot documents -----------------------------------------
-    async def qautotune(self, axes: tuple[str, ...], timeout_s: float = 1500.0) -> dict[str, Any]:
+    async def read_params(self, names: tuple[str, ...]) -> dict[str, float]:
+        """The vehicle's current values of ``names`` (PARAM_REQUEST_READ each;
+        a name it does not answer for is left out)."""
+        out: dict[str, float] = {}
+        for name in names:
+            for _ in range(3):
+                self._send(mavlink.MAVLink_param_request_read_message(1, 1, name.encode(), -1))
+                echo = await self._reply(lambda m, n=name: m.get_type() == "PARAM_VALUE"
+                                         and param_id_text(m.param_id) == n, 1.0)
+                if echo is not None:
+                    out[name] = float(echo.param_value)
+                    break
+        return out
+
+    async def qautotune(self, axes: tuple[str, ...], timeout_s: float = 1500.0,
+                        watch: tuple[str, ...] = ()) -> dict[str, Any]:
         """QAUTOTUNE on ``axes`` from QLOITER (ArduPlane's QAUTOTUNE page: mode
         22, ``Q_AUTOTUNE_AXES``; entered from QLOITER it holds position). On
         "AutoTune: Success" it descends in QAUTOTUNE (throttle stick low), and
@@ -433,6 +451,7 @@ class FlightTests:
         what = f"QAUTOTUNE {','.join(axes)}"
         bits = sum(AUTOTUNE_AXES[a] for a in axes)
         await self._set_params({"Q_AUTOTUNE_AXES": float(bits)})
+        before = await self.read_params(watch)
         self.rc = [1500, 1500, 1500, 1500]
         if self.mode != MODES["QLOITER"]:
             await self._set_mode("QLOITER")
@@ -448,8 +467,10 @@ class FlightTests:
         try:
             await self._until(lambda: finished() is not None, timeout_s, what)
         except SessionFailed as exc:
-            return {"result": f"not finished: {exc}", "ok": False, "tune_s": self.sim_time - t0,
-                    "messages": [x for _, x in texts[n:]]}
+            failed = {"result": f"not finished: {exc}", "ok": False, "tune_s": self.sim_time - t0,
+                      "messages": [x for _, x in texts[n:]]}
+            self.tuning_runs.append({"method": "qautotune", "axes": list(axes), **failed})
+            return failed
         result = finished() or ""
         t_done = self.sim_time
         out: dict[str, Any] = {"result": result, "ok": result == "AutoTune: Success", "tune_s": t_done - t0,
@@ -464,10 +485,12 @@ class FlightTests:
             await self._sim_sleep(1.0, what)
             out["saved"] = any("Saved" in x or "saved" in x for _, x in texts[n:])
         out["messages"] = [x for _, x in texts[n:]]
+        out["params_before"], out["params_after"] = before, await self.read_params(watch)
         self.tuning_runs.append({"method": "qautotune", "axes": list(axes), **out})
         return out
 
-    async def quiktune(self, axes: tuple[str, ...], timeout_s: float = 900.0) -> dict[str, Any]:
+    async def quiktune(self, axes: tuple[str, ...], timeout_s: float = 900.0,
+                       watch: tuple[str, ...] = ()) -> dict[str, Any]:
         """QUIKTUNE (AP_Quicktune, ArduPlane's VTOL QuickTune page): QWIK_ENABLE 1,
         QWIK_AXES, in QLOITER aux function 181 at its middle position tunes,
         at high saves. Returns the result text, simulated seconds, messages."""
@@ -475,6 +498,7 @@ class FlightTests:
         bits = sum(AUTOTUNE_AXES[a] for a in axes)
         await self._set_params({"QWIK_ENABLE": 1.0})
         await self._set_params({"QWIK_AXES": float(bits)})
+        before = await self.read_params(watch)
         self.rc = [1500, 1500, 1500, 1500]
         if self.mode != MODES["QLOITER"]:
             await self._set_mode("QLOITER")
@@ -491,8 +515,10 @@ class FlightTests:
         try:
             await self._until(lambda: finished() is not None, timeout_s, what)
         except SessionFailed as exc:
-            return {"result": f"not finished: {exc}", "ok": False, "tune_s": self.sim_time - t0,
-                    "messages": [x for _, x in texts[n:]]}
+            failed = {"result": f"not finished: {exc}", "ok": False, "tune_s": self.sim_time - t0,
+                      "messages": [x for _, x in texts[n:]]}
+            self.tuning_runs.append({"method": "quiktune", "axes": list(axes), **failed})
+            return failed
         result = finished() or ""
         t_done = self.sim_time
         out: dict[str, Any] = {"result": result, "ok": result == "Quicktune: DONE", "tune_s": t_done - t0,
@@ -502,6 +528,7 @@ class FlightTests:
             await self._until(lambda: any(x == "Quicktune: Saved" for _, x in texts[n:]), 10.0, f"{what}: save")
             out["saved"] = True
         out["messages"] = [x for _, x in texts[n:]]
+        out["params_before"], out["params_after"] = before, await self.read_params(watch)
         self.tuning_runs.append({"method": "quiktune", "axes": list(axes), **out})
         return out
 

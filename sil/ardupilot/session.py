@@ -281,7 +281,7 @@ class ArduPilotSession(FlightTests):
             self.groundspeed, self.airspeed, self.throttle = msg.groundspeed, msg.airspeed, msg.throttle
         elif kind == "RC_CHANNELS":
             self.rc_echo.append((msg.time_boot_ms / 1000.0, msg.chan1_raw, msg.chan2_raw))
-            del self.rc_echo[:-400]
+            del self.rc_echo[:-3000]  # 30 s at 100 Hz: a test looks back at its stick changes
         elif kind == "SYS_STATUS":
             self.health = msg.onboard_control_sensors_health
         elif kind == "GPS_RAW_INT":
