@@ -23,11 +23,21 @@ def register(p: argparse.ArgumentParser) -> None:
                    help="doublet window (default: the autopilot's SID_DBL_WIN, 6 s)")
     p.add_argument("--force", nargs="?", const="all", default=None, metavar="STAGES",
                    help="redo all stages, or the comma-separated ones (collect,sysid,tune,validate,report)")
+    p.add_argument("--autopilot", choices=("qpsil", "ardupilot"), default="qpsil",
+                   help="whose loops to tune: qpsil's PID autopilot, or ArduPlane SITL's own (real firmware: "
+                        "SystemID, physics-side sweeps, its cascade modelled, compared with QAUTOTUNE/QUIKTUNE)")
+    from .cmd_apautotune import register as register_ardupilot
+
+    register_ardupilot(p)
     add_verbosity(p, quiet="only the final line and errors",
                   verbose="each stage's progress as lines, also when stderr is not a terminal")
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.autopilot == "ardupilot":
+        from .cmd_apautotune import run as run_ardupilot
+
+        return run_ardupilot(args)
     from rich.console import Console
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 

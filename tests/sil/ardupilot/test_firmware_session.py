@@ -68,12 +68,21 @@ def test_transition_reaches_cruise_and_comes_back(tmp_path):
     assert math.isfinite(summary["real_time_factor"]) and summary["real_time_factor"] > 1.0
 
 
-@pytest.mark.parametrize("name, match", [
-    ("step-roll", "ArduPilot has no held transition"),
-    ("sweep-quad", "a setpoint step on roll or pitch"),
+@pytest.mark.parametrize("text, match", [
+    ('[[step]]\naction = "test"\naxis = "yaw"\nsignal = "step"\namplitude = 0.2\n', "on roll or pitch"),
+    ('[[step]]\naction = "transition"\n[[step]]\naction = "climb"\nheight_m = 40.0\n', "climb in forward flight"),
+    ('[[step]]\naction = "transition"\n[[step]]\naction = "test"\naxis = "roll"\nsignal = "sweep"\n'
+     'injection = "setpoint"\namplitude = 0.1\n', "setpoint sweep is flown only in hover"),
+    ('[[step]]\naction = "test"\naxis = "roll"\nsignal = "step"\ninjection = "output"\namplitude = 0.1\n',
+     "a setpoint step"),
 ])
-def test_scenarios_ardupilot_cannot_fly_are_refused_before_anything_starts(name, match):
+def test_scenarios_ardupilot_cannot_fly_are_refused_before_anything_starts(text, match):
     with pytest.raises(Exception, match=match):
-        check_scenario(load_scenario(name))
+        check_scenario(parse_scenario(text))
     with pytest.raises(Exception, match="starts on the ground"):
         check_scenario(parse_scenario('[initial]\nkind = "hover"\nheight_m = 10.0\n[[step]]\naction = "land"\n'))
+
+
+@pytest.mark.parametrize("name", ["step-roll", "step-pitch", "sweep-quad", "sweep-transition", "sweep-fw"])
+def test_the_shipped_test_scenarios_are_flyable_by_ardupilot(name):
+    check_scenario(load_scenario(name))  # held transitions, FBWA steps, SystemID and physics-side sweeps

@@ -1,0 +1,305 @@
+"""The report of ``qpsil autotune --autopilot ardupilot``: ``DIR/report.md``
+and a self-contained ``DIR/report.html``, laid out as the Python
+autopilot's (:mod:`qpsil.report`): the flown result first (stock against
+tuned on the firmware, per mode and axis, and the comparison with
+ArduPilot's own tuners), the parameters pushed, then how they were found
+(the model of ArduPilot's loops checked against the firmware, the tuning,
+the identification, the collection), the stage times and the commands.
+
+Every number is read from the files the stages left in ``DIR``
+(``validate/validation.json``, ``compare/compare.json``, ``tune.json``,
+``sysid.json``, ``collect/summary.json``, ``heldout/summary.json``), the
+figures drawn from them into ``DIR/figures/``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Any, Mapping
+
+from ._text import number
+from .report import align_tables, markdown_to_html
+
+METRICS = (("overshoot_pct", "overshoot %", ".2f"), ("rise_time", "rise s", ".3f"),
+           ("settling_time", "2 % settling s", ".3f"), ("steady_state_error", "steady error rad", ".4f"))
+
+
+def _load(path: Path) -> Any:
+    try:
+        return json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError):
+        return None
+
+
+def _n(v: Any, spec: str) -> str:
+    if v is None or (isinstance(v, float) and not math.isfinite(v)):
+        return "never" if spec.endswith("f") else "-"
+    return number(v, spec)
+
+
+def _table(header: list[str], rows: list[list[str]]) -> list[str]:
+    out = ["| " + " | ".join(header) + " |", "|" + "|".join(":---" for _ in header) + "|"]
+    out += ["| " + " | ".join(r) + " |" for r in rows]
+    return out + [""]
+
+
+def _settle(m: Mapping[str, Any]) -> str:
+    v = m.get("settling_time")
+    return "never" if v is None else number(v, ".3f")
+
+
+# -- figures -----------------------------------------------------------------------------------------------------
+
+def figures(out: Path) -> dict[str, Path]:
+    """Step figures from the validation and comparison files (matplotlib, Agg)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    made: dict[str, Path] = {}
+    folder = out / "figures"
+    folder.mkdir(parents=True, exist_ok=True)
+    val = _load(out / "validate" / "validation.json") or {}
+    for a in val.get("axes", []):
+        fig, ax = plt.subplots(figsize=(6.0, 3.2), dpi=110)
+        for name, style in (("stock", "tab:gray"), ("tuned", "tab:blue")):
+            s = a[name]
+            ax.plot(s["t"], s["y"], color=style, label=f"{name}, flown")
+            if s.get("y_model") is not None:
+                ax.plot(s["t"], s["y_model"], color=style, ls="--", lw=1, label=f"{name}, model")
+        amp = a["stock"]["amplitude"]
+        ax.axhline(amp, color="k", lw=0.6)
+        ax.axhspan(0.98 * amp, 1.02 * amp, color="k", alpha=0.06)
+        ax.set(xlabel="s after the step", ylabel=f"{a['axis']} rad", title=f"ArduPilot {a['mode']} {a['axis']}: "
+               f"0.2 rad step")
+        ax.legend(fontsize=7, loc="lower right")
+        fig.tight_layout()
+        path = folder / f"validate-{a['mode']}-{a['axis']}.png"
+        fig.savefig(path)
+        plt.close(fig)
+        made[f"validate/{a['mode']}/{a['axis']}"] = path
+    cmp = _load(out / "compare" / "compare.json") or {}
+    for axis in cmp.get("axes", []):
+        fig, ax = plt.subplots(figsize=(6.0, 3.2), dpi=110)
+        for row in cmp.get("rows", []):
+            s = row.get("steps", {}).get(axis)
+            if s:
+                ax.plot(s["t"], s["y"], label=row["method"])
+        ax.axhline(0.2, color="k", lw=0.6)
+        ax.axhspan(0.196, 0.204, color="k", alpha=0.06)
+        ax.set(xlabel="s after the step", ylabel=f"{axis} rad", title=f"hover {axis}: stock, qpsil and ArduPilot's tuners")
+        ax.legend(fontsize=7, loc="lower right")
+        fig.tight_layout()
+        path = folder / f"compare-{axis}.png"
+        fig.savefig(path)
+        plt.close(fig)
+        made[f"compare/{axis}"] = path
+    return made
+
+
+# -- sections ----------------------------------------------------------------------------------------------------
+
+def _result(out: Path, figs: Mapping[str, Path]) -> list[str]:
+    val = _load(out / "validate" / "validation.json")
+    if not val:
+        return ["## Result", "", "(no validation yet)", ""]
+    lines = ["## Result: stock against tuned, flown by ArduPlane SITL", "",
+             "0.2 rad steps (QSTABILIZE in hover, FBWA in the held transition and in cruise), input shaping off, "
+             "the JSBSim truth over 3 s after the onset ArduPilot's RC_CHANNELS showed; the tuned set pushed "
+             "before take-off, verified. *better*: lower ITAE, 2 % settling and overshoot no worse.", ""]
+    rows = []
+    for a in val["axes"]:
+        s, t = a["stock"]["metrics"], a["tuned"]["metrics"]
+        cells = [f"{a['mode']}/{a['axis']}"]
+        for key, _, spec in METRICS:
+            cells.append(f"{_n(s.get(key), spec)} -> {_n(t.get(key), spec)}")
+        cells += [f"{_n(s.get('itae'), '.4f')} -> {_n(t.get('itae'), '.4f')}", "better" if a["better"] else "not better"]
+        rows.append(cells)
+    lines += _table(["mode/axis"] + [lab for _, lab, _ in METRICS] + ["ITAE", "verdict"], rows)
+    lines += [f"Pushed {len(val['pushed'])} parameters; the tuned flight flew them (read back from the vehicle).", ""]
+    for key in sorted(figs):
+        if key.startswith("validate/"):
+            lines += [f"![{key}]({figs[key].relative_to(out).as_posix()})", ""]
+    return lines
+
+
+def _comparison(out: Path, figs: Mapping[str, Path]) -> list[str]:
+    cmp = _load(out / "compare" / "compare.json")
+    if not cmp:
+        return []
+    lines = ["## Against ArduPilot's own tuners (hover)", "",
+             "Each tuner in its own flight as ArduPilot documents it (QAUTOTUNE: mode 22 from QLOITER, land and "
+             "disarm in it to save; QUIKTUNE: aux function 181, tune then save), the parameters it saved read "
+             "back and flown on the same hover steps as stock and qpsil's. Tuning flight time: the time of the "
+             "tuning manoeuvres (QAUTOTUNE: in the mode until *Success*; QUIKTUNE: start to *DONE*; qpsil: its "
+             "hover tests in both collection flights, lead-ins included).", ""]
+    header = ["method"]
+    for axis in cmp["axes"]:
+        header += [f"{axis} overshoot %", f"{axis} rise s", f"{axis} 2 % settling s", f"{axis} steady error rad"]
+    header += ["tuning flight s", "result"]
+    rows = []
+    for r in cmp["rows"]:
+        cells = [r["method"]]
+        for axis in cmp["axes"]:
+            m = (r.get("steps", {}).get(axis) or {}).get("metrics")
+            if m:
+                cells += [_n(m.get("overshoot_pct"), ".2f"), _n(m.get("rise_time"), ".3f"), _settle(m),
+                          _n(m.get("steady_state_error"), ".4f")]
+            else:
+                cells += ["-"] * 4
+        cells += [_n(r.get("tune_s"), ".0f"), str(r.get("result", ""))]
+        rows.append(cells)
+    lines += _table(header, rows)
+    verdicts = cmp.get("qpsil_at_least_as_good", {})
+    for method, v in verdicts.items():
+        if v is None:
+            lines.append(f"- against {method}: it did not complete (see below)")
+            continue
+        per = ", ".join(f"{a}: overshoot {'ok' if x['overshoot'] else 'WORSE'}, settling "
+                        f"{'ok' if x['settling'] else 'WORSE'}" for a, x in v["axes"].items())
+        lines.append(f"- against {method}: {'at least as good' if v['all'] else 'NOT at least as good'} ({per}; "
+                     f"flight time {'no more' if v['time'] else 'MORE'})")
+    lines.append("")
+    for key in sorted(figs):
+        if key.startswith("compare/"):
+            lines += [f"![{key}]({figs[key].relative_to(out).as_posix()})", ""]
+    for r in cmp.get("methods", []):
+        lines += [f"### {r['method']}", "", f"Result: {r['result']}; {_n(r.get('tune_s'), '.0f')} s tuning, "
+                  f"{_n(r.get('flight_s'), '.0f')} s the whole flight."]
+        if r.get("set"):
+            lines.append("Set before the tune: " + ", ".join(f"`{k} = {v:g}`" for k, v in r["set"].items())
+                         + " (docs/ardupilot.md says why).")
+        if r.get("params"):
+            lines.append("Saved: " + ", ".join(f"`{k}` {r['params_before'].get(k, float('nan')):.4g} -> {v:.4g}"
+                                               for k, v in sorted(r["params"].items())))
+        msgs = [m for m in r.get("messages", []) if "%" not in m][:12]
+        if msgs:
+            lines += ["", "Its messages: " + "; ".join(f"*{m}*" for m in msgs)]
+        lines.append("")
+    return lines
+
+
+def _parameters(out: Path) -> list[str]:
+    tune = _load(out / "tune.json")
+    if not tune:
+        return []
+    rows = []
+    for a in tune["axes"]:
+        for k in a["keys"]:
+            name = a["parameters"][k]
+            lo, hi = a["bounds"][k]
+            rows.append([name, _n(a["stock"][k], ".4g"), _n(a["pushed"][name], ".4g"), f"{lo:g}..{hi:g}"])
+    lines = ["## Parameters pushed", "", "Written with `qpsil push` (profile `ardupilot`: documented ranges, all or "
+             "nothing, each write verified by its echo); `gains.toml` holds them as `[params]`.", ""]
+    return lines + _table(["parameter", "stock", "tuned", "DE bounds"], rows)
+
+
+def _check(out: Path) -> list[str]:
+    val = _load(out / "validate" / "validation.json")
+    if not val:
+        return []
+    lines = ["## The model of ArduPilot's loops against the firmware", "",
+             "The stock flight's steps flown again by qpsil's model (the identified plant inside the firmware's "
+             "structure, tuner/apcopter.py and tuner/apfixedwing.py, with the stock parameters): rise within "
+             "10 %, overshoot within 10 % or 1 percentage point.", ""]
+    rows = []
+    for c in val["check"]["steps"]:
+        rows.append([c["key"], _n(c.get("rise_flown"), ".3f"), _n(c.get("rise_model"), ".3f"),
+                     _n(c.get("rise_error_pct"), "+.1f"), _n(c.get("overshoot_flown"), ".2f"),
+                     _n(c.get("overshoot_model"), ".2f"), "ok" if c["ok"] else "outside"])
+    lines += _table(["mode/axis", "rise flown s", "rise model s", "rise error %", "overshoot flown %",
+                     "overshoot model %", "check"], rows)
+    return lines
+
+
+def _tuning(out: Path) -> list[str]:
+    tune = _load(out / "tune.json")
+    if not tune:
+        return []
+    s = tune["settings"]
+    lines = ["## Tuning", "", f"DE/rand/1/bin, population {s['population']}, {s['generations']} generations, "
+             f"F {s['mutation']}, CR {s['recombination']}, seed {s['seed']}; each candidate flies a "
+             f"{s['amplitude']} rad step for {s['horizon_s']} s on the plant and on its control effectiveness "
+             f"x{', x'.join(str(g) for g in s['plant_gains'][1:])} (the worst counts); the stock gains are one "
+             "member of the first population (tuner/aptune.py says the cost).", ""]
+    rows = []
+    for a in tune["axes"]:
+        for plant, p in a["predicted"].items():
+            rows.append([f"{a['mode'] if a['mode'] == 'quad' else 'fw gains'}/{a['axis']}", plant,
+                         _n(a["stock_cost"], ".3f"), _n(a["cost"], ".3f"),
+                         _n(p["stock"]["overshoot_pct"], ".2f") + " -> " + _n(p["tuned"]["overshoot_pct"], ".2f"),
+                         _n(p["stock"]["rise_time"], ".3f") + " -> " + _n(p["tuned"]["rise_time"], ".3f"),
+                         _settle(p["stock"]) + " -> " + _settle(p["tuned"])])
+    lines += _table(["tuned", "plant", "cost stock", "cost tuned", "predicted overshoot %", "predicted rise s",
+                     "predicted 2 % settling s"], rows)
+    return lines
+
+
+def _identification(out: Path) -> list[str]:
+    sysid = _load(out / "sysid.json")
+    if not sysid:
+        return []
+    lines = ["## Identification", "", "Rate models per mode and axis (model.json), fitted on the training flight, "
+             "scored on the held-out one (other signals, another seed): one step ahead on the rate, and the "
+             "closed-loop replay of each held-out test through the model of ArduPilot's loop on the attitude.", ""]
+    rows = []
+    for r in sysid["rows"]:
+        rows.append([r["key"] + (" **(chosen)**" if r["chosen"] else ""), r["candidate"],
+                     f"{r['output']} <- {', '.join(r['inputs'])}", _n(r.get("one_step_r2"), ".5f"),
+                     _n(r.get("one_step_rmse"), ".2e"), _n(r.get("closed_loop_r2"), ".3f"),
+                     _n(r.get("closed_loop_min_r2"), ".3f"), _n(r.get("train_score"), ".3f")])
+    lines += _table(["mode/axis", "model", "signals", "held-out 1-step R2", "RMSE rad/s", "closed-loop R2",
+                     "worst test", "training score"], rows)
+    for key, d in sysid.get("drift", {}).items():
+        lines.append(f"- {key} drift (velocity from attitude): held-out one-step R2 {_n(d.get('one_step_r2'), '.5f')}")
+    return lines + [""]
+
+
+def _collection(out: Path) -> list[str]:
+    lines = ["## Collection", ""]
+    rows = []
+    for name in ("collect", "heldout"):
+        s = _load(out / name / "summary.json")
+        if not s:
+            continue
+        kinds: dict[str, int] = {}
+        for t in s.get("ardupilot_tests", []):
+            k = f"{t.get('mode')} {t.get('signal')} ({t.get('kind', 'stick')})"
+            kinds[k] = kinds.get(k, 0) + 1
+        rows.append([name, _n(s.get("sim_time_s"), ".0f"), _n(s.get("wall_time_s"), ".1f"),
+                     ", ".join(f"{v} x {k}" for k, v in kinds.items())])
+    return lines + _table(["flight", "simulated s", "wall s", "tests"], rows)
+
+
+def _stages(out: Path, records: Mapping[str, Any]) -> list[str]:
+    rows = [[name, "skipped" if getattr(r, "skipped", False) else _n(getattr(r, "seconds", None), ".1f"),
+             getattr(r, "summary", "")] for name, r in records.items()]
+    lines = ["## Stages", ""] + _table(["stage", "wall s", "summary"], rows)
+    return lines + ["Regenerate: `qpsil autotune --autopilot ardupilot --out DIR` (a rerun resumes; `--force STAGES` "
+                    "redoes stages); `qpsil push DIR/gains.toml --profile ardupilot --to tcp:HOST:PORT` pushes the "
+                    "set to a vehicle.", ""]
+
+
+
+
+def build_markdown(out: Path, records: Mapping[str, Any]) -> str:
+    figs = figures(out)
+    lines = ["# qpsil autotune on ArduPilot's own loops", ""]
+    for part in (_result(out, figs), _comparison(out, figs), _parameters(out), _check(out), _tuning(out),
+                 _identification(out), _collection(out), _stages(out, records)):
+        lines += part
+    return align_tables("\n".join(lines))
+
+
+def write_report(out: Path, records: Mapping[str, Any]) -> tuple[Path, Path]:
+    md = build_markdown(out, records)
+    md_path, html_path = out / "report.md", out / "report.html"
+    md_path.write_text(md)
+    html_path.write_text(markdown_to_html(md, out))
+    return md_path, html_path
+
+
+__all__ = ["write_report", "build_markdown", "figures"]

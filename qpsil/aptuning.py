@@ -1,0 +1,277 @@
+"""The tune, validate and compare stages of ``qpsil autotune --autopilot
+ardupilot`` (:mod:`qpsil.apautotune`): what they compute from the models
+and the flights.
+
+* :func:`tune_all`: hover roll and pitch on their own plants, then the
+  fixed-wing gains on the cruise and held-transition plants together (the
+  transition flying the hover rate gains just tuned); the vehicle's gains
+  are the baseline every prediction is compared with;
+* :func:`validate`: the stock and the tuned step flights, each step beside
+  qpsil's model of it, and the model check against the firmware: on the
+  stock flight the model's rise time within 10 % of the flown one and its
+  overshoot within 10 % of the flown one or 1 percentage point, whichever
+  is wider (an overshoot of a few tenths of a per cent is a few tenths of
+  a milliradian on 0.2 rad: a relative band there measures nothing);
+* :func:`compare`: QAUTOTUNE and QUIKTUNE, each tuned in its own flight
+  and then flown on the same hover steps, beside stock and qpsil's tune.
+
+A verdict per mode and axis: *better* when the tuned step's ITAE is lower
+and its 2 % settling time and overshoot are no worse (an overshoot within
+0.5 percentage point of the stock one counts as no worse).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from typing import TYPE_CHECKING, Any, Callable, Mapping, Sequence
+
+import numpy as np
+
+from kernel import gainsfile
+from tuner import apcopter, aploops, aptune
+
+if TYPE_CHECKING:
+    from .apautotune import ApAutotune, ApAutotuneOptions
+
+RISE_TOL = 0.10
+OVERSHOOT_TOL, OVERSHOOT_FLOOR_PP = 0.10, 1.0
+OVERSHOOT_SAME_PP = 0.5
+COMPARED = ("overshoot_pct", "rise_time", "settling_time", "steady_state_error", "itae")
+
+
+def tune_all(models: Mapping[str, Mapping[str, Any]], params: Mapping[str, float], opts: "ApAutotuneOptions",
+             airspeed: Mapping[str, Sequence[float]], *,
+             progress: Callable[[str, int, int], None] | None = None) -> dict[str, Any]:
+    """Every tuned mode/axis (module doc): ``params`` (ArduPilot name ->
+    value, the set to push), ``json`` (the tune.json document), a summary."""
+    settings = aptune.TuneSettings(population=opts.population, generations=opts.generations, seed=opts.seed,
+                                   horizon_s=opts.horizon_s)
+    out_params: dict[str, float] = {}
+    doc: dict[str, Any] = {"settings": {"population": settings.population, "generations": settings.generations,
+                                        "mutation": settings.mutation, "recombination": settings.recombination,
+                                        "seed": settings.seed, "amplitude": settings.amplitude,
+                                        "horizon_s": settings.horizon_s, "plant_gains": list(settings.plant_gains)},
+                           "axes": []}
+    summary = []
+    tuned_quad: dict[str, dict[str, float]] = {}
+
+    def speed(mode: str, default: float) -> float:
+        v = [x for x in airspeed.get(mode, []) if math.isfinite(x) and x > 1.0]
+        return float(np.mean(v)) if v else default
+
+    def record(res: aptune.TuneResult, plants: Sequence[aptune.Plant]) -> None:
+        out_params.update(res.params())
+        doc["axes"].append({"mode": res.mode, "axis": res.axis, "keys": list(res.keys),
+                            "parameters": {k: aptune.param_name(res.mode, res.axis, k) for k in res.keys},
+                            "bounds": {k: list(v) for k, v in aptune.bounds(res.mode, res.axis).items()},
+                            "stock": res.stock, "tuned": res.best, "pushed": res.params(), "cost": res.cost,
+                            "stock_cost": res.stock_cost, "evaluations": res.evaluations,
+                            "history": res.history.tolist(), "plants": [p.label for p in plants],
+                            "predicted": {k: {"stock": v["stock"], "tuned": v["tuned"]}
+                                          for k, v in res.predicted.items()},
+                            "curves": {k: {"t": v["t"][::3].tolist(), "stock": v["stock_y"][::3].tolist(),
+                                           "tuned": v["tuned_y"][::3].tolist()} for k, v in res.predicted.items()}})
+        summary.append(f"{res.mode}/{res.axis} {res.stock_cost:.2f} -> {res.cost:.2f}")
+
+    for axis in opts.axes:
+        if "quad" not in opts.modes:
+            break
+        sp = aploops.spec("quad", axis)
+        m = models[sp.key]
+        plants = [aptune.Plant(aploops.build(sp, m["rate"], params, drift=m["drift"]), label="quad")]
+        res = aptune.tune("quad", axis, plants, aptune.stock_values("quad", axis, params), settings,
+                          progress=lambda g, n, c, a=axis: progress(f"quad/{axis}", g, n) if progress else None)
+        tuned_quad[axis] = res.best
+        record(res, plants)
+    for axis in opts.axes:
+        plants = []
+        for mode in ("fw", "transition"):
+            if mode not in opts.modes:
+                continue
+            sp = aploops.spec(mode, axis)
+            m = models[sp.key]
+            copter = aptune.copter_rate_gains(params, axis, tuned_quad.get(axis)) if mode == "transition" else None
+            v = speed(mode, opts.hold_airspeed_mps if mode == "transition" else 18.0)
+            plants.append(aptune.Plant(aploops.build(sp, m["rate"], params, airspeed=v, copter=copter), label=mode))
+        if not plants:
+            continue
+        res = aptune.tune("fw", axis, plants, aptune.stock_values("fw", axis, params), settings,
+                          progress=lambda g, n, c, a=axis: progress(f"fw/{axis}", g, n) if progress else None)
+        record(res, plants)
+    doc["params"] = out_params
+    return {"params": out_params, "json": doc, "summary": ", ".join(summary)}
+
+
+# -- validation ---------------------------------------------------------------------------------------------------
+
+def model_check(flown: Mapping[str, float], model: Mapping[str, float] | None) -> dict[str, Any]:
+    """Rise within 10 % and overshoot within max(10 %, 1 point) (module doc)."""
+    if model is None:
+        return {"ok": False, "why": "the model diverged"}
+    r_f, r_m = flown["rise_time"], model["rise_time"]
+    o_f, o_m = flown["overshoot_pct"], model["overshoot_pct"]
+    rise_ok = math.isfinite(r_f) and math.isfinite(r_m) and abs(r_m - r_f) <= RISE_TOL * r_f
+    o_band = max(OVERSHOOT_TOL * o_f, OVERSHOOT_FLOOR_PP)
+    os_ok = abs(o_m - o_f) <= o_band
+    return {"ok": bool(rise_ok and os_ok), "rise_flown": r_f, "rise_model": r_m,
+            "rise_error_pct": 100.0 * (r_m - r_f) / r_f if r_f and math.isfinite(r_f) else None,
+            "overshoot_flown": o_f, "overshoot_model": o_m, "overshoot_band_pp": o_band,
+            "rise_ok": bool(rise_ok), "overshoot_ok": bool(os_ok)}
+
+
+def verdict(stock: Mapping[str, float], tuned: Mapping[str, float]) -> bool:
+    """Tuned better than stock (module doc)."""
+    def le(a: float, b: float) -> bool:
+        return (not math.isfinite(b)) or (math.isfinite(a) and a <= b + 1e-9)
+    return bool(tuned["itae"] < stock["itae"] and le(tuned["settling_time"], stock["settling_time"])
+                and tuned["overshoot_pct"] <= stock["overshoot_pct"] + OVERSHOOT_SAME_PP)
+
+
+def _step_json(s: Any) -> dict[str, Any]:
+    return {"metrics": dict(s.metrics), "predicted": dict(s.predicted) if s.predicted else None,
+            "amplitude": s.amplitude, "t": s.t[::3].tolist(), "y": s.y[::3].tolist(),
+            "y_model": s.y_model[::3].tolist() if s.y_model is not None else None}
+
+
+def validate(run: "ApAutotune", models: Mapping[str, Mapping[str, Any]]) -> dict[str, Any]:
+    """Fly the stock and the tuned step flights; the validation document."""
+    from .apflights import SHAPING_OFF, flown_steps, fly, push_gains_hook, steps_scenario
+
+    o = run.opts
+    steps = [(m, a) for m in o.modes for a in o.axes]
+    text = steps_scenario(steps, seed=o.seed, horizon_s=o.horizon_s)
+    gains = gainsfile.load(run.path("gains.toml"))
+    pushed: dict[str, float] = {}
+    flights = {}
+    for name, hook in (("stock", None), ("tuned", push_gains_hook(gains, pushed))):
+        res = fly(name, text, run.path("validate", name), seed=o.seed, ardupilot_bin=o.ardupilot_bin,
+                  extra_params=SHAPING_OFF, before_release=hook, status=run._status("validate"))
+        flights[name] = res
+    flown = {name: flown_steps(run.path("validate", name, "session.mcap"), horizon_s=o.horizon_s, models=models)
+             for name in flights}
+    params_tuned = flown["tuned"][1]
+    for k, v in pushed.items():
+        have = params_tuned.get(k)
+        if have is None or abs(float(np.float32(have)) - float(np.float32(v))) > 1e-6 * max(1.0, abs(v)):
+            raise RuntimeError(f"the tuned flight flew {k} = {have}, not the {v:g} pushed")
+    axes = []
+    checks = []
+    for mode, axis in steps:
+        pick = {n: next((s for s in flown[n][0] if s.mode == mode and s.axis == axis), None) for n in flown}
+        if pick["stock"] is None or pick["tuned"] is None:
+            raise RuntimeError(f"the validation flights have no {mode}/{axis} step (logs in {run.path('validate')})")
+        s, t = pick["stock"], pick["tuned"]
+        check = model_check(s.metrics, s.predicted)
+        check["key"] = f"{mode}/{axis}"
+        checks.append(check)
+        axes.append({"mode": mode, "axis": axis, "stock": _step_json(s), "tuned": _step_json(t),
+                     "better": verdict(s.metrics, t.metrics),
+                     "improvement_pct": {m: _improvement(s.metrics[m], t.metrics[m]) for m in COMPARED}})
+    return {"axes": axes, "pushed": pushed, "improved": sum(a["better"] for a in axes),
+            "check": {"ok": all(c["ok"] for c in checks), "quad_ok": all(c["ok"] for c in checks
+                                                                        if c["key"].startswith("quad")),
+                      "steps": checks},
+            "flights": {n: {"sim_time_s": r.sim_time_s, "wall_time_s": r.wall_time_s, "log": str(r.log_path)}
+                        for n, r in flights.items()}}
+
+
+def _improvement(stock: float, tuned: float) -> float | None:
+    if not (math.isfinite(stock) and math.isfinite(tuned)) or abs(stock) < 1e-12:
+        return None
+    return 100.0 * (abs(stock) - abs(tuned)) / abs(stock)
+
+
+# -- the comparison with ArduPilot's own tuners ---------------------------------------------------------------
+
+def _watch() -> tuple[str, ...]:
+    names: list[str] = []
+    for axis in ("roll", "pitch"):
+        names += list(apcopter.param_names(axis).values())
+    return tuple(dict.fromkeys(names))
+
+
+def compare(run: "ApAutotune", models: Mapping[str, Mapping[str, Any]]) -> dict[str, Any]:
+    """QAUTOTUNE and QUIKTUNE (module doc), beside stock and qpsil from the
+    validation flights (their hover steps fly the same scenario prefix)."""
+    from sil.scenario import toml_step
+
+    from .apautotune import tests_time
+    from .apflights import SHAPING_OFF, flown_steps, fly, push_params_hook, steps_scenario
+
+    o = run.opts
+    axes = tuple(o.axes)
+    steps_text = steps_scenario([("quad", a) for a in axes], seed=o.seed, horizon_s=o.horizon_s)
+    watch = _watch()
+    methods = []
+    for method in o.compare:
+        folder = run.path("compare", method)
+        params = {"Q_AUTOTUNE_AGGR": float(o.qautotune_aggr)} if method == "qautotune" else {}
+        head = (f'[scenario]\nname = "{method}"\ndescription = "ArduPilot\'s {method.upper()} on '
+                f'{", ".join(axes)}, as its documentation runs it"\nseed = {o.seed}\n\n')
+        if params:
+            head += "[params]\n" + "".join(f"{k} = {v!r}\n" for k, v in params.items()) + "\n"
+        body = toml_step("arm") + toml_step("takeoff", height_m=10.0) + toml_step("hover", duration_s=5.0)
+        if method == "quiktune":
+            body += toml_step("land")
+
+        async def program(session: Any, method: str = method) -> None:
+            if method == "qautotune":
+                await session.qautotune(axes, watch=watch)
+            else:
+                await session.quiktune(axes, watch=watch)
+
+        res = fly("tune", head + body, folder / "tune", seed=o.seed, ardupilot_bin=o.ardupilot_bin,
+                  after_step={2: program}, status=run._status("compare"))
+        summary = json.loads((folder / "tune" / "summary.json").read_text())
+        runs = summary.get("ardupilot_tuning", [])
+        info = runs[-1] if runs else {"ok": False, "result": "no tuning run recorded", "tune_s": math.nan}
+        before, after = info.get("params_before", {}), info.get("params_after", {})
+        changed = {k: v for k, v in after.items() if k in before and abs(v - before[k]) > 1e-9 * max(1.0, abs(v))}
+        row: dict[str, Any] = {"method": method, "ok": bool(info.get("ok")), "result": info.get("result"),
+                               "tune_s": float(info.get("tune_s", math.nan)), "flight_s": res.sim_time_s,
+                               "params": changed, "params_before": before, "messages": info.get("messages", []),
+                               "set": params, "steps": {}}
+        if row["ok"]:
+            pushed: dict[str, float] = {}
+            fly("steps", steps_text, folder / "steps", seed=o.seed, ardupilot_bin=o.ardupilot_bin,
+                extra_params=SHAPING_OFF, before_release=push_params_hook(changed, pushed),
+                status=run._status("compare"))
+            flown, _ = flown_steps(folder / "steps" / "session.mcap", horizon_s=o.horizon_s)
+            row["steps"] = {s.axis: _step_json(s) for s in flown if s.mode == "quad"}
+        methods.append(row)
+    validation = json.loads(run.path("validate", "validation.json").read_text())
+    ours = {a["axis"]: a for a in validation["axes"] if a["mode"] == "quad"}
+    collect = [json.loads(run.path(n, "summary.json").read_text()) for n in ("collect", "heldout")]
+    qpsil_row = {"method": "qpsil", "ok": True, "result": "identified and tuned on the model",
+                 "tune_s": sum(tests_time(c) for c in collect),
+                 "tune_train_s": tests_time(collect[0]),
+                 "flight_s": sum(float(c.get("sim_time_s", 0.0)) for c in collect),
+                 "steps": {a: v["tuned"] for a, v in ours.items()}}
+    stock_row = {"method": "stock", "ok": True, "result": "the shipped parameters", "tune_s": 0.0,
+                 "steps": {a: v["stock"] for a, v in ours.items()}}
+    return {"axes": list(axes), "methods": methods, "rows": [stock_row, qpsil_row] + methods,
+            "qpsil_at_least_as_good": _at_least(qpsil_row, methods, axes)}
+
+
+def _at_least(ours: Mapping[str, Any], methods: Sequence[Mapping[str, Any]], axes: Sequence[str]) -> dict[str, Any]:
+    """On each axis: qpsil's overshoot and 2 % settling no worse than each
+    baseline's that completed, and no more tuning flight time."""
+    out: dict[str, Any] = {}
+    for m in methods:
+        if not m["ok"] or not m["steps"]:
+            out[m["method"]] = None
+            continue
+        per = {}
+        for a in axes:
+            q, b = ours["steps"][a]["metrics"], m["steps"][a]["metrics"]
+            settle_q, settle_b = q["settling_time"], b["settling_time"]
+            settle_ok = (not math.isfinite(settle_b)) or (math.isfinite(settle_q) and settle_q <= settle_b + 1e-9)
+            per[a] = {"overshoot": bool(q["overshoot_pct"] <= b["overshoot_pct"] + 1e-9), "settling": bool(settle_ok)}
+        out[m["method"]] = {"axes": per, "time": bool(ours["tune_s"] <= m["tune_s"]),
+                            "all": bool(all(v["overshoot"] and v["settling"] for v in per.values())
+                                        and ours["tune_s"] <= m["tune_s"])}
+    return out
+
+
+__all__ = ["tune_all", "validate", "compare", "model_check", "verdict"]
