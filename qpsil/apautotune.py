@@ -248,14 +248,17 @@ class ApAutotune:
     def _compare(self) -> tuple[str, dict[str, Any]]:
         from .aptuning import compare
 
-        data = compare(self, self._models())
+        data = compare(self)
         _write_json(self.path("compare", "compare.json"), clean(data))
         parts = [f"{r['method']} {'done' if r['ok'] else 'failed'} in {r['tune_s']:.0f} s" for r in data["methods"]]
         return "; ".join(parts) or "nothing compared", {}
 
     def _report(self) -> tuple[str, dict[str, Any]]:
-        from .apreport import write_report
+        from .apreport import _joined, write_report
 
+        joined = _joined(self.out)
+        if joined is not None:  # the comparison table's numbers, for benchmarks and scripts
+            _write_json(self.path("comparison.json"), clean(joined))
         md, html = write_report(self.out, self.records)
         return f"{md} and {html}", {}
 
@@ -288,8 +291,10 @@ class ApAutotune:
                   self._validate, out("validate/validation.json")),
         ]
         if o.compare and "quad" in o.modes:
-            stages.append(Stage("compare", lambda: ({**base, "code": code, "compare": o.compare,
-                                                     "aggr": o.qautotune_aggr, **flights}, files("model.json")),
+            # ArduPilot's tuners fly on their own: nothing of qpsil's tune is an input
+            stages.append(Stage("compare", lambda: ({"qpsil": __version__, "axes": o.axes, "seed": o.seed,
+                                                     "horizon_s": o.horizon_s, "code": _code_digest("aptuning.py"),
+                                                     "compare": o.compare, "aggr": o.qautotune_aggr, **flights}, []),
                                 self._compare, out("compare/compare.json")))
         stages.append(Stage("report", lambda: ({**base, "code": _code_digest("apreport.py", "report.py")},
                                                [p for p in files("sysid.json", "tune.json", "validate/validation.json",

@@ -10,13 +10,14 @@ Per mode and axis (:mod:`tuner.aploops` names the signals):
   test's own mode; the segment starts there): the body rate, the plant's
   inputs (the mixer input recovered from the motors, the surface, in hover
   the body velocity of the tilt's drift);
-* **candidates**, for each lag pair of :data:`ORDERS`: least-squares ARX
-  and the paper's RBF-NNARX (5 Gaussian neurons, CT training,
-  :func:`sysid.training.train_rbf`) on every test, and the two-stage ARX
+* **candidates**: for each lag pair of :data:`ORDERS`, least-squares ARX
+  on every test and the two-stage ARX
   (``arx-sweep``): the rate dynamics from the sweeps alone, then the drift
   term from what they leave of the stick doublets; in hover also the drift
   model (ARX, velocity from the attitude: the kinematics of a tilted hover,
-  identified);
+  identified); then the paper's RBF-NNARX (5 Gaussian neurons, CT training,
+  :func:`sysid.training.train_rbf`) on every test at the lags of the best
+  linear candidate;
 * **choice**: the candidate that best matches the training flight (the
   mean R2 of the closed-loop replay of its replayable tests, stick
   doublets and physics-side signals: the recorded setpoint and injected
@@ -185,24 +186,25 @@ class Candidate:
 def _fit_two_stage(sp: aploops.AxisSpec, sweeps: Sequence[TestData], others: Sequence[TestData],
                    layout: RegressorLayout) -> Any:
     """ARX of the rate from the controls on the sweeps (the small-signal
-    dynamics they carry up to the rate loop's band), then, where the axis
-    has a drift, its coefficient by least squares on what that model leaves
-    of the other tests (the stick doublets: large, slow tilts); without a
-    drift, the sweeps' model alone."""
+    dynamics they carry up to the rate loop's band), then the coefficient
+    of the slow term (hover: the drift; forward flight: the attitude) by
+    least squares on what that model leaves of the other tests (the stick
+    doublets: large, slow changes of attitude)."""
     ctrl = sp.controls
     small = fit_arx([t.arrays((sp.rate,), ctrl) for t in sweeps],
                     RegressorLayout((sp.rate,), ctrl, layout.ny, layout.nu, layout.dt))
     b = np.zeros((1, len(layout.input_names), layout.nu))
     b[:, :len(ctrl), :] = small.b
     c_drift = 0.0
-    if sp.drift_input is not None:
+    extra = sp.rate_inputs[len(ctrl):]  # the drift regressor (hover) or the attitude (forward flight)
+    if extra:
         res, reg = [], []
         for t in others:
             y, u = t.arrays((sp.rate,), ctrl)
             pred = one_step(small, y, u)
             k = len(y) - len(pred)
             res.append(y[k:, 0] - pred[:, 0])
-            reg.append(t.signals[sp.drift_input][k - 1:len(y) - 1])
+            reg.append(t.signals[extra[0]][k - 1:len(y) - 1])
         x, r = np.concatenate(reg), np.concatenate(res)
         c_drift = float(x @ r / (x @ x)) if float(x @ x) > 0 else 0.0
         b[0, len(ctrl), 0] = c_drift
@@ -216,9 +218,12 @@ def _fit(kind: str, segments: list[tuple[np.ndarray, np.ndarray]], layout: Regre
     return train_rbf(segments, RbfStructure.paper(layout), seed).model
 
 
+KINDS = ("arx-sweep", "arx", "rbf")
+
+
 def identify(sp: aploops.AxisSpec, train: Sequence[TestData], held: Sequence[TestData], *, seed: int = 0,
-             progress: Callable[[str], None] | None = None) -> dict[str, Any]:
-    """Candidates, choice and held-out scores of one mode/axis (module doc)."""
+             kinds: Sequence[str] = KINDS, progress: Callable[[str], None] | None = None) -> dict[str, Any]:
+    """Candidates (of ``kinds``), choice and held-out scores of one mode/axis (module doc)."""
     if not train:
         raise IdentifyError(f"{sp.key}: the training flight has no test on it")
     if not held:
@@ -233,10 +238,15 @@ def identify(sp: aploops.AxisSpec, train: Sequence[TestData], held: Sequence[Tes
     sweeps = [t for t in train if t.signal == "sweep"]
     others = [t for t in train if t.signal != "sweep"]
     cands: list[Candidate] = []
-    for kind in ("arx-sweep", "arx", "rbf"):
+    for kind in kinds:
         if kind == "arx-sweep" and not (sweeps and others):
             continue
-        for ny, nu in ORDERS:
+        orders = ORDERS
+        if kind == "rbf":  # one network, at the lags the best linear candidate chose (training one costs most)
+            lin = [c for c in cands if c.model is not None and math.isfinite(c.train_cl)]
+            best = max(lin, key=lambda c: c.train_cl) if lin else None
+            orders = ((best.ny, best.nu),) if best else ORDERS[:1]
+        for ny, nu in orders:
             name = f"{kind}-{ny}-{nu}"
             if progress:
                 progress(f"{sp.key} {name}")

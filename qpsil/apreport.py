@@ -81,7 +81,7 @@ def figures(out: Path) -> dict[str, Path]:
         fig.savefig(path)
         plt.close(fig)
         made[f"validate/{a['mode']}/{a['axis']}"] = path
-    cmp = _load(out / "compare" / "compare.json") or {}
+    cmp = _joined(out) or {}
     for axis in cmp.get("axes", []):
         fig, ax = plt.subplots(figsize=(6.0, 3.2), dpi=110)
         for row in cmp.get("rows", []):
@@ -126,8 +126,19 @@ def _result(out: Path, figs: Mapping[str, Path]) -> list[str]:
     return lines
 
 
+def _joined(out: Path) -> dict[str, Any] | None:
+    """compare.json beside stock and qpsil's validation (qpsil.aptuning.comparison)."""
+    from .aptuning import comparison
+
+    cmp, val = _load(out / "compare" / "compare.json"), _load(out / "validate" / "validation.json")
+    collect = [_load(out / n / "summary.json") for n in ("collect", "heldout")]
+    if not cmp or not val or None in collect:
+        return None
+    return {**cmp, **comparison(cmp, val, collect)}  # type: ignore[arg-type]
+
+
 def _comparison(out: Path, figs: Mapping[str, Path]) -> list[str]:
-    cmp = _load(out / "compare" / "compare.json")
+    cmp = _joined(out)
     if not cmp:
         return []
     lines = ["## Against ArduPilot's own tuners (hover)", "",
@@ -222,9 +233,10 @@ def _tuning(out: Path) -> list[str]:
     s = tune["settings"]
     lines = ["## Tuning", "", f"DE/rand/1/bin, population {s['population']}, {s['generations']} generations, "
              f"F {s['mutation']}, CR {s['recombination']}, seed {s['seed']}; each candidate flies a "
-             f"{s['amplitude']} rad step for {s['horizon_s']} s on the plant and on its control effectiveness "
-             f"x{', x'.join(str(g) for g in s['plant_gains'][1:])} (the worst counts); the stock gains are one "
-             "member of the first population (tuner/aptune.py says the cost).", ""]
+             f"{s['amplitude']} rad step for {s['horizon_s']} s on the plant and on its variants (control "
+             f"effectiveness, drift coupling) {', '.join('x%g/x%g' % tuple(v) for v in s['variants'][1:])} (the "
+             "worst counts); the stock gains are one member of the first population (tuner/aptune.py says the "
+             "cost).", ""]
     rows = []
     for a in tune["axes"]:
         for plant, p in a["predicted"].items():

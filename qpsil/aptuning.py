@@ -11,7 +11,8 @@ and the flights.
   stock flight the model's rise time within 10 % of the flown one and its
   overshoot within 10 % of the flown one or 1 percentage point, whichever
   is wider (an overshoot of a few tenths of a per cent is a few tenths of
-  a milliradian on 0.2 rad: a relative band there measures nothing);
+  a milliradian on 0.2 rad: a relative band there measures nothing); a
+  step that reaches 90 % in neither agrees on its rise;
 * :func:`compare`: QAUTOTUNE and QUIKTUNE, each tuned in its own flight
   and then flown on the same hover steps, beside stock and qpsil's tune.
 
@@ -51,7 +52,8 @@ def tune_all(models: Mapping[str, Mapping[str, Any]], params: Mapping[str, float
     doc: dict[str, Any] = {"settings": {"population": settings.population, "generations": settings.generations,
                                         "mutation": settings.mutation, "recombination": settings.recombination,
                                         "seed": settings.seed, "amplitude": settings.amplitude,
-                                        "horizon_s": settings.horizon_s, "plant_gains": list(settings.plant_gains)},
+                                        "horizon_s": settings.horizon_s,
+                                        "variants": [list(v) for v in settings.variants]},
                            "axes": []}
     summary = []
     tuned_quad: dict[str, dict[str, float]] = {}
@@ -111,7 +113,8 @@ def model_check(flown: Mapping[str, float], model: Mapping[str, float] | None) -
         return {"ok": False, "why": "the model diverged"}
     r_f, r_m = flown["rise_time"], model["rise_time"]
     o_f, o_m = flown["overshoot_pct"], model["overshoot_pct"]
-    rise_ok = math.isfinite(r_f) and math.isfinite(r_m) and abs(r_m - r_f) <= RISE_TOL * r_f
+    both_slow = not math.isfinite(r_f) and not math.isfinite(r_m)  # neither reaches 90 % in the horizon
+    rise_ok = both_slow or (math.isfinite(r_f) and math.isfinite(r_m) and abs(r_m - r_f) <= RISE_TOL * r_f)
     o_band = max(OVERSHOOT_TOL * o_f, OVERSHOOT_FLOOR_PP)
     os_ok = abs(o_m - o_f) <= o_band
     return {"ok": bool(rise_ok and os_ok), "rise_flown": r_f, "rise_model": r_m,
@@ -191,12 +194,11 @@ def _watch() -> tuple[str, ...]:
     return tuple(dict.fromkeys(names))
 
 
-def compare(run: "ApAutotune", models: Mapping[str, Mapping[str, Any]]) -> dict[str, Any]:
-    """QAUTOTUNE and QUIKTUNE (module doc), beside stock and qpsil from the
-    validation flights (their hover steps fly the same scenario prefix)."""
+def compare(run: "ApAutotune") -> dict[str, Any]:
+    """QAUTOTUNE and QUIKTUNE (module doc): each one's tuning flight and its
+    step flight (:func:`comparison` sets them beside stock and qpsil)."""
     from sil.scenario import toml_step
 
-    from .apautotune import tests_time
     from .apflights import SHAPING_OFF, flown_steps, fly, push_params_hook, steps_scenario
 
     o = run.opts
@@ -240,17 +242,29 @@ def compare(run: "ApAutotune", models: Mapping[str, Mapping[str, Any]]) -> dict[
             flown, _ = flown_steps(folder / "steps" / "session.mcap", horizon_s=o.horizon_s)
             row["steps"] = {s.axis: _step_json(s) for s in flown if s.mode == "quad"}
         methods.append(row)
-    validation = json.loads(run.path("validate", "validation.json").read_text())
+    return {"axes": list(axes), "methods": methods}
+
+
+def comparison(compare_doc: Mapping[str, Any], validation: Mapping[str, Any],
+               collect: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
+    """The comparison table's rows: stock and qpsil from the validation
+    flights (their hover steps fly the same scenario prefix as the
+    baselines' step flights), then each of ArduPilot's tuners; and whether
+    qpsil's tune is at least as good as each (:func:`_at_least`).
+    ``collect``: the summaries of the two collection flights (qpsil's
+    tuning flight time is their hover tests)."""
+    from .apautotune import tests_time
+
+    axes = list(compare_doc["axes"])
     ours = {a["axis"]: a for a in validation["axes"] if a["mode"] == "quad"}
-    collect = [json.loads(run.path(n, "summary.json").read_text()) for n in ("collect", "heldout")]
     qpsil_row = {"method": "qpsil", "ok": True, "result": "identified and tuned on the model",
-                 "tune_s": sum(tests_time(c) for c in collect),
-                 "tune_train_s": tests_time(collect[0]),
+                 "tune_s": sum(tests_time(c) for c in collect), "tune_train_s": tests_time(collect[0]),
                  "flight_s": sum(float(c.get("sim_time_s", 0.0)) for c in collect),
                  "steps": {a: v["tuned"] for a, v in ours.items()}}
     stock_row = {"method": "stock", "ok": True, "result": "the shipped parameters", "tune_s": 0.0,
                  "steps": {a: v["stock"] for a, v in ours.items()}}
-    return {"axes": list(axes), "methods": methods, "rows": [stock_row, qpsil_row] + methods,
+    methods = list(compare_doc["methods"])
+    return {"axes": axes, "rows": [stock_row, qpsil_row] + methods,
             "qpsil_at_least_as_good": _at_least(qpsil_row, methods, axes)}
 
 
@@ -274,4 +288,4 @@ def _at_least(ours: Mapping[str, Any], methods: Sequence[Mapping[str, Any]], axe
     return out
 
 
-__all__ = ["tune_all", "validate", "compare", "model_check", "verdict"]
+__all__ = ["tune_all", "validate", "compare", "comparison", "model_check", "verdict"]

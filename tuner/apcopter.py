@@ -164,14 +164,16 @@ class CopterLoop:
 
     def run(self, setpoint: np.ndarray, gains: Mapping[str, np.ndarray | float] | None = None, *,
             injection: np.ndarray | None = None, exogenous: np.ndarray | None = None,
-            lanes: int | None = None, plant_gain: np.ndarray | float = 1.0) -> Response:
+            lanes: int | None = None, plant_gain: np.ndarray | float = 1.0,
+            drift_gain: np.ndarray | float = 1.0) -> Response:
         """Fly ``setpoint`` (N,) rad (the attitude target, deviation from the
         level before) with ``gains`` (model keys -> (S,) arrays or scalars,
         over :attr:`base`); ``injection`` (N,) mixer units added to the
         controller's output (a physics-side test signal); ``exogenous`` (N,
         n_in) values of the model's other inputs (deviations);
         ``plant_gain`` (S,) scales the command into the plant (a robustness
-        variant of the identified control effectiveness)."""
+        variant of the identified control effectiveness), ``drift_gain``
+        (S,) the drift's moment (of the identified sideslip coupling)."""
         sp = np.asarray(setpoint, dtype=float)
         n = len(sp)
         g = {**self.base, **dict(gains or {})}
@@ -210,6 +212,7 @@ class CopterLoop:
         inj = None if injection is None else np.asarray(injection, dtype=float)
         lim = cfg.mix_limit
         pg = np.broadcast_to(np.asarray(plant_gain, dtype=float), (S,))
+        dg = np.broadcast_to(np.asarray(drift_gain, dtype=float), (S,))
         seen = [(att, rate_prev)] * cfg.delay  # what the controller measures: ``delay`` periods old
         with np.errstate(over="ignore", invalid="ignore"):
             for k in range(n):
@@ -236,13 +239,14 @@ class CopterLoop:
                     v = drift.predict()
                     d_in[:, 0] = att
                     drift.push(v, d_in)
-                    inputs[:, vel_index] = v[:, 0] * np.abs(v[:, 0]) if squared else v[:, 0]
+                    inputs[:, vel_index] = dg * (v[:, 0] * np.abs(v[:, 0]) if squared else v[:, 0])
                 plant.push(y, inputs)
                 A[:, k], R[:, k], T[:, k], U[:, k], sat[:, k] = att, rate, target, u, limited
         return _freeze(np.arange(n) * dt, A, R, T, U, sat, cfg.divergence_bound)
 
     def step(self, amplitude: float, duration_s: float, gains: Mapping[str, np.ndarray | float] | None = None,
-             lanes: int | None = None, plant_gain: np.ndarray | float = 1.0) -> Response:
+             lanes: int | None = None, plant_gain: np.ndarray | float = 1.0,
+            drift_gain: np.ndarray | float = 1.0) -> Response:
         """The step test: the target steps to ``amplitude`` rad at t = 0."""
         n = int(round(duration_s / self.config.dt))
         return self.run(np.full(n, float(amplitude)), gains, lanes=lanes, plant_gain=plant_gain)

@@ -148,7 +148,9 @@ class FixedWingLoop:
 
     ``model``: a NarxModel whose outputs include the body rate (``rate``,
     default the first) and whose inputs include the surface command
-    (``control``, default the first); ``base``: the vehicle's values of the
+    (``control``, default the first) and may include the attitude (an
+    input named ``roll`` or ``pitch``: the loop feeds it the attitude it
+    integrates); ``base``: the vehicle's values of the
     model keys (:func:`axis_params`), which a run overrides per lane.
     """
 
@@ -162,6 +164,8 @@ class FixedWingLoop:
             self.input_index = 0 if control is None else ins.index(control)
         except ValueError as exc:
             raise TunerError(f"the model (outputs {outs}, inputs {ins}) lacks a signal: {exc}") from None
+        # the attitude, where the model takes it (named roll or pitch): fed back as the loop integrates it
+        self.attitude_index = next((ins.index(n) for n in ("roll", "pitch") if n in ins), None)
         if abs(float(model.dt) - config.dt) > 1e-6 * config.dt:
             raise TunerError(f"the rate model's dt {model.dt} s is not the loop period {config.dt} s")
 
@@ -249,6 +253,8 @@ def _run(loop: FixedWingLoop, setpoint, gains, copter, injection, exogenous, lan
             if ex is not None:
                 inputs[:] = ex[k]
             inputs[:, loop.input_index] = u * pg
+            if loop.attitude_index is not None:
+                inputs[:, loop.attitude_index] = att
             if qpid is not None:
                 out = qpid.update(np.radians(desired), meas, q_limited) + qpid.ff
                 if mixer_injection is not None:

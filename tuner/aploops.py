@@ -7,11 +7,11 @@ mode        ArduPilot's loop                   plant model (rate <- inputs)     
 =========== ================================== ===================================== ========================
 quad        AC_AttitudeControl + Q_A_RAT_*     p <- mix_roll, vy|vy| (q <- mix_pitch, vy <- roll (vx <- pitch):
             (:mod:`tuner.apcopter`)            vx|vx|)                               the tilt's drift
-transition  RLL2SRV/PTCH2SRV angle loop ->     p <- aileron, mix_roll (q <-
-            RLL_RATE_* on the surface and      elevator, mix_pitch)
+transition  RLL2SRV/PTCH2SRV angle loop ->     p <- aileron, mix_roll, roll (q <-
+            RLL_RATE_* on the surface and      elevator, mix_pitch, pitch)
             Q_A_RAT_* on the mixer
-fw          AP_RollController /                p <- aileron (q <- elevator)
-            AP_PitchController
+fw          AP_RollController /                p <- aileron, roll (q <- elevator,
+            AP_PitchController                 pitch)
 =========== ================================== ===================================== ========================
 
 Rates in rad/s, attitudes in rad, velocities m/s in body axes, mixer inputs
@@ -55,8 +55,12 @@ class AxisSpec:
 
     @property
     def rate_inputs(self) -> tuple[str, ...]:
-        """The rate model's inputs: the controls, then the drift regressor."""
-        return self.controls + ((self.drift_input,) if self.velocity else ())
+        """The rate model's inputs: the controls, then the drift regressor
+        (hover) or the attitude (forward flight: the wing's stiffness, the
+        moment that pulls the attitude back toward trim)."""
+        if self.velocity:
+            return self.controls + (self.drift_input,)  # type: ignore[operator]
+        return self.controls + (self.attitude,)
 
     @property
     def surface(self) -> str:

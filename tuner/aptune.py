@@ -18,9 +18,11 @@ What is tuned (model key: ArduPilot's parameter, bounds from its documented
   for both: its cost is the sum over the cruise plant and the held
   transition's (at the hover gains just tuned).
 
-The cost of a candidate, per plant (the identified one and two variants of
-its control effectiveness, x0.8 and x1.25, whose worst counts), of the
-paper's 0.2 rad step over the validation horizon:
+The cost of a candidate, per plant (the identified one and its variants,
+:data:`VARIANTS`: the control effectiveness x0.8 and x1.25, and in hover
+the sideslip's moment x1.5, which the stick doublets identify short of what
+a 3 s step builds; the worst counts), of the paper's 0.2 rad step over the
+validation horizon:
 ``J = settling + 0.05 overshoot% + 2 ITAE / (A T) + 2 |steady error| / A
 + 0.5 saturation time``, with an unsettled response counted as
 ``T + 5 |error at T| / A`` and a diverged or unstable one as ``10 + T``:
@@ -49,7 +51,8 @@ from .stepmetrics import step_metrics
 
 STEP_RAD = 0.2
 HORIZON_S = 3.0
-PLANT_GAINS = (1.0, 0.8, 1.25)
+#: The plants each candidate flies: (control effectiveness, drift coupling) x the identified ones.
+VARIANTS = ((1.0, 1.0), (0.8, 1.0), (1.25, 1.0), (1.0, 1.5))
 QUAD_KEYS = ("angle_p", "rate_p", "rate_i", "rate_d", "rate_ff", "accel_max")
 FW_KEYS = ("tconst", "rate_p", "rate_i", "rate_d", "rate_ff")
 ACCEL_BOUNDS = (20000.0, 180000.0)
@@ -91,7 +94,7 @@ class TuneSettings:
     seed: int = 0
     amplitude: float = STEP_RAD
     horizon_s: float = HORIZON_S
-    plant_gains: tuple[float, ...] = PLANT_GAINS
+    variants: tuple[tuple[float, float], ...] = VARIANTS
 
     def __post_init__(self) -> None:
         if self.population < 5 or self.generations < 0:
@@ -167,11 +170,13 @@ class Objective:
         g = {k: x[:, i] for i, k in enumerate(self.keys)}
         total = np.zeros(S)
         for pl in self.plants:
-            worst = np.zeros(S)
-            reps = len(self.s.plant_gains)
+            variants = [v for v in self.s.variants if v[1] == 1.0 or getattr(pl.loop, "drift", None) is not None]
+            reps = len(variants)
             gg = {k: np.tile(v, reps) for k, v in g.items()}
-            pg = np.repeat(np.asarray(self.s.plant_gains, dtype=float), S)
+            pg = np.repeat(np.asarray([v[0] for v in variants], dtype=float), S)
             kw: dict[str, Any] = {}
+            if getattr(pl.loop, "drift", None) is not None:
+                kw["drift_gain"] = np.repeat(np.asarray([v[1] for v in variants], dtype=float), S)
             if pl.copter:
                 kw["copter"] = {k: np.full(S * reps, v) for k, v in pl.copter.items()}
             r = pl.loop.step(self.s.amplitude, self.s.horizon_s, gg, lanes=S * reps, plant_gain=pg, **kw)

@@ -127,7 +127,7 @@ def test_fixed_wing_and_transition_loops():
 
 def test_specs_name_the_signals_of_each_mode():
     assert aploops.spec("quad", "roll").rate_inputs == ("mix_roll", "vy_sq")
-    assert aploops.spec("transition", "pitch").rate_inputs == ("elevator", "mix_pitch")
-    assert aploops.spec("fw", "roll").rate_inputs == ("aileron",)
+    assert aploops.spec("transition", "pitch").rate_inputs == ("elevator", "mix_pitch", "pitch")
+    assert aploops.spec("fw", "roll").rate_inputs == ("aileron", "roll")
     with pytest.raises(TunerError):
         aploops.spec("fw", "yaw")
