@@ -246,7 +246,7 @@ class ApAutotune:
                 {"improved": better})
 
     def _compare(self) -> tuple[str, dict[str, Any]]:
-        from .aptuning import compare
+        from .apcompare import compare
 
         data = compare(self)
         _write_json(self.path("compare", "compare.json"), clean(data))
@@ -264,12 +264,13 @@ class ApAutotune:
 
     # -- the run --------------------------------------------------------------------------------------------------
     def stages(self) -> list[Stage]:
-        from .autotune import _code_digest
-
         o = self.opts
         base = {"qpsil": __version__, **o.settings()}
-        code = _code_digest("apautotune.py", "apcollect.py", "apdata.py", "apidentify.py", "apflights.py",
-                            "aptuning.py")
+        # each stage's fingerprint hashes the code that makes its output: a
+        # flight does not rerun (minutes of firmware) for a change of the tuner
+        fly_code = _source_digest("sil", "sysid/signals.py", "kernel", "qpsil/apcollect.py", "qpsil/apflights.py")
+        model_code = _source_digest("sysid", "tuner", "kernel", "qpsil/apdata.py", "qpsil/apidentify.py")
+        tune_code = _source_digest("tuner", "kernel", "qpsil/aptuning.py", "qpsil/apautotune.py")
         flights = {"ardupilot": str(o.ardupilot_bin or "")}
 
         def files(*names: str) -> list[Path]:
@@ -279,24 +280,29 @@ class ApAutotune:
             return lambda: files(*names)
 
         stages = [
-            Stage("collect", lambda: ({**base, "code": code, **flights}, []), lambda: self._fly_collect(False),
+            Stage("collect", lambda: ({**base, "code": fly_code, **flights}, []), lambda: self._fly_collect(False),
                   out("collect/session.mcap")),
-            Stage("heldout", lambda: ({**base, "code": code, **flights}, []), lambda: self._fly_collect(True),
+            Stage("heldout", lambda: ({**base, "code": fly_code, **flights}, []), lambda: self._fly_collect(True),
                   out("heldout/session.mcap")),
-            Stage("sysid", lambda: ({**base, "code": code}, files("collect/session.mcap", "heldout/session.mcap")),
+            Stage("sysid", lambda: ({**base, "code": model_code},
+                                    files("collect/session.mcap", "heldout/session.mcap")),
                   self._sysid, out("model.json", "sysid.json")),
-            Stage("tune", lambda: ({**base, "code": code, "de": [o.population, o.generations]}, files("model.json")),
+            Stage("tune", lambda: ({**base, "code": tune_code, "de": [o.population, o.generations]},
+                                   files("model.json")),
                   self._tune, out("gains.toml", "tune.json")),
-            Stage("validate", lambda: ({**base, "code": code, **flights}, files("gains.toml", "model.json")),
+            Stage("validate", lambda: ({**base, "code": fly_code + model_code, **flights},
+                                       files("gains.toml", "model.json")),
                   self._validate, out("validate/validation.json")),
         ]
         if o.compare and "quad" in o.modes:
             # ArduPilot's tuners fly on their own: nothing of qpsil's tune is an input
             stages.append(Stage("compare", lambda: ({"qpsil": __version__, "axes": o.axes, "seed": o.seed,
-                                                     "horizon_s": o.horizon_s, "code": _code_digest("aptuning.py"),
+                                                     "horizon_s": o.horizon_s,
+                                                     "code": fly_code + _source_digest("qpsil/apcompare.py"),
                                                      "compare": o.compare, "aggr": o.qautotune_aggr, **flights}, []),
                                 self._compare, out("compare/compare.json")))
-        stages.append(Stage("report", lambda: ({**base, "code": _code_digest("apreport.py", "report.py")},
+        stages.append(Stage("report", lambda: ({**base, "code": _source_digest("qpsil/apreport.py", "qpsil/report.py",
+                                                                               "qpsil/apcompare.py")},
                                                [p for p in files("sysid.json", "tune.json", "validate/validation.json",
                                                                  "compare/compare.json") if p.exists()]),
                             self._report, out("report.md", "report.html")))
@@ -317,6 +323,22 @@ class ApAutotune:
         self.records[rec.name] = rec
         if self.on_stage_done:
             self.on_stage_done(rec)
+
+
+_ROOT = Path(__file__).resolve().parent.parent
+
+
+def _source_digest(*parts: str) -> str:
+    """sha256 of the Python sources under ``parts`` (packages or files, from the repository root)."""
+    import hashlib
+
+    h = hashlib.sha256()
+    for part in parts:
+        path = _ROOT / part
+        for f in sorted(path.rglob("*.py")) if path.is_dir() else [path]:
+            h.update(f.relative_to(_ROOT).as_posix().encode())
+            h.update(f.read_bytes())
+    return h.hexdigest()
 
 
 def _digest(path: Path) -> str:
