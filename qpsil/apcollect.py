@@ -126,6 +126,32 @@ class Planner:
         return dict(spec.get("sid", {}))
 
 
+class ScenarioPlanner:
+    """The planner of any scenario ``qpsil run --autopilot ardupilot`` flies:
+    a physics-side sweep is the paper's (Eq. 17-20, 0.3..12 rad/s, T_rec the
+    test's window less the 1 s lead-in and a 1 s tail), a doublet two pulses
+    of :data:`sysid.signals.DEFAULT_DOUBLET_HALF_S`; on the surface in forward
+    flight, on the mixer in hover; SystemID keeps the scenario's SID_*."""
+
+    def waveform(self, index: int, step: Step, regime: str, rate_hz: float) -> tuple[np.ndarray, str] | None:
+        from sysid.signals import DEFAULT_DOUBLET_HALF_S, OMEGA_MAX, OMEGA_MIN
+
+        window = float(step.duration_s or 20.0) - 2.0
+        if window <= 2 * DEFAULT_DOUBLET_HALF_S:
+            return None
+        t = np.arange(int(round(window * rate_hz))) / rate_hz
+        amp = float(step.amplitude or 0.0)
+        if step.signal == "sweep":
+            sig: Any = Sweep(amp, duration_s=window, omega_min=OMEGA_MIN, omega_max=OMEGA_MAX)
+        else:
+            sig = Doublet(amp, half_period_s=DEFAULT_DOUBLET_HALF_S, delay_s=0.0,
+                          settle_s=window - 2 * DEFAULT_DOUBLET_HALF_S)
+        return sig.values(t), ("mixer" if regime == "quad" else "surface")
+
+    def systemid(self, index: int, step: Step) -> Mapping[str, float]:
+        return {}
+
+
 def plan(opts: CollectOptions, *, held_out: bool = False) -> tuple[str, Planner]:
     """The scenario TOML of a collection flight and its planner (module doc)."""
     scale = mixer_scale()
@@ -198,4 +224,4 @@ def plan(opts: CollectOptions, *, held_out: bool = False) -> tuple[str, Planner]
     return head + "".join(body), planner
 
 
-__all__ = ["CollectOptions", "Planner", "plan", "mixer_scale", "MODES", "AXES"]
+__all__ = ["CollectOptions", "Planner", "ScenarioPlanner", "plan", "mixer_scale", "MODES", "AXES"]

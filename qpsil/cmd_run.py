@@ -139,7 +139,12 @@ def run(args: argparse.Namespace) -> int:
             console.print(f"  [dim]{t:7.2f} s[/] {text}")
 
     with live:
-        result = run_session(cfg, status=status, event=event, ready=ready)
+        extra = {}
+        if cfg.autopilot == "ardupilot":  # who plans the physics-side sweeps and doublets it may fly
+            from .apcollect import ScenarioPlanner
+
+            extra["planner"] = ScenarioPlanner()
+        result = run_session(cfg, status=status, event=event, ready=ready, **extra)
 
     table = Table(title=f"session {scenario.name}: {'complete' if result.ok else 'FAILED'}", title_justify="left")
     table.add_column("process")
