@@ -4,8 +4,14 @@
 pure (no socket, no clock: the simulated time comes with the state), so it
 is tested without a network and the process is only I/O around it::
 
-    state -> Nav -> ModeMachine.update -> outer loops (mode) -> test signal
-          -> AttitudeController (regime) -> mixers (blend) -> channels
+    state (+ HIL_SENSOR) -> Nav (+ estimator) -> ModeMachine.update -> height check
+          -> outer loops (mode) -> test signal -> AttitudeController (regime)
+          -> mixers (blend) -> channels
+
+Attitude, body rates and airspeed come from :class:`autopilot.estimator.AttitudeEstimator`
+on the sensor sample when ``AHRS_SRC`` is 1 and a sample is given, else from
+the truth state; position and velocity always from the state (the SIL's
+GPS stand-in). The truth goes into the record beside the estimate.
 
 Per regime (see :mod:`autopilot.attitude` for what the attitude commands mean):
 
@@ -35,6 +41,8 @@ from kernel.telemetry import CTRL_FIELDS, Axis, FlightMode, Injection, Regime, c
 
 from .attitude import AttitudeController, RegimeGains, ball_angle, coordinated_yaw_rate
 from .config import AutopilotConfig
+from .crash import lost_height
+from .estimator import AttitudeEstimator
 from .guidance import ClimbController, FixedWingGuidance, PositionController
 from .mixer import QuadMixer, TransitionSchedule, mix_fixed_wing
 from .modes import DENIED, FORCE_MAGIC, INFO, UNSUPPORTED, WARNING, ModeMachine, Outcome
@@ -43,6 +51,7 @@ from .testmode import TestMode
 
 CTRL_LEN = 58  # DEBUG_FLOAT_ARRAY.data length
 SPOOL_S = 1.0  # thrust spool-up time at takeoff, s
+PUSHER_MEAN_S = 3.0  # time constant of the pusher mean a fixed-wing test holds, s
 
 _ARM = mavlink.MAV_CMD_COMPONENT_ARM_DISARM
 _TAKEOFF = (mavlink.MAV_CMD_NAV_TAKEOFF, mavlink.MAV_CMD_NAV_VTOL_TAKEOFF)
@@ -77,6 +86,7 @@ _R_NAV = _group("roll", "pitch", "yaw", "p", "q", "r", "airspeed", "alt", "alt_s
 _GAIN_FIELDS = ("roll_kp", "roll_ki", "roll_kd", "pitch_kp", "pitch_ki", "pitch_kd", "yaw_kp", "yaw_ki",
                 "yaw_kd", "roll_damp", "pitch_damp", "yaw_damp")
 _R_GAINS = _group(*_GAIN_FIELDS)
+_R_TRUTH = _group("roll_true", "pitch_true", "yaw_true", "p_true", "q_true", "r_true")
 
 
 def _gain_values(g: RegimeGains) -> tuple[float, ...]:
@@ -116,6 +126,8 @@ class Autopilot:
         self.mixer = _mixer(cfg)
         self.schedule = TransitionSchedule(cfg.transition.blend_lo, cfg.transition.blend_hi)
         self.test = TestMode()
+        self.est = AttitudeEstimator(cfg.nav.estimator)
+        self.truth = (0.0,) * 6  # roll, pitch, yaw, p, q, r of the state, for the record
         self.controls: list[float] = list(SAFE)
         self.ctrl: list[float] = [0.0] * CTRL_LEN
         self.att_sp = [0.0, 0.0, 0.0]
@@ -128,6 +140,7 @@ class Autopilot:
         self._frozen = 0.0
         self._test_saved: tuple[float, ...] = ()
         self._pusher_hold = 0.0
+        self._pusher_mean = 0.0  # the pusher low-passed over PUSHER_MEAN_S (fixed-wing tests hold it)
         self._idle = True
         # (gains, their ctrl-record values) per regime
         self._gain_record: dict[Regime, tuple[RegimeGains | None, tuple[float, ...]]] = {
@@ -147,6 +160,8 @@ class Autopilot:
         if cfg.transition != self.cfg.transition:
             self.schedule = TransitionSchedule(cfg.transition.blend_lo, cfg.transition.blend_hi)
         self.modes.set_config(cfg)
+        if cfg.nav.estimator != self.cfg.nav.estimator:
+            self.est.gains = cfg.nav.estimator
         self.cfg = cfg
 
     # -- commands ------------------------------------------------------------
@@ -170,6 +185,8 @@ class Autopilot:
         if command in _LAND:
             return modes.land(nav)
         if command == _SET_MODE:
+            if not (math.isfinite(p[0]) and 0.0 <= p[0] <= 255.0):  # MAV_MODE is a uint8 bit field
+                return Outcome(DENIED, f"base mode {p[0]!r}: param1 must be a MAV_MODE (0..255)")
             if not int(p[0]) & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
                 return Outcome(DENIED, "only custom modes (param1 with MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, "
                                        "param2 = qpsil FlightMode)")
@@ -210,7 +227,12 @@ class Autopilot:
         self._test_saved = (self.pos.pid_n.integrator, self.pos.pid_e.integrator,
                             self.fw.alt_pid.integrator, self.fw.aspd_pid.integrator)
         hold = self.cfg.test.fw_throttle
-        self._pusher_hold = hold if hold >= 0.0 else self.pusher
+        # -1: the pusher's recent mean, not its last value, which a gust may
+        # have just pushed far from the trim (a low hold stalls the test);
+        # < -1: no hold, the airspeed loop keeps flying (in turbulence a
+        # throttle held through a minute-long sweep lets the airspeed wander
+        # into a stall: measured, a fixed-wing pitch sweep fell from 30 m)
+        self._pusher_hold = hold if hold >= 0.0 else (self._pusher_mean if hold >= -1.0 else -1.0)
         self.modes.event(INFO, f"test {t.test_id} start: {t.axis.name.lower()} "
                                f"{t.signal.name.lower()} on the {t.injection.name.lower()}, "
                                f"amplitude {t.amplitude:g}, {t.duration:g} s, {regime.name.lower()}")
@@ -231,22 +253,32 @@ class Autopilot:
                 # resume the position hold from where the test left the vehicle
                 self.modes.tg.north_sp = self.nav.north
                 self.modes.tg.east_sp = self.nav.east
-        if self.modes.regime is Regime.FW and self._test_saved:
+        if self.modes.regime is Regime.FW and self._test_saved and self._pusher_hold >= 0.0:
             # the pusher was held through the test: its loop resumes where it was
             self.fw.aspd_pid.integrator = self._test_saved[3]
         severity = INFO if reason == "complete" else WARNING
         self.modes.event(severity, f"test {t.test_id} end: {reason}")
 
     # -- the step -------------------------------------------------------------
-    def step(self, state) -> list[float]:
-        """Run one control step for a :class:`sil.wire.messages.StateSample`."""
+    def step(self, state, sensors=None) -> list[float]:
+        """Run one control step for a :class:`sil.wire.messages.StateSample`
+        and, for the estimator, the step's :class:`sil.wire.messages.SensorSample`."""
         nav = self.nav
         modes = self.modes
         if not nav.update(state):
             modes.failsafe(nav, "state not finite")
+        self.truth = (nav.roll, nav.pitch, nav.yaw, nav.p, nav.q, nav.r)
+        if sensors is not None and self.cfg.nav.ahrs_src == 1 and nav.valid:
+            self._estimate(sensors)
         modes.have_state = True
         if modes.mode != FlightMode.FAILSAFE:
             modes.update(nav)
+            if modes.armed:
+                why = lost_height(modes.mode, modes.landed, nav.alt, self.cfg.nav.fw_floor)
+                if why and not modes.crash_reason:
+                    if self.test.active:
+                        self._abort_test(f"aborted: {why}")
+                    modes.height_lost(nav, why)
         mode = modes.mode
         regime = modes.regime
         if mode != self._last_mode:
@@ -356,7 +388,7 @@ class Autopilot:
                         add_p = v
                     else:
                         add_y = v
-                    if regime is Regime.FW:
+                    if regime is Regime.FW and self._pusher_hold >= 0.0:
                         pusher = self._pusher_hold
                 else:
                     self._end_test(test.finished_reason)
@@ -375,12 +407,28 @@ class Autopilot:
             w_surf * m[0], w_surf * m[1], w_surf * m[2], pusher)
         u[PUSHER] = pusher
         self.pusher = pusher
+        if not test.active:
+            self._pusher_mean += (pusher - self._pusher_mean) * min(1.0, self.dt / PUSHER_MEAN_S)
         self.blend = 1.0 - w_rotor
         a = self.att_sp
         a[0], a[1] = sp_r, sp_p
         a[2] = sp_y if regime is not Regime.FW else tg.heading_sp
         self._record(mode, regime)
         return u
+
+    def _estimate(self, s) -> None:
+        """Attitude, rates, airspeed and specific force from the sensors."""
+        nav = self.nav
+        est = self.est
+        ok = est.update(nav.t, self.dt, (s.xgyro, s.ygyro, s.zgyro), (s.xacc, s.yacc, s.zacc),
+                        (s.xmag, s.ymag, s.zmag), (nav.vn, nav.ve, -nav.climb), armed=self.modes.armed,
+                        diff_pressure_pa=s.diff_pressure_hpa * 100.0,
+                        static_pressure_pa=s.abs_pressure_hpa * 100.0, temperature_c=s.temperature_c)
+        if ok and est.ready:
+            nav.roll, nav.pitch, nav.yaw = est.roll, est.pitch, est.yaw
+            nav.p, nav.q, nav.r = est.p, est.q_rate, est.r
+            nav.airspeed = est.airspeed
+            nav.ax, nav.ay, nav.az = s.xacc, s.yacc, s.zacc
 
     # -- special outputs --------------------------------------------------------
     def _safe(self, mode: FlightMode, regime: Regime) -> list[float]:
@@ -475,3 +523,4 @@ class Autopilot:
         if cached[0] is not g:
             cached = self._gain_record[regime] = (g, _gain_values(g))
         c[_R_GAINS] = cached[1]
+        c[_R_TRUTH] = self.truth

@@ -21,8 +21,16 @@ def register(p: argparse.ArgumentParser) -> None:
                    help="sweep record time (default: the autopilot's SID_T_REC, 60 s)")
     p.add_argument("--doublet-s", type=float, default=None, metavar="S",
                    help="doublet window (default: the autopilot's SID_DBL_WIN, 6 s)")
+    p.add_argument("--turbulence", choices=("none", "light", "moderate"), default="light",
+                   help="MIL-F-8785C turbulence of the collection flights (default light)")
+    p.add_argument("--sensors", choices=("typical", "ideal"), default="typical",
+                   help="a small autopilot's sensors with the estimator (default) or the truth")
+    p.add_argument("--heldout-seed", type=int, default=None, metavar="N",
+                   help="seed of the held-out collection (default: --seed + 1)")
+    p.add_argument("--no-heldout", action="store_true", help="skip the held-out collection")
     p.add_argument("--force", nargs="?", const="all", default=None, metavar="STAGES",
-                   help="redo all stages, or the comma-separated ones (collect,sysid,tune,validate,report)")
+                   help="redo all stages, or the comma-separated ones "
+                        "(collect,sysid,heldout,tune,validate,report)")
     p.add_argument("--autopilot", choices=("qpsil", "ardupilot"), default="qpsil",
                    help="whose loops to tune: qpsil's PID autopilot, or ArduPlane SITL's own (real firmware: "
                         "SystemID, physics-side sweeps, its cascade modelled, compared with QAUTOTUNE/QUIKTUNE)")
@@ -31,6 +39,8 @@ def register(p: argparse.ArgumentParser) -> None:
     register_ardupilot(p)
     add_verbosity(p, quiet="only the final line and errors",
                   verbose="each stage's progress as lines, also when stderr is not a terminal")
+    p.add_argument("--signing-key", type=Path, metavar="FILE",
+                   help="MAVLink 2 signing key of the sessions' ground links (docs/security.md)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -38,7 +48,6 @@ def run(args: argparse.Namespace) -> int:
         from .cmd_apautotune import run as run_ardupilot
 
         return run_ardupilot(args)
-    from rich.console import Console
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
     from ._text import split_list
@@ -50,11 +59,18 @@ def run(args: argparse.Namespace) -> int:
         force = True
     elif args.force:
         force = split_list(args.force)
+    from kernel.files import out_dir
+
+    out_dir(args.out, what="--out")
     opts = AutotuneOptions(out_dir=args.out, axes=split_list(args.axes), modes=split_list(args.modes),
-                           seed=args.seed, sweep_s=args.sweep_s, doublet_s=args.doublet_s, force=force)
-    console = Console(stderr=True, soft_wrap=True)
-    console.print(f"qpsil autotune: modes {','.join(opts.modes)}, axes {','.join(opts.axes)}, seed {opts.seed} "
-                  f"-> {opts.out_dir}")
+                           seed=args.seed, sweep_s=args.sweep_s, doublet_s=args.doublet_s, force=force,
+                           turbulence=args.turbulence, sensors=args.sensors, heldout=not args.no_heldout,
+                           heldout_seed=args.heldout_seed, signing_key=args.signing_key)
+    from ._text import consoles
+
+    console = consoles()[1]  # not a terminal: wide and unwrapped, whatever COLUMNS says
+    console.print(f"qpsil autotune: modes {','.join(opts.modes)}, axes {','.join(opts.axes)}, seed {opts.seed}, "
+                  f"{opts.turbulence} turbulence, {opts.sensors} sensors -> {opts.out_dir}")
     progress = Progress(TextColumn("  {task.description:<9}"), BarColumn(), TextColumn("{task.fields[label]}"),
                         TimeElapsedColumn(), console=console, transient=True,
                         disable=args.quiet or args.verbose or not console.is_terminal)

@@ -31,8 +31,17 @@ def register(p: argparse.ArgumentParser) -> None:
     clock.add_argument("--realtime", dest="lockstep", action="store_false",
                        help="physics paced to the wall clock")
     p.add_argument("--speed", type=float, default=1.0, metavar="X", help="real-time speed factor (with --realtime)")
-    p.add_argument("--seed", type=int, default=None, metavar="N", help="random seed (turbulence, noise); "
-                   "default: the scenario's, else 0")
+    p.add_argument("--seed", type=int, default=None, metavar="N",
+                   help="random seed of the turbulence, the sensor errors and the airframe's variation; "
+                        "default: the scenario's, else 0")
+    p.add_argument("--turbulence", choices=("none", "light", "moderate", "severe"), default=None,
+                   help="MIL-F-8785C turbulence (default: the scenario's [wind] table)")
+    p.add_argument("--wind", metavar="N,E,D", default=None,
+                   help="steady wind towards N, E, D in m/s (default: the scenario's [wind] table)")
+    p.add_argument("--sensors", choices=("typical", "ideal"), default="typical",
+                   help="a small autopilot's sensors, the estimator flying on them (default), or the truth")
+    p.add_argument("--airframe", choices=("varied", "nominal"), default="varied",
+                   help="mass, CG and thrust drawn from the seed within their spread (default), or nominal")
     p.add_argument("--gcs", type=_gcs, default=("127.0.0.1", GCS_PORT), metavar="[HOST:]PORT",
                    help=f"the autopilot's ground link (default 127.0.0.1:{GCS_PORT}; a free port if another "
                         "session holds it; port 0 = any free port; HOST 0.0.0.0 in a container)")
@@ -55,6 +64,9 @@ def register(p: argparse.ArgumentParser) -> None:
                         "JSON physics backend (docs/ardupilot.md)")
     p.add_argument("--ardupilot-bin", type=Path, metavar="PATH",
                    help="the arduplane SITL binary (default: $QPSIL_ARDUPILOT)")
+    p.add_argument("--signing-key", type=Path, metavar="FILE",
+                   help="MAVLink 2 signing key of the autopilot's ground link (64 hex digits or a "
+                        "passphrase): everything on it is signed, unsigned frames are dropped")
     add_verbosity(p, quiet="only the ground link line, the result and errors",
                   verbose="also each process's log lines as the session ends")
 
@@ -85,8 +97,25 @@ def _parse_sets(items: list[str]) -> dict[str, float]:
     return out
 
 
+def with_weather(scenario: Any, wind: str | None, turbulence: str | None) -> Any:
+    """The scenario with its [wind] replaced by the command line's."""
+    import dataclasses
+
+    from kernel.errors import ConfigError
+    from kernel.state import Wind
+
+    if wind is None and turbulence is None:
+        return scenario
+    old = scenario.wind
+    try:
+        new = Wind.from_arg(wind, turbulence or old.turbulence) if wind is not None else \
+            dataclasses.replace(old, turbulence=turbulence)
+    except ConfigError as exc:
+        raise ConfigError(f"--wind: {exc}") from None
+    return dataclasses.replace(scenario, wind=new)
+
+
 def run(args: argparse.Namespace) -> int:
-    from rich.console import Console
     from rich.live import Live
     from rich.table import Table
     from rich.text import Text
@@ -94,23 +123,29 @@ def run(args: argparse.Namespace) -> int:
     from sil.scenario import load_scenario
     from sil.supervisor import SessionConfig, run_session
 
-    scenario = load_scenario(args.scenario)
+    scenario = with_weather(load_scenario(args.scenario), args.wind, args.turbulence)
     seed = args.seed if args.seed is not None else (scenario.seed or 0)
     out = args.out or Path("logs") / f"{scenario.name}-{time.strftime('%Y%m%d-%H%M%S')}"
+    from kernel.files import out_dir
+
+    out_dir(out, what="--out")
     telemetry: tuple[str, ...] = () if args.no_telemetry else tuple(args.telemetry or ("udp:127.0.0.1:14550",))
     cfg = SessionConfig(scenario=scenario, out_dir=out, lockstep=args.lockstep, speed=args.speed,
                         seed=seed, gcs_targets=telemetry, gcs_host=args.gcs[0], gcs_port=args.gcs[1],
                         epoch=args.epoch, params_file=args.params,
                         foxglove_live=None if args.live is None else f"udp:127.0.0.1:{args.live}",
                         extra_params=_parse_sets(args.set), live=not args.quiet,
-                        autopilot=args.autopilot, ardupilot_bin=args.ardupilot_bin)
+                        autopilot=args.autopilot, ardupilot_bin=args.ardupilot_bin,
+                        signing_key=args.signing_key, sensors=args.sensors, airframe=args.airframe)
     if args.autopilot == "ardupilot":
         from sil.ardupilot.session import check_scenario
         from sil.ardupilot.sitl import find_binary
 
         find_binary(args.ardupilot_bin)  # one line on a missing binary, before anything starts
         check_scenario(scenario)
-    console = Console(stderr=True, soft_wrap=True, highlight=False)
+    from ._text import consoles
+
+    console = consoles()[1]  # not a terminal: wide and unwrapped, whatever COLUMNS says
     clock = "lockstep" if args.lockstep else f"real time x{args.speed:g}"
     who = "" if args.autopilot == "qpsil" else ", ArduPilot SITL"
 

@@ -49,6 +49,8 @@ def register(p: argparse.ArgumentParser) -> None:
                         "found beside the gains file)")
     p.add_argument("--no-predict", action="store_true", help="compare flights only, no model predictions")
     p.add_argument("--seed", type=int, default=0, metavar="N", help="session seed (default 0)")
+    p.add_argument("--sensors", choices=("typical", "ideal"), default="typical",
+                   help="a small autopilot's sensors with the estimator (default) or the truth")
     p.add_argument("--amplitude", type=float, default=0.2, metavar="RAD", help="step size (default 0.2 rad)")
     p.add_argument("--horizon", type=float, metavar="S",
                    help="metrics window after each step (default: the tuning step's duration, 3 s)")
@@ -68,6 +70,8 @@ def register(p: argparse.ArgumentParser) -> None:
     p.add_argument("--clamp", action="store_true",
                    help="with --autopilot ardupilot: clamp converted values to their documented ranges (and say "
                         "so) instead of refusing")
+    p.add_argument("--signing-key", type=Path, metavar="FILE",
+                   help="MAVLink 2 signing key for the sessions' ground links (docs/security.md)")
     add_verbosity(p, verbose="each flown step as a line, also when stderr is not a terminal")
 
 
@@ -139,7 +143,7 @@ def run(args: argparse.Namespace) -> int:
     options = ValidationOptions(modes=split_list(args.modes) or None, axes=split_list(args.axes) or None,
                                 against=args.against, amplitude=args.amplitude, horizon_s=args.horizon,
                                 seed=args.seed, parallel=not args.sequential, model=args.model,
-                                predict=not args.no_predict)
+                                predict=not args.no_predict, signing_key=args.signing_key, sensors=args.sensors)
     tuned = gainsfile.load(args.gains)
     profile = args.profile or args.autopilot
     if profile != args.autopilot:
@@ -161,6 +165,9 @@ def run(args: argparse.Namespace) -> int:
         from qpsil.validation import plan as make_plan
 
         planned = make_plan(tuned, options)  # every input checked before anything flies
+    from kernel.files import out_dir
+
+    out_dir(folder, what="--out", create=False)  # and the place it goes (made by the flights)
     err.print(f"validating {escape(str(args.gains))}: {', '.join(f'{m}/{a}' for m, a in planned.steps)} "
               f"against {escape(planned.baseline_name)} -> {escape(str(folder))}")
     progress = Progress(TextColumn("{task.description:<9}"), BarColumn(), MofNCompleteColumn(),

@@ -253,7 +253,12 @@ def _tuning(c: Context) -> list[str]:
 
 
 def _identification(c: Context) -> list[str]:
+    # first the held-out flight, then the training flight's table
     lines = ["## System identification (Table 4)", ""]
+    held_md = c.out / "heldout.md"
+    if held_md.exists():
+        lines += ["### On a held-out flight (another seed: other air, sensor errors and airframe)", "",
+                  align_tables(held_md.read_text().strip()), "", "### On the training flight's doublets", ""]
     sysid_md = c.out / "sysid.md"
     if sysid_md.exists():
         lines += [align_tables(sysid_md.read_text().strip()), ""]
@@ -301,11 +306,15 @@ def _regenerate(c: Context) -> list[str]:
     return ["## Regenerating every number", "",
             "Run in this folder; each command rewrites the files of its stage, and the two that fly "
             "write to a new folder:", "", "```sh",
-            f"qpsil run collect/collect.toml --seed {seed} --no-telemetry --gcs 0 --out collect-again   "
-            "# the flight data again (deterministic)",
+            f"qpsil run collect/collect.toml --seed {seed} --sensors {opts.sensors} --no-telemetry --gcs 0 "
+            "--out collect-again   # the flight data again (deterministic)",
             "qpsil log info collect/session.mcap   # what was flown",
             f"qpsil sysid collect/session.mcap -o model.json --seed {seed}{pick} --figures figures/sysid "
             "--report sysid.md   # Table 4",
+            f"qpsil run heldout/heldout.toml --seed {opts.validation_seed} --sensors {opts.sensors} --no-telemetry "
+            "--gcs 0 --out heldout-again   # the held-out flight again",
+            f"qpsil sysid collect/session.mcap -o model-check.json --seed {seed}{pick} "
+            "--validate-on heldout/session.mcap   # the held-out table",
             f"qpsil tune model.json -o gains.toml --seed {seed}{pick} --json tune.json --plots figures/tune   "
             "# gains, methods",
             "qpsil validate gains.toml --out validate --reanalyse   # the validation table, from its logs",

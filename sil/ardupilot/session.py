@@ -189,6 +189,9 @@ class ArduPilotSession(FlightTests):
         coroutines run after the step of that index (0-based), e.g. a tuning
         program (:meth:`FlightTests.qautotune`)."""
         check_scenario(cfg.scenario)
+        if cfg.signing_key is not None:
+            raise ConfigError("--signing-key with --autopilot ardupilot: ArduPilot keeps its own signing key "
+                              "(SETUP_SIGNING); qpsil signs only its own autopilot's ground link")
         self.ready_cb = ready
         self.binary = find_binary(cfg.ardupilot_bin)
         self.parm = [Path(p) for p in (cfg.ardupilot_parm or (default_parm(),))]

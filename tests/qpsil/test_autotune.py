@@ -127,7 +127,9 @@ def test_the_reports_commands_rewrite_the_same_files(run_dir, tmp_path):
     out, _ = run_dir
     copy = tmp_path / "again"
     shutil.copytree(out, copy)
-    commands = {c[1]: c for c in regeneration_commands((out / "report.md").read_text())}
+    commands: dict[str, list[str]] = {}
+    for c in regeneration_commands((out / "report.md").read_text()):
+        commands.setdefault(c[1], c)  # the first of each verb: the one that rewrites the stage's files
     assert commands["run"][commands["run"].index("--out") + 1] != "collect"  # the original log stays
     writes = {"sysid": ("model.json", "sysid.md"), "tune": ("gains.toml", "tune.json")}
     for verb, files in writes.items():
@@ -177,11 +179,12 @@ def test_every_stage_fingerprints_all_the_code(tmp_path, monkeypatch):
         now = codes()
         assert all(now[s] != before[s] for s in before), (module, now, before)
         before = now
-    for module, stage in (("sysid_report.py", "sysid"), ("cmd_tune.py", "tune"), ("report.py", "report")):
+    for module, stages in (("sysid_report.py", ["sysid", "heldout"]), ("heldout.py", ["heldout"]),
+                           ("cmd_tune.py", ["tune"]), ("report.py", ["report"])):
         with open(tmp_path / "qpsil" / module, "a") as f:
             f.write("\n# changed\n")
         now = codes()
-        assert [s for s in now if now[s] != before[s]] == [stage], module
+        assert [s for s in now if now[s] != before[s]] == stages, module
         before = now
 
 
