@@ -269,7 +269,8 @@ class ApAutotune:
         # each stage's fingerprint hashes the code that makes its output: a
         # flight does not rerun (minutes of firmware) for a change of the tuner
         fly_code = _source_digest("sil", "sysid/signals.py", "kernel", "qpsil/apcollect.py", "qpsil/apflights.py")
-        model_code = _source_digest("sysid", "tuner", "kernel", "qpsil/apdata.py", "qpsil/apidentify.py")
+        model_code = _source_digest("sysid", "kernel", "tuner/aploops.py", "tuner/apcopter.py", "tuner/apfixedwing.py",
+                                    "tuner/apfilters.py", "tuner/errors.py", "qpsil/apdata.py", "qpsil/apidentify.py")
         tune_code = _source_digest("tuner", "kernel", "qpsil/aptuning.py", "qpsil/apautotune.py")
         flights = {"ardupilot": str(o.ardupilot_bin or "")}
 
@@ -302,7 +303,7 @@ class ApAutotune:
                                                      "compare": o.compare, "aggr": o.qautotune_aggr, **flights}, []),
                                 self._compare, out("compare/compare.json")))
         stages.append(Stage("report", lambda: ({**base, "code": _source_digest("qpsil/apreport.py", "qpsil/report.py",
-                                                                               "qpsil/apcompare.py")},
+                                                                               "qpsil/apcomparison.py")},
                                                [p for p in files("sysid.json", "tune.json", "validate/validation.json",
                                                                  "compare/compare.json") if p.exists()]),
                             self._report, out("report.md", "report.html")))

@@ -4,14 +4,15 @@ mode 22 from QLOITER, then land and disarm in it, which saves; QUIKTUNE:
 aux function 181 in QLOITER, middle position tunes, high saves), the
 parameters it saved read back and flown on the same hover steps as the
 stock and tuned sets of the validation (:func:`compare`); the comparison
-table (:func:`comparison`).
+table is :mod:`qpsil.apcomparison`'s (it judges, this module flies: a
+change to the table does not refly the tuners).
 """
 
 from __future__ import annotations
 
 import json
 import math
-from typing import TYPE_CHECKING, Any, Mapping, Sequence
+from typing import TYPE_CHECKING, Any
 
 from tuner import apcopter
 
@@ -79,47 +80,4 @@ def compare(run: "ApAutotune") -> dict[str, Any]:
     return {"axes": list(axes), "methods": methods}
 
 
-def comparison(compare_doc: Mapping[str, Any], validation: Mapping[str, Any],
-               collect: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
-    """The comparison table's rows: stock and qpsil from the validation
-    flights (their hover steps fly the same scenario prefix as the
-    baselines' step flights), then each of ArduPilot's tuners; and whether
-    qpsil's tune is at least as good as each (:func:`_at_least`).
-    ``collect``: the summaries of the two collection flights (qpsil's
-    tuning flight time is their hover tests)."""
-    from .apautotune import tests_time
-
-    axes = list(compare_doc["axes"])
-    ours = {a["axis"]: a for a in validation["axes"] if a["mode"] == "quad"}
-    qpsil_row = {"method": "qpsil", "ok": True, "result": "identified and tuned on the model",
-                 "tune_s": sum(tests_time(c) for c in collect), "tune_train_s": tests_time(collect[0]),
-                 "flight_s": sum(float(c.get("sim_time_s", 0.0)) for c in collect),
-                 "steps": {a: v["tuned"] for a, v in ours.items()}}
-    stock_row = {"method": "stock", "ok": True, "result": "the shipped parameters", "tune_s": 0.0,
-                 "steps": {a: v["stock"] for a, v in ours.items()}}
-    methods = list(compare_doc["methods"])
-    return {"axes": axes, "rows": [stock_row, qpsil_row] + methods,
-            "qpsil_at_least_as_good": _at_least(qpsil_row, methods, axes)}
-
-
-def _at_least(ours: Mapping[str, Any], methods: Sequence[Mapping[str, Any]], axes: Sequence[str]) -> dict[str, Any]:
-    """On each axis: qpsil's overshoot and 2 % settling no worse than each
-    baseline's that completed, and no more tuning flight time."""
-    out: dict[str, Any] = {}
-    for m in methods:
-        if not m["ok"] or not m["steps"]:
-            out[m["method"]] = None
-            continue
-        per = {}
-        for a in axes:
-            q, b = ours["steps"][a]["metrics"], m["steps"][a]["metrics"]
-            settle_q, settle_b = q["settling_time"], b["settling_time"]
-            settle_ok = (not math.isfinite(settle_b)) or (math.isfinite(settle_q) and settle_q <= settle_b + 1e-9)
-            per[a] = {"overshoot": bool(q["overshoot_pct"] <= b["overshoot_pct"] + 1e-9), "settling": bool(settle_ok)}
-        out[m["method"]] = {"axes": per, "time": bool(ours["tune_s"] <= m["tune_s"]),
-                            "all": bool(all(v["overshoot"] and v["settling"] for v in per.values())
-                                        and ours["tune_s"] <= m["tune_s"])}
-    return out
-
-
-__all__ = ["compare", "comparison"]
+__all__ = ["compare"]

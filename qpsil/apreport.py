@@ -128,7 +128,7 @@ def _result(out: Path, figs: Mapping[str, Path]) -> list[str]:
 
 def _joined(out: Path) -> dict[str, Any] | None:
     """compare.json beside stock and qpsil's validation (qpsil.aptuning.comparison)."""
-    from .apcompare import comparison
+    from .apcomparison import comparison
 
     cmp, val = _load(out / "compare" / "compare.json"), _load(out / "validate" / "validation.json")
     collect = [_load(out / n / "summary.json") for n in ("collect", "heldout")]

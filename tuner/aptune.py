@@ -23,12 +23,16 @@ The cost of a candidate, per plant (the identified one and its variants,
 the sideslip's moment x1.5, which the stick doublets identify short of what
 a 3 s step builds; the worst counts), of the paper's 0.2 rad step over the
 validation horizon:
-``J = settling + 0.05 overshoot% + 2 ITAE / (A T) + 2 |steady error| / A
+``J = settling + W_OVERSHOOT overshoot% + 2 ITAE / (A T) + 2 |steady error| / A
 + 0.5 saturation time``, with an unsettled response counted as
 ``T + 5 |error at T| / A`` and a diverged or unstable one as ``10 + T``:
 the 2 % settling time and the overshoot first (what the comparison with
 ArduPilot's own tuners is judged on), the ITAE to rank responses that do
-not yet settle. The vehicle's own gains are one member of the initial
+not yet settle. :data:`W_OVERSHOOT` is 0.5 s per percent: the model's
+overshoot is good to a few tenths of a point in hover and about a point in
+forward flight (the model check), so a tune that is to fly with no
+overshoot must predict none on every variant, not merely little (at 0.05 s
+per point a predicted 0.2 % flew 0.48 % on hover pitch). The vehicle's own gains are one member of the initial
 population, so DE never returns worse than them on the model.
 
 Pure numpy and scipy; the population is one vectorised run of the loop.
@@ -52,6 +56,8 @@ from .stepmetrics import step_metrics
 STEP_RAD = 0.2
 HORIZON_S = 3.0
 #: The plants each candidate flies: (control effectiveness, drift coupling) x the identified ones.
+#: s of cost per percent of overshoot (module doc).
+W_OVERSHOOT = 0.5
 VARIANTS = ((1.0, 1.0), (0.8, 1.0), (1.25, 1.0), (1.0, 1.5))
 QUAD_KEYS = ("angle_p", "rate_p", "rate_i", "rate_d", "rate_ff", "accel_max")
 FW_KEYS = ("tconst", "rate_p", "rate_i", "rate_d", "rate_ff")
@@ -112,7 +118,7 @@ def cost(t: np.ndarray, attitude: np.ndarray, saturated: np.ndarray, diverged: n
     T = m.horizon
     err_end = np.abs(amplitude - attitude[:, -1]) / abs(amplitude)
     settle = np.where(np.isfinite(m.settling_time), m.settling_time, T + 5.0 * err_end)
-    j = (settle + 0.05 * np.nan_to_num(m.overshoot_pct, posinf=200.0) + 2.0 * m.itae / (abs(amplitude) * T)
+    j = (settle + W_OVERSHOOT * np.nan_to_num(m.overshoot_pct, posinf=200.0) + 2.0 * m.itae / (abs(amplitude) * T)
          + 2.0 * np.abs(m.steady_state_error) / abs(amplitude) + 0.5 * m.saturation_time)
     bad = m.diverged | m.unstable | ~np.isfinite(j)
     j = np.where(bad, 10.0 + T, j)
