@@ -256,11 +256,38 @@ class ApAutotune:
     def _report(self) -> tuple[str, dict[str, Any]]:
         from .apreport import _joined, write_report
 
+        _write_json(self.path("modelcheck.json"), clean(self._model_at_gains()))
         joined = _joined(self.out)
         if joined is not None:  # the comparison table's numbers, for benchmarks and scripts
             _write_json(self.path("comparison.json"), clean(joined))
         md, html = write_report(self.out, self.records)
         return f"{md} and {html}", {}
+
+    def _model_at_gains(self) -> dict[str, Any]:
+        """The model check (:func:`qpsil.aptuning.model_check`) at gains other
+        than the stock ones: every step the tuned flight and ArduPilot's
+        tuners' step flights flew, replayed by the model with the gains that
+        flew (the issue's check is on stock gains; this shows how far the
+        model holds where DE and ArduPilot's tuners put the gains)."""
+        from .apflights import flown_steps
+        from .aptuning import model_check
+
+        if not self.path("model.json").exists():
+            return {"sets": []}
+        models = self._models()
+        sets = []
+        for name, log in (("qpsil", ("validate", "tuned")), ("qautotune", ("compare", "qautotune", "steps")),
+                          ("quiktune", ("compare", "quiktune", "steps"))):
+            path = self.path(*log, "session.mcap")
+            if not path.exists():
+                continue
+            steps, _ = flown_steps(path, horizon_s=self.opts.horizon_s, models=models)
+            sets.append({"gains": name, "steps": [{**model_check(st.metrics, st.predicted),
+                                                   "key": f"{st.mode}/{st.axis}",
+                                                   "settling_flown": st.metrics["settling_time"],
+                                                   "settling_model": (st.predicted or {}).get("settling_time")}
+                                                  for st in steps]})
+        return {"sets": sets}
 
     # -- the run --------------------------------------------------------------------------------------------------
     def stages(self) -> list[Stage]:
@@ -302,10 +329,12 @@ class ApAutotune:
                                                      "code": fly_code + _source_digest("qpsil/apcompare.py"),
                                                      "compare": o.compare, "aggr": o.qautotune_aggr, **flights}, []),
                                 self._compare, out("compare/compare.json")))
-        stages.append(Stage("report", lambda: ({**base, "code": _source_digest("qpsil/apreport.py", "qpsil/report.py",
-                                                                               "qpsil/apcomparison.py")},
-                                               [p for p in files("sysid.json", "tune.json", "validate/validation.json",
-                                                                 "compare/compare.json") if p.exists()]),
+        report_code = _source_digest("qpsil/apreport.py", "qpsil/report.py", "qpsil/apcomparison.py",
+                                     "qpsil/aptuning.py", "qpsil/apflights.py") + model_code
+        stages.append(Stage("report", lambda: ({**base, "code": report_code},
+                                               [p for p in files("model.json", "sysid.json", "tune.json",
+                                                                 "validate/validation.json", "compare/compare.json")
+                                                if p.exists()]),
                             self._report, out("report.md", "report.html")))
         return stages
 

@@ -223,6 +223,19 @@ def _check(out: Path) -> list[str]:
                      _n(c.get("overshoot_model"), ".2f"), "ok" if c["ok"] else "outside"])
     lines += _table(["mode/axis", "rise flown s", "rise model s", "rise error %", "overshoot flown %",
                      "overshoot model %", "check"], rows)
+    other = (_load(out / "modelcheck.json") or {}).get("sets", [])
+    if other:
+        lines += ["", "The same replay at the gains qpsil's tune and ArduPilot's tuners flew (not the issue's check, "
+                  "which is on stock gains: how far the model holds where the gains were put).", ""]
+        rows = []
+        for g in other:
+            for c in g["steps"]:
+                rows.append([g["gains"], c["key"], _n(c.get("rise_flown"), ".3f"), _n(c.get("rise_model"), ".3f"),
+                             _n(c.get("overshoot_flown"), ".2f"), _n(c.get("overshoot_model"), ".2f"),
+                             _n(c.get("settling_flown"), ".3f"), _n(c.get("settling_model"), ".3f"),
+                             "ok" if c["ok"] else "outside"])
+        lines += _table(["gains", "mode/axis", "rise flown s", "rise model s", "overshoot flown %", "overshoot model %",
+                         "2 % settling flown s", "2 % settling model s", "check"], rows)
     return lines
 
 

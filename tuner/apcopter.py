@@ -247,9 +247,29 @@ class CopterLoop:
     def step(self, amplitude: float, duration_s: float, gains: Mapping[str, np.ndarray | float] | None = None,
              lanes: int | None = None, plant_gain: np.ndarray | float = 1.0,
             drift_gain: np.ndarray | float = 1.0) -> Response:
-        """The step test: the target steps to ``amplitude`` rad at t = 0."""
-        n = int(round(duration_s / self.config.dt))
-        return self.run(np.full(n, float(amplitude)), gains, lanes=lanes, plant_gain=plant_gain)
+        """The step test: the target steps to ``amplitude`` rad at t = 0,
+        after :data:`LEVEL_S` of level flight (:func:`level_then_step`)."""
+        return level_then_step(self.run, self.config.dt, amplitude, duration_s, gains=gains, lanes=lanes,
+                               plant_gain=plant_gain, drift_gain=drift_gain)
+
+
+#: s of level flight the model flies before a step, as the firmware does: its
+#: filters reset to their first sample (AC_PID's ``_reset_filter``, the gyro
+#: filter), so a step at the first period would skip the target filter and
+#: rise late and overshoot (measured on hover pitch at QAUTOTUNE's gains:
+#: 2.2 % from the first period, 0 % after the lead-in and on the firmware).
+LEVEL_S = 0.5
+
+
+def level_then_step(run, dt: float, amplitude: float, duration_s: float, **kw) -> Response:
+    """``run`` (a loop's run) on a setpoint level for :data:`LEVEL_S`, then at
+    ``amplitude`` for ``duration_s``; the Response from the step on (t = 0 there)."""
+    pre = int(round(LEVEL_S / dt))
+    n = int(round(duration_s / dt))
+    r = run(np.r_[np.zeros(pre), np.full(n, float(amplitude))], kw.pop("gains", None), **kw)
+    cut = slice(pre, pre + n)
+    return Response(np.arange(n) * dt, r.attitude[:, cut], r.rate[:, cut], r.rate_target[:, cut], r.u[:, cut],
+                    r.saturated[:, cut], r.diverged)
 
 
 def _freeze(t, A, R, T, U, sat, bound) -> Response:
@@ -264,4 +284,5 @@ def _freeze(t, A, R, T, U, sat, bound) -> Response:
     return Response(t, A, R, T, U, sat, diverged)
 
 
-__all__ = ["CopterLoop", "CopterConfig", "NarxPlant", "Response", "axis_params", "param_names", "DEFAULTS"]
+__all__ = ["CopterLoop", "CopterConfig", "NarxPlant", "Response", "axis_params", "param_names", "DEFAULTS",
+           "LEVEL_S", "level_then_step"]

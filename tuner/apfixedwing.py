@@ -36,7 +36,7 @@ from typing import Mapping
 
 import numpy as np
 
-from .apcopter import NarxPlant, Response, _freeze, _lanes
+from .apcopter import NarxPlant, Response, _freeze, _lanes, level_then_step
 from .apfilters import AcPid, Biquad
 from .errors import TunerError
 
@@ -177,8 +177,9 @@ class FixedWingLoop:
 
     def step(self, amplitude: float, duration_s: float, gains: Mapping[str, np.ndarray | float] | None = None,
              lanes: int | None = None, plant_gain: np.ndarray | float = 1.0, **kw) -> Response:
-        n = int(round(duration_s / self.config.dt))
-        return self.run(np.full(n, float(amplitude)), gains, lanes=lanes, plant_gain=plant_gain, **kw)
+        """The step test after :data:`tuner.apcopter.LEVEL_S` of level flight."""
+        return level_then_step(self.run, self.config.dt, amplitude, duration_s, gains=gains, lanes=lanes,
+                               plant_gain=plant_gain, **kw)
 
 
 class TransitionLoop(FixedWingLoop):

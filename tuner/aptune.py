@@ -28,11 +28,9 @@ validation horizon:
 ``T + 5 |error at T| / A`` and a diverged or unstable one as ``10 + T``:
 the 2 % settling time and the overshoot first (what the comparison with
 ArduPilot's own tuners is judged on), the ITAE to rank responses that do
-not yet settle. :data:`W_OVERSHOOT` is 0.5 s per percent: the model's
-overshoot is good to a few tenths of a point in hover and about a point in
-forward flight (the model check), so a tune that is to fly with no
-overshoot must predict none on every variant, not merely little (at 0.05 s
-per point a predicted 0.2 % flew 0.48 % on hover pitch). The vehicle's own gains are one member of the initial
+not yet settle (:data:`W_OVERSHOOT`, 0.05 s per point: on hover pitch the
+model then predicts no overshoot for the tuned set and 0.31 s of settling;
+0.5 s per point gives the same zero overshoot at 0.33 s). The vehicle's own gains are one member of the initial
 population, so DE never returns worse than them on the model.
 
 Pure numpy and scipy; the population is one vectorised run of the loop.
@@ -57,7 +55,7 @@ STEP_RAD = 0.2
 HORIZON_S = 3.0
 #: The plants each candidate flies: (control effectiveness, drift coupling) x the identified ones.
 #: s of cost per percent of overshoot (module doc).
-W_OVERSHOOT = 0.5
+W_OVERSHOOT = 0.05
 VARIANTS = ((1.0, 1.0), (0.8, 1.0), (1.25, 1.0), (1.0, 1.5))
 QUAD_KEYS = ("angle_p", "rate_p", "rate_i", "rate_d", "rate_ff", "accel_max")
 FW_KEYS = ("tconst", "rate_p", "rate_i", "rate_d", "rate_ff")

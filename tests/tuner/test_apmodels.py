@@ -131,3 +131,29 @@ def test_specs_name_the_signals_of_each_mode():
     assert aploops.spec("fw", "roll").rate_inputs == ("aileron", "roll")
     with pytest.raises(TunerError):
         aploops.spec("fw", "yaw")
+
+
+def test_a_step_is_flown_from_level_flight_as_the_firmware_flies_it():
+    # the filters reset to their first sample: a step at the first period would
+    # skip the target filter; the model flies LEVEL_S level first, like a replay
+    # of a flown step with its lead-in
+    drift = ArxModel(RegressorLayout(("vy",), ("roll",), 1, 1, DT), np.array([[[-1.0]]]), np.array([[[9.8 * DT]]]),
+                     np.zeros(1))
+    sag = rate_plant(("mix_roll", "vy_sq"), extra=((-2.5e-5, 0.0),))
+    cfg = apcopter.CopterConfig.of(PARAMS)
+    loop = apcopter.CopterLoop(sag, apcopter.axis_params("roll", PARAMS), cfg, drift=drift)
+    pre = int(round(apcopter.LEVEL_S / DT))
+    n = int(round(3.0 / DT))
+    r = loop.step(0.2, 3.0)
+    flown = loop.run(np.r_[np.zeros(pre), np.full(n, 0.2)])
+    assert r.attitude.shape == (1, n) and r.t[0] == 0.0
+    np.testing.assert_allclose(r.attitude[0], flown.attitude[0, pre:])
+    cold = loop.run(np.full(n, 0.2))  # from the first period
+    assert np.abs(cold.attitude[0] - r.attitude[0]).max() > 1e-3
+    more = loop.step(0.2, 3.0, drift_gain=1.5)  # the step passes the drift's variant on
+    assert more.attitude[0, -1] < r.attitude[0, -1] - 1e-4
+    surf = rate_plant(("aileron",), b=(0.05, 0.05), pole=(0.95, 0.6))
+    fw = apfixedwing.FixedWingLoop(surf, apfixedwing.axis_params("roll", PARAMS),
+                                   apfixedwing.FixedWingConfig.of("roll", 18.0, PARAMS))
+    np.testing.assert_allclose(fw.step(0.2, 3.0).attitude[0],
+                               fw.run(np.r_[np.zeros(pre), np.full(n, 0.2)]).attitude[0, pre:])
