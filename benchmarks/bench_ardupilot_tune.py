@@ -17,7 +17,7 @@ steps are at least as good on overshoot and 2 % settling with no more
 flight time, and the wall time of each stage.
 
 Run by hand: ``.venv/bin/python benchmarks/bench_ardupilot_tune.py [--out DIR] [--all] [--qautotune-default]``
-(needs $QPSIL_ARDUPILOT or --ardupilot-bin; about 8 minutes for --modes quad on a 2-core machine).
+(needs $QPSIL_ARDUPILOT or --ardupilot-bin; 196 s wall for the default --modes quad on this 2-core machine at load 4).
 """
 
 from __future__ import annotations
