@@ -72,10 +72,10 @@ from typing import Mapping
 import numpy as np
 
 from kernel.gains import Gains
-from sysid.narx import layout_of
 from tuner.closedloop import CMD_SUFFIX, ClosedLoop, finite
 
 from .errors import TunerError
+from .margins import linearise
 
 #: Table 7 of the paper: manually tuned attitude gains.
 PAPER_MANUAL: Mapping[str, Gains] = {
@@ -239,34 +239,32 @@ class ArxDesign:
             raise TunerError("ArxDesign.search must be a non-empty list of rise times > 0 s")
 
 
-def arx_coefficients(loop: ClosedLoop, step: float = 1e-4) -> tuple[np.ndarray, np.ndarray]:
-    """Tuned channel of ``loop``'s model as ARX coefficients (a, b).
+#: The tuned channel linearised at trim: :func:`tuner.margins.linearise`.
+arx_coefficients = linearise
 
-    ``y(t) = -sum a_i y(t-i) + sum b_j u(t-j)`` with a (ny,), b (nu,):
-    central differences of ``predict`` at trim (loop inputs and outputs 0,
-    held inputs at their values), step ``step`` in regressor units. Exact
-    for a linear model; a linearisation otherwise. Cross-coupling from the
-    other loops is left out.
-    """
-    model = loop.model
-    lay = layout_of(model)
-    ny = lay.ny
-    phi0 = np.zeros(lay.n_reg)
-    for name, value in loop.scheduling.items():
-        phi0[lay.block(name)] = value
-    j = loop.output_names.index(loop.tuned)
-    y_block, u_block = lay.block(loop.tuned), lay.block(loop.tuned + CMD_SUFFIX)
-    cols = [*range(y_block.start, y_block.stop), *range(u_block.start, u_block.stop)]
-    probe = np.repeat(phi0[None, :], 2 * len(cols), axis=0)
-    for r, c in enumerate(cols):
-        probe[2 * r, c] += step
-        probe[2 * r + 1, c] -= step
-    with np.errstate(all="ignore"):
-        out = np.asarray(model.predict(probe), dtype=float)[:, j]
-    deriv = (out[0::2] - out[1::2]) / (2.0 * step)
-    if not np.isfinite(deriv).all():
-        raise TunerError(f"the model's {loop.tuned!r} channel could not be linearised at trim (non-finite)")
-    return -deriv[:ny], deriv[ny:]
+
+def second_order(a: np.ndarray, b: np.ndarray, dt: float, seconds: float = 30.0) -> tuple[np.ndarray, np.ndarray]:
+    """A 2nd-order ARX (a1, a2), (b1, b2) fitted by least squares to the
+    response of the ARX ``(a, b)`` to a logarithmic chirp of 0.05-10 Hz
+    (deterministic), as PX4's autotune fits its 2nd-order model to a
+    flight's response."""
+    n = int(round(seconds / dt))
+    t = np.arange(n) * dt
+    f0, f1 = 0.05, 10.0
+    u = np.sin(2 * math.pi * f0 * seconds / math.log(f1 / f0) * (np.exp(t / seconds * math.log(f1 / f0)) - 1))
+    y = np.zeros(n)
+    for k in range(n):
+        acc = 0.0
+        for i, ai in enumerate(a, 1):
+            if k - i >= 0:
+                acc -= ai * y[k - i]
+        for j, bj in enumerate(b, 1):
+            if k - j >= 0:
+                acc += bj * u[k - j]
+        y[k] = acc
+    X = np.column_stack([-y[1:-1], -y[:-2], u[1:-1], u[:-2]])
+    theta, *_ = np.linalg.lstsq(X, y[2:], rcond=None)
+    return theta[:2], theta[2:]
 
 
 def _place(a: np.ndarray, b_static: float, dt: float, sigma: float, delta: float,
@@ -290,9 +288,11 @@ def _place(a: np.ndarray, b_static: float, dt: float, sigma: float, delta: float
 def arx_design(loop: ClosedLoop, settings: ArxDesign = ArxDesign()) -> Baseline:
     """PID gains by pole placement on the 2nd-order ARX of the tuned channel (module doc)."""
     a, b = arx_coefficients(loop)
+    reduced = ""
     if len(a) > 2:
-        return Baseline("arx", loop.tuned, None,
-                        f"the ARX design needs a 2nd-order model (ny <= 2, as PX4's); this one has ny = {len(a)}")
+        a, b = second_order(a, b, loop.dt)
+        reduced = f" (a 2nd-order ARX fitted to the ny = {len(arx_coefficients(loop)[0])} model's chirp response, " \
+                  f"as PX4 fits one in flight)"
     b_static = float(b.sum())
     if not abs(b_static) > 1e-12:
         return Baseline("arx", loop.tuned, None,
@@ -313,7 +313,7 @@ def arx_design(loop: ClosedLoop, settings: ArxDesign = ArxDesign()) -> Baseline:
             if np.isfinite(g).all() and ((g >= bounds[:, 0]) & (g <= bounds[:, 1])).all():
                 details["sigma"] = sigma
                 return Baseline("arx", loop.tuned, Gains.of(g),
-                                f"pole placement on the 2nd-order ARX, {what}, fastest rise-time "
+                                f"pole placement on the 2nd-order ARX{reduced}, {what}, fastest rise-time "
                                 f"parameter within the bounds: sigma = {sigma:.3g} s", details)
         return Baseline("arx", loop.tuned, None,
                         f"no rise-time parameter in [{min(settings.search):g}, {max(settings.search):g}] s gives "
