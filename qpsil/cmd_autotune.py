@@ -30,13 +30,20 @@ def register(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-heldout", action="store_true", help="skip the held-out collection")
     p.add_argument("--force", nargs="?", const="all", default=None, metavar="STAGES",
                    help="redo all stages, or the comma-separated ones "
-                        "(collect,sysid,heldout,tune,refine,validate,montecarlo,report)")
+                        "(collect,sysid,heldout,tune,refine,validate,montecarlo,report; on ArduPilot: "
+                        "collect,heldout,sysid,tune,validate,compare,report)")
     p.add_argument("--no-refine", action="store_true", help="skip the refine stage (DE scored by batch-SIL flights)")
     p.add_argument("--montecarlo-runs", type=int, default=10, metavar="N",
                    help="varied flights per mode/axis and gain set in the montecarlo stage (default 10; 0 = off)")
     from .cmd_montecarlo import add_cluster_arguments
 
     add_cluster_arguments(p)
+    p.add_argument("--autopilot", choices=("qpsil", "ardupilot"), default="qpsil",
+                   help="whose loops to tune: qpsil's PID autopilot, or ArduPlane SITL's own (real firmware: "
+                        "SystemID, physics-side sweeps, its cascade modelled, compared with QAUTOTUNE/QUIKTUNE)")
+    from .cmd_apautotune import register as register_ardupilot
+
+    register_ardupilot(p)
     add_verbosity(p, quiet="only the final line and errors",
                   verbose="each stage's progress as lines, also when stderr is not a terminal")
     p.add_argument("--signing-key", type=Path, metavar="FILE",
@@ -44,6 +51,10 @@ def register(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.autopilot == "ardupilot":
+        from .cmd_apautotune import run as run_ardupilot
+
+        return run_ardupilot(args)
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
     from ._text import split_list
