@@ -314,11 +314,11 @@ class FlightTests:
         flight_mode = await self._test_mode(what)
         t_start = self.sim_time
         await self._sim_sleep(LEAD_IN_S, what)
-        self.rc[ch] = pwm
+        self.set_stick(ch, pwm)
         t_cmd = self.sim_time
         duration = float(step.duration_s or 6.0)
         await self._sim_sleep(duration - LEAD_IN_S, what)
-        self.rc[ch] = STICK_TRIM
+        self.set_stick(ch, STICK_TRIM)
         t_end = self.sim_time
         echo = self.rc_echo
         onset = next((t for t, c1, c2 in echo if t >= t_cmd - 0.5 and (c1, c2)[ch] == pwm), None)
@@ -353,7 +353,7 @@ class FlightTests:
         await self._sim_sleep(LEAD_IN_S, what)
         changes = []
         for pwm, demand in (up, dn, (STICK_TRIM, 0.0)):
-            self.rc[ch] = pwm
+            self.set_stick(ch, pwm)
             changes.append((self.sim_time, pwm, demand))
             await self._sim_sleep(half if pwm != STICK_TRIM else DOUBLET_SETTLE_S, what)
         t_end = self.sim_time
@@ -408,7 +408,7 @@ class FlightTests:
             if self.airspeed > ceiling:
                 stick = 1000.0
             self.hold_stick = int(round(min(1900.0, max(1000.0, stick))))
-            self.rc[2] = self.hold_stick
+            self.set_stick(2, self.hold_stick)
             if HOLD_TRACE:
                 print(f"hold t={now:.1f} v={self.airspeed:.2f} stick={self.hold_stick} i={self.hold_i:.0f}", flush=True)
             if duration is not None:

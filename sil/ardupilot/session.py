@@ -430,11 +430,33 @@ class ArduPilotSession(FlightTests):
         return got
 
     # -- RC --------------------------------------------------------------------
+    @property
+    def rc(self) -> list[int]:
+        """The sticks (PWM us, channels 1-4) the RC override holds."""
+        return self._rc
+
+    @rc.setter
+    def rc(self, values: list[int]) -> None:
+        # Sent at once, not at the RC loop's next wall-clock tick: in lockstep
+        # that tick is several simulated tenths later, and a mode change sent
+        # right after (GUIDED -> QLOITER after the takeoff) must find the
+        # throttle already centred, or QLOITER sinks on the arm step's low stick.
+        self._rc = list(values)
+        self.send_rc()
+
+    def set_stick(self, channel: int, pwm: int) -> None:
+        """One stick (0-based channel), sent at once."""
+        self._rc[channel] = int(pwm)
+        self.send_rc()
+
+    def send_rc(self) -> None:
+        if self.link is not None and self.link.connected:
+            ch = list(self._rc) + [0] * 14  # 0: channel released
+            self._send(mavlink.MAVLink_rc_channels_override_message(*_AP, *ch[:18]))
+
     async def _rc_loop(self) -> None:
         while True:
-            if self.link is not None and self.link.connected:
-                ch = list(self.rc) + [0] * 14  # 0: channel released
-                self._send(mavlink.MAVLink_rc_channels_override_message(*_AP, *ch[:18]))
+            self.send_rc()
             await asyncio.sleep(_RC_PERIOD_S)
 
     # -- the steps -------------------------------------------------------------
@@ -523,7 +545,7 @@ class ArduPilotSession(FlightTests):
         await self._set_mode("QSTABILIZE")
         t_start = self.sim_time
         await self._sim_sleep(LEAD_IN_S, what)
-        self.rc[ch] = pwm
+        self.set_stick(ch, pwm)
         t_cmd = self.sim_time
         duration = float(step.duration_s or 6.0)
         await self._sim_sleep(duration - LEAD_IN_S, what)
