@@ -6,7 +6,8 @@ the surfaces' rate limit on a step's kick, fixed-wing peak times); here the
 flown metrics decide. Per mode/axis of a gains file, :func:`refine` runs
 ``scipy.optimize.differential_evolution`` over (kp, ki, kd) in a box around
 the model's result (each gain x(1 +- ``spread``), at least +-``spread`` x
-a tenth of its DE bound, within the DE bounds), the model's gains among the
+a tenth of its DE bound, within the bounds DE tuned it in: the file's
+per-mode/axis record, else the paper's), the model's gains among the
 initial population; a candidate's cost is the mean, over the nominal flight
 and ``variations`` drawn worlds in smooth air (:data:`SMOOTH`: wind, mass
 and CG, actuator constants, no turbulence, whose gusts would swamp the
@@ -99,14 +100,34 @@ class RefineSettings:
                 "horizon_s": self.horizon_s, "settle_s": self.settle_s, "sensors": self.sensors}
 
 
-def search_box(g: Gains, spread: float) -> np.ndarray:
-    """(3, 2) bounds around the model's gains (see the module doc)."""
+def tuning_bounds(gains: gainsfile.GainsFile, entry: gainsfile.GainsEntry
+                  ) -> tuple[tuple[float, float], ...]:
+    """(kp, ki, kd) bounds DE tuned ``entry`` in: the file's per-mode/axis
+    record (``MODE_AXIS_TERM_bounds``: the plant's bounds, issue 14), else
+    the paper's; never below 0 (the autopilot refuses a negative gain)."""
+    prov = gains.provenance or {}
     out = []
-    for value, (lo, hi) in zip((g.kp, g.ki, g.kd), _BOUNDS):
+    for term, default in zip(_TERMS, _BOUNDS):
+        b = prov.get(f"{entry.mode}_{entry.axis}_{term}_bounds")
+        try:
+            lo, hi = (max(0.0, float(b[0])), float(b[1]))
+        except (TypeError, ValueError, IndexError):
+            lo, hi = default
+        if not (math.isfinite(lo) and math.isfinite(hi) and hi > lo):
+            lo, hi = default
+        out.append((lo, hi))
+    return tuple(out)
+
+
+def search_box(g: Gains, spread: float, bounds: Sequence[tuple[float, float]] = _BOUNDS) -> np.ndarray:
+    """(3, 2) bounds around the model's gains, within ``bounds`` (see the module doc)."""
+    out = []
+    for value, (lo, hi) in zip((g.kp, g.ki, g.kd), bounds):
+        value = min(max(value, lo), hi)  # a gain outside the bounds: searched from the nearest one
         half = spread * max(abs(value), 0.1 * (hi - lo))
         a, b = max(lo, value - half), min(hi, value + half)
         if b - a < 1e-9:  # a gain at a bound: open the box inwards
-            a, b = (lo, lo + half) if value <= lo else (hi - half, hi)
+            a, b = (lo, min(hi, lo + half)) if value <= lo else (max(lo, hi - half), hi)
         out.append((a, b))
     return np.array(out)
 
@@ -235,7 +256,7 @@ def refine(gains: gainsfile.GainsFile, cluster: Cluster, settings: RefineSetting
     for entry, flight in _flights(gains, settings, modes, axes):
         t0 = time.perf_counter()
         objective = FlownObjective(flight, entry, base, worlds)
-        box = search_box(entry.gains, settings.spread)
+        box = search_box(entry.gains, settings.spread, tuning_bounds(gains, entry))
         ss = np.random.SeedSequence([settings.seed, zlib.crc32(entry.label.encode())]).spawn(2)
         unit = qmc.LatinHypercube(d=3, **{_QMC_RNG: np.random.default_rng(ss[0])}).random(settings.population)
         init = box[:, 0] + unit * (box[:, 1] - box[:, 0])
@@ -286,4 +307,5 @@ def refine(gains: gainsfile.GainsFile, cluster: Cluster, settings: RefineSetting
     return Refinement(settings, tuple(results), gains, run)
 
 
-__all__ = ["RefineSettings", "Refinement", "AxisRefinement", "refine", "search_box", "SMOOTH", "FlownObjective"]
+__all__ = ["RefineSettings", "Refinement", "AxisRefinement", "refine", "search_box", "tuning_bounds", "SMOOTH",
+           "FlownObjective"]

@@ -11,7 +11,7 @@ from kernel import gainsfile
 from kernel.errors import ConfigError
 from kernel.gains import Gains
 from qpsil.cluster import Cluster, ClusterSpec
-from qpsil.refine import SMOOTH, RefineSettings, refine, search_box
+from qpsil.refine import SMOOTH, RefineSettings, refine, search_box, tuning_bounds
 
 
 def test_search_box_around_the_model_within_the_bounds():
@@ -20,6 +20,26 @@ def test_search_box_around_the_model_within_the_bounds():
     at_bound = search_box(Gains(5.0, 1.0, 0.0), 0.4)
     assert at_bound[0, 1] == 5.0 and at_bound[0, 0] == pytest.approx(3.0)
     assert at_bound[1, 1] == 1.0 and at_bound[1, 0] < 1.0 and at_bound[2, 0] == 0.0 and at_bound[2, 1] > 0.0
+
+
+def test_search_box_in_the_bounds_the_gains_were_tuned_in():
+    """Gains tuned in the plant's bounds (issue 14) can lie beyond the paper's:
+    the box is in the file's bounds, never below 0 (a negative gain is refused
+    by the autopilot: the default autotune's refine stage failed on ki -0.187)."""
+    entry = gainsfile.GainsEntry.of("transition", "roll", 9.97, 3.33, 1.83)
+    gains = gainsfile.GainsFile(None, (entry,), {}, {"transition_roll_kp_bounds": [0.0, 10.0],
+                                                     "transition_roll_ki_bounds": [0.0, 10.0],
+                                                     "transition_roll_kd_bounds": [0.0, 1.9]})
+    bounds = tuning_bounds(gains, entry)
+    assert bounds == ((0.0, 10.0), (0.0, 10.0), (0.0, 1.9))
+    box = search_box(entry.gains, 0.4, bounds)
+    assert np.all(box[:, 0] >= 0.0) and np.all(box[:, 0] < box[:, 1])
+    assert box[1, 0] <= 3.33 <= box[1, 1] and box[0, 1] == 10.0
+    # without a record: the paper's box, and a gain beyond it is searched from its edge, never below 0
+    paper = tuning_bounds(gainsfile.GainsFile(None, (entry,), {}, {}), entry)
+    assert paper == ((0.0, 5.0), (0.0, 1.0), (0.0, 1.0))
+    box = search_box(entry.gains, 0.4, paper)
+    assert np.all(box[:, 0] >= 0.0) and np.all(box[:, 1] <= [5.0, 1.0, 1.0]) and np.all(box[:, 0] < box[:, 1])
 
 
 def test_settings_are_checked():
