@@ -16,8 +16,6 @@ peak, 2 % settling, steady error), as for qpsil's own autopilot.
 from __future__ import annotations
 
 import asyncio
-import signal
-import threading
 from dataclasses import dataclass
 from pathlib import Path
 from types import MappingProxyType
@@ -47,7 +45,7 @@ def fly(name: str, scenario_text: str, out_dir: Path, *, seed: int = 0, ardupilo
     """Fly one ArduPilot session; its SessionResult (FlightError if it failed)."""
     from sil.ardupilot.session import ArduPilotSession
     from sil.scenario import parse_scenario
-    from sil.supervisor import SessionConfig
+    from sil.supervisor import SessionConfig, run_cancellable
 
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -62,23 +60,8 @@ def fly(name: str, scenario_text: str, out_dir: Path, *, seed: int = 0, ardupilo
     if status is not None:
         kw["status"] = lambda s: status(name, s)
     session = ArduPilotSession(cfg, **kw)
-
-    async def main() -> Any:
-        task = asyncio.current_task()
-        loop = asyncio.get_running_loop()
-        handlers = threading.current_thread() is threading.main_thread()
-        if handlers:
-            for sig in (signal.SIGINT, signal.SIGTERM):
-                loop.add_signal_handler(sig, task.cancel)  # type: ignore[union-attr]
-        try:
-            return await session.run()
-        finally:
-            if handlers:
-                for sig in (signal.SIGINT, signal.SIGTERM):
-                    loop.remove_signal_handler(sig)
-
     try:
-        res = asyncio.run(main())
+        res = run_cancellable(session.run)
     except asyncio.CancelledError:
         raise FlightError(f"the {name} flight was interrupted; its logs are in {out_dir}") from None
     if not res.ok:

@@ -36,8 +36,6 @@ from __future__ import annotations
 
 import asyncio
 import json
-import signal
-import threading
 from pathlib import Path
 from types import MappingProxyType
 from typing import Any, Callable, Mapping
@@ -115,7 +113,7 @@ def fly(plan_: Plan, out_dir: Path, options: ValidationOptions, *, ardupilot_bin
     """Fly the stock and the tuned session on ArduPilot SITL; their info."""
     from sil.ardupilot.session import ArduPilotSession
     from sil.scenario import parse_scenario
-    from sil.supervisor import SessionConfig
+    from sil.supervisor import SessionConfig, run_cancellable
 
     out_dir = Path(out_dir)
     scenario = parse_scenario(plan_.scenario_text, str(out_dir / "validate.toml"))
@@ -133,26 +131,15 @@ def fly(plan_: Plan, out_dir: Path, options: ValidationOptions, *, ardupilot_bin
             kw["event"] = (lambda t, text, name=name: event(name, t, text))
         sessions.append((name, ArduPilotSession(cfg, **kw)))
 
-    async def main() -> list[Any]:
-        task = asyncio.current_task()
-        loop = asyncio.get_running_loop()
-        handlers = threading.current_thread() is threading.main_thread()
-        if handlers:
-            for sig in (signal.SIGINT, signal.SIGTERM):
-                loop.add_signal_handler(sig, task.cancel)  # type: ignore[union-attr]
-        try:
-            if options.parallel:
-                return list(await asyncio.gather(*(s.run() for _, s in sessions)))
-            return [await s.run() for _, s in sessions]
-        finally:
-            if handlers:
-                for sig in (signal.SIGINT, signal.SIGTERM):
-                    loop.remove_signal_handler(sig)
+    async def flights() -> list[Any]:
+        if options.parallel:
+            return list(await asyncio.gather(*(s.run() for _, s in sessions)))
+        return [await s.run() for _, s in sessions]
 
     out_dir.mkdir(parents=True, exist_ok=True)
     _write(out_dir / "validate.toml", plan_.scenario_text)
     try:
-        results = asyncio.run(main())
+        results = run_cancellable(flights)
     except asyncio.CancelledError:
         raise ValidationError(f"interrupted; the sessions' logs are in {out_dir}") from None
     infos = []

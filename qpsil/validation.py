@@ -48,8 +48,6 @@ import asyncio
 import dataclasses
 import json
 import math
-import signal
-import threading
 from dataclasses import dataclass
 from pathlib import Path
 from types import MappingProxyType
@@ -427,7 +425,7 @@ def fly(plan_: Plan, out_dir: Path, options: ValidationOptions = ValidationOptio
     directory keeps the logs).
     """
     from sil.scenario import parse_scenario
-    from sil.supervisor import Session, SessionConfig
+    from sil.supervisor import Session, SessionConfig, run_cancellable
 
     out_dir = Path(out_dir)
     scenario = parse_scenario(plan_.scenario_text, str(out_dir / "validate.toml"))
@@ -446,32 +444,21 @@ def fly(plan_: Plan, out_dir: Path, options: ValidationOptions = ValidationOptio
             kw["event"] = (lambda t, text, name=name: event(name, t, text))
         sessions.append((name, Session(cfg, **kw)))
 
-    async def main() -> list[Any]:
-        task = asyncio.current_task()
-        loop = asyncio.get_running_loop()
-        handlers = threading.current_thread() is threading.main_thread()
-        if handlers:
-            for sig in (signal.SIGINT, signal.SIGTERM):
-                loop.add_signal_handler(sig, task.cancel)  # type: ignore[union-attr]
-        try:
-            if options.parallel:
-                two = asyncio.Semaphore(2)
+    async def flights() -> list[Any]:
+        if options.parallel:
+            two = asyncio.Semaphore(2)
 
-                async def one(s: Any) -> Any:
-                    async with two:
-                        return await s.run()
+            async def one(s: Any) -> Any:
+                async with two:
+                    return await s.run()
 
-                return list(await asyncio.gather(*(one(s) for _, s in sessions)))
-            return [await s.run() for _, s in sessions]
-        finally:
-            if handlers:
-                for sig in (signal.SIGINT, signal.SIGTERM):
-                    loop.remove_signal_handler(sig)
+            return list(await asyncio.gather(*(one(s) for _, s in sessions)))
+        return [await s.run() for _, s in sessions]
 
     out_dir.mkdir(parents=True, exist_ok=True)
     _write(out_dir / "validate.toml", plan_.scenario_text)
     try:
-        results = asyncio.run(main())
+        results = run_cancellable(flights)
     except asyncio.CancelledError:
         raise ValidationError(f"interrupted; the sessions' logs are in {out_dir}") from None
     infos = []

@@ -37,10 +37,11 @@ import math
 import os
 import signal
 import sys
+import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any, Awaitable, Callable, TypeVar
 
 from kernel import __version__
 from kernel.dialect import Message, mavlink
@@ -732,19 +733,30 @@ def make_session(cfg: SessionConfig, **kw: Any) -> Any:
     return Session(cfg, **kw)
 
 
-def run_session(cfg: SessionConfig, **kw: Any) -> SessionResult:
-    """Run one session to the end (blocking). Ctrl-C / SIGTERM stop it cleanly."""
+T = TypeVar("T")
 
-    async def main() -> SessionResult:
-        session = make_session(cfg, **kw)
+
+def run_cancellable(work: Callable[[], Awaitable[T]]) -> T:
+    """``asyncio.run(work())`` with SIGINT and SIGTERM cancelling it (on the
+    main thread, where signals arrive); the CancelledError reaches the caller."""
+
+    async def main() -> T:
         task = asyncio.current_task()
         loop = asyncio.get_running_loop()
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            loop.add_signal_handler(sig, task.cancel)  # type: ignore[union-attr]
-        try:
-            return await session.run()
-        finally:
+        handlers = threading.current_thread() is threading.main_thread()
+        if handlers:
             for sig in (signal.SIGINT, signal.SIGTERM):
-                loop.remove_signal_handler(sig)
+                loop.add_signal_handler(sig, task.cancel)  # type: ignore[union-attr]
+        try:
+            return await work()
+        finally:
+            if handlers:
+                for sig in (signal.SIGINT, signal.SIGTERM):
+                    loop.remove_signal_handler(sig)
 
     return asyncio.run(main())
+
+
+def run_session(cfg: SessionConfig, **kw: Any) -> SessionResult:
+    """Run one session to the end (blocking). Ctrl-C / SIGTERM stop it cleanly."""
+    return run_cancellable(lambda: make_session(cfg, **kw).run())
