@@ -206,7 +206,7 @@ PARAMS: tuple[ParamSpec, ...] = tuple(_attitude_specs() + [
     _p("SID_ABORT_ANG", 45.0 * _DEG, 5.0 * _DEG, 90.0 * _DEG, "rad",
        "a test stops at once if roll or pitch exceeds this"),
     # -- failsafes -------------------------------------------------------------
-    _p("FS_GCS_ACT", 0, 0, 2, "", "ground-link loss action once a GCS was seen: 0 continue, 1 hover, 2 land",
+    _p("FS_GCS_ACT", 0, 0, 2, "", "ground-link loss action once a GCS was seen (in lockstep: after the release): 0 continue, 1 hover, 2 land",
        ParamType.UINT8),
     _p("FS_GCS_TMO", 5.0, 1.0, 120.0, "s wall", "ground link is lost after this long without a GCS heartbeat"),
     _p("FS_SIL_TMO", 5.0, 0.5, 120.0, "s wall",

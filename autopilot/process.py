@@ -546,7 +546,12 @@ class AutopilotProcess:
         if kind == "HEARTBEAT":
             if msg.type == _M.MAV_TYPE_GCS and self.guard.trusted(msg):
                 self.counters.gcs_heartbeats += 1
-                self._gcs_seen = now
+                if self._states_flowing or not self.cfg.lockstep:
+                    # a lockstep session's world stands still until the release: a
+                    # ground station that only talked then (a push before the flight)
+                    # and left is not a link lost in flight, and its wall-clock
+                    # silence must not put an event into the session's log
+                    self._gcs_seen = now
                 if self.cfg.lockstep and addr not in self._hb_answered:
                     # lockstep announces itself once: a ground station that comes later
                     # (a push before the release) hears us in answer to its first heartbeat

@@ -74,6 +74,12 @@ class BatchError(AppError):
     """A test flight cannot be flown as asked (one line: what and why)."""
 
 
+#: s recorded after a step's onset: the tuner's step window
+#: (``tuner.cost.StepTest().duration``, a test holds them equal), so the flown
+#: cost of refinement and Monte Carlo scores the sag and the settling DE scored
+HORIZON_S = 4.0
+
+
 @dataclass(frozen=True)
 class TestFlight:
     """One short test flight (validated once).
@@ -92,7 +98,7 @@ class TestFlight:
     axis: str
     signal: str = "step"
     amplitude: float = 0.2
-    horizon_s: float = 3.0
+    horizon_s: float = HORIZON_S
     settle_s: float = 1.0
     airspeed_mps: float | None = None
     height_m: float | None = None

@@ -30,7 +30,7 @@ from kernel.errors import ConfigError
 from kernel.files import write_text_atomic
 
 from ._text import number
-from .batchsil import MODES, Outcome, TestFlight, outcome, push_values, shared
+from .batchsil import HORIZON_S, MODES, Outcome, TestFlight, outcome, push_values, shared
 from .cluster import Cluster
 from .variations import SENSOR_SETS, Variation, VariationLimits, draw, nominal
 
@@ -133,7 +133,7 @@ class CampaignSpec:
     seed: int = 0
     variations: VariationLimits = field(default_factory=VariationLimits)
     amplitude: float = 0.2
-    horizon_s: float = 3.0
+    horizon_s: float = HORIZON_S
     settle_s: float = 1.0
     modes: tuple[str, ...] | None = None
     axes: tuple[str, ...] | None = None

@@ -79,19 +79,25 @@ class ClientConfig:
     ``retries`` the number of attempts per request (rollback writes get
     twice as many); ``heartbeat_timeout_s`` the wait for the target's
     HEARTBEAT; ``mismatch_limit`` how many echoes of the same wrong value
-    make a rejection (one could be a stale reply).
+    make a rejection (one could be a stale reply); ``heartbeat_period_s``
+    our HEARTBEAT's period once the target answered, or None for none after
+    the ones that announce us (a push to a paused lockstep session, whose
+    log should not hold how long the push took on the wall clock).
     """
 
     timeout_s: float = 1.0
     retries: int = 5
     heartbeat_timeout_s: float = 5.0
+    heartbeat_period_s: float | None = _HEARTBEAT_PERIOD_S
     mismatch_limit: int = 2
     system_id: int = GCS_SYSTEM
     component_id: int = GCS_COMPONENT
 
     def __post_init__(self) -> None:
-        for name in ("timeout_s", "heartbeat_timeout_s"):
+        for name in ("timeout_s", "heartbeat_timeout_s", "heartbeat_period_s"):
             v = getattr(self, name)
+            if v is None and name == "heartbeat_period_s":
+                continue
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise PushError(f"{name} must be a positive number of seconds, got {v!r}")
         if not (isinstance(self.retries, int) and self.retries >= 1):
@@ -408,7 +414,8 @@ class ParamClient:
         now = time.monotonic()
         if now >= self._next_heartbeat:
             self.link.send(_gcs_heartbeat())
-            self._next_heartbeat = now + _HEARTBEAT_PERIOD_S
+            period = self.config.heartbeat_period_s
+            self._next_heartbeat = now + period if period is not None else math.inf
         t = self.target
         for msg in self.link.recv(max(0.0, min(deadline - now, 0.1))):
             if msg.get_srcSystem() != t.system_id or msg.get_srcComponent() != t.component_id:

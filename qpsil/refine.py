@@ -39,7 +39,7 @@ from kernel.errors import ConfigError
 from kernel.files import write_text_atomic
 from kernel.gains import Gains
 
-from .batchsil import Outcome, TestFlight, gains_file, outcome, push_values, shared
+from .batchsil import HORIZON_S, Outcome, TestFlight, gains_file, outcome, push_values, shared
 from .cluster import Cluster
 from .variations import SENSOR_SETS, Variation, VariationLimits, draw, nominal, with_sensors
 
@@ -73,7 +73,7 @@ class RefineSettings:
     mutation: float = 0.7
     recombination: float = 0.9
     worlds: VariationLimits = SMOOTH
-    horizon_s: float = 3.0
+    horizon_s: float = HORIZON_S
     settle_s: float = 1.0
     sensors: str = "typical"
 

@@ -74,7 +74,7 @@ from .comparison import (
     steps_from_log,
 )
 from .ensemble import averaged, repeats_for
-from .paramclient import ParamClient, PushError
+from .paramclient import ClientConfig, ParamClient, PushError
 from .push import check_against_autopilot, gain_values, push_gains
 
 #: The autopilot's cruise airspeed (F_ASPD), m/s: a fixed-wing step at
@@ -404,7 +404,9 @@ def push_hook(gains: gainsfile.GainsFile, pushed: dict[str, float],
         gcs = ports.get("gcs")
         if not gcs:
             raise ValidationError(f"the autopilot reported no gcs port ({dict(ports)})")
-        with ParamClient.connect(to=gcs, on_event=on_event, signing_key=signing_key) as client:
+        # no periodic heartbeat: the session's log would hold how long the push took
+        with ParamClient.connect(to=gcs, on_event=on_event, signing_key=signing_key,
+                                 config=ClientConfig(heartbeat_period_s=None)) as client:
             result = push_gains(client, gains, QPSIL)
         if not result.ok:
             raise ValidationError(f"pushing the gains failed: {result.message}")

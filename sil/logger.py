@@ -25,7 +25,10 @@ kernel arrival order (SO_TIMESTAMPNS), so the log keeps the order in which
 the autopilot saw things; ``publish_time`` is the arrival time, or with
 ``--reproducible`` (lockstep sessions) the log time, so that one seed gives one
 file byte for byte: the wall-clock facts (start, duration, tap addresses,
-path) then stay beside the log (``session.meta.json``, ``--stats``).
+path) then stay beside the log (``session.meta.json``, ``--stats``), and
+what came before the vehicle's first state (ground stations talking to the
+paused autopilot on the wall clock) is written in a canonical order, each
+sender's messages in its own order.
 
 Crash safety: chunks are small (64 KiB) and the open chunk is closed and
 handed to the OS every ``--flush-interval`` s (0.5), so a SIGKILL loses at
@@ -238,6 +241,9 @@ class Logger:
         self._channels: dict[str, int] = {}
         self.sim_ns = 0
         self.records = 0
+        # reproducible: what came before the vehicle's first time-carrying
+        # message (None once it came), written in a canonical order then
+        self._before: list[tuple[tuple[int, int, int], Any, int, bytes]] | None = [] if cfg.reproducible else None
         self.datagrams = [0] * len(self.links)
         self.rx_bytes = [0] * len(self.links)
         self.rx_errors = 0
@@ -387,8 +393,15 @@ class Logger:
                 for codec, payload, t, sysid, compid, seq in enc.datagram(data):
                     if t >= 0 and sysid == vehicle:
                         sim_ns = t
+                        if self._before is not None:
+                            self.records = records
+                            self._write_before()
+                            records = self.records
                     else:
                         t = sim_ns
+                    if self._before is not None:
+                        self._before.append(((k, sysid, compid), codec, epoch + t, payload))
+                        continue
                     c = codec.channel
                     if c < 0:
                         c = codec.channel = self._channel(codec)
@@ -403,6 +416,24 @@ class Logger:
         finally:
             self.records = records
             self.sim_ns = sim_ns
+
+    def _write_before(self) -> None:
+        """Write what came before the vehicle's first time-carrying message
+        (reproducible logs): each sender's messages in its own order, the
+        senders one after another by (tap, system, component). Before a
+        lockstep session's release the simulation stands at 0 and the
+        ground stations talk to the paused autopilot on the wall clock (a
+        push before the flight, the mission upload), so how their messages
+        interleave is the machine's timing, not the session's; each
+        sender's own order is the session's."""
+        before, self._before = self._before or [], None
+        before.sort(key=lambda item: item[0])  # stable: a sender keeps its order
+        for _key, codec, t, payload in before:
+            c = codec.channel
+            if c < 0:  # channels too are registered in this order
+                c = codec.channel = self._channel(codec)
+            self.writer.add_message(c, t, t, payload, self.records)
+            self.records += 1
 
     def _derive(self, watched: list[tuple[int, tuple, int, int]], arrival: int, vehicle: int) -> None:
         """Foxglove's channels from the vehicle's states in one datagram."""
@@ -493,6 +524,8 @@ class Logger:
         if self.finished:
             return
         self._drops = [_socket_drops(link.sock) for link in self.links]
+        if self._before is not None:
+            self._write_before()  # a session that never got a state
         self.finished = True
         self._meta_stamp = None
         self._poll_metadata()

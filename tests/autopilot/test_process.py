@@ -282,6 +282,35 @@ def test_no_ground_link_failsafe_before_a_gcs_was_seen(tmp_path):
         r.close()
 
 
+def test_a_ground_station_that_left_before_the_lockstep_release_arms_no_failsafe(tmp_path):
+    """A push before the release (the world stands at t = 0) and gone: its
+    wall-clock silence is no link lost in flight. A ground station heard
+    once states flow arms the failsafe as before."""
+    r = Rig(tmp_path, params={"FS_GCS_ACT": 0, "FS_GCS_TMO": 1.0})
+    try:
+        hb = M.MAVLink_heartbeat_message(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 0, 3)
+        r.gcs.send(hb, to=r.ap_gcs)
+        time.sleep(1.0)  # heard before the first state (two sockets: no order between them)
+        t0 = time.monotonic()
+        k = 0
+        while time.monotonic() - t0 < 2.0:
+            r.state(sample(k * 10_000, alt=20.0))
+            k += 1
+            time.sleep(0.05)
+        early = r.expect(lambda m: m.get_type() == "STATUSTEXT" and "lost" in m.text, 0.3)
+        assert early is None, early.text
+        r.gcs.send(hb, to=r.ap_gcs)  # now in flight
+        t0 = time.monotonic()
+        while time.monotonic() - t0 < 2.0:
+            r.state(sample(k * 10_000, alt=20.0))
+            k += 1
+            time.sleep(0.05)
+        lost = r.expect(lambda m: m.get_type() == "STATUSTEXT" and "ground link lost after" in m.text, 2.0)
+        assert lost is not None and lost.text.endswith("continue")
+    finally:
+        r.close()
+
+
 def test_sil_silence_before_states_flow_is_not_a_failsafe_but_after_it_is(tmp_path):
     r = Rig(tmp_path, params={"FS_SIL_TMO": 0.5})
     try:

@@ -14,7 +14,16 @@ import pytest
 from kernel.gains import Gains
 from kernel.state import Wind
 from kernel.telemetry import CTRL_FIELDS
-from qpsil.batchsil import BatchError, BatchSIL, TestFlight, flown_cost, gains_file, outcome, push_values
+from qpsil.batchsil import (
+    HORIZON_S,
+    BatchError,
+    BatchSIL,
+    TestFlight,
+    flown_cost,
+    gains_file,
+    outcome,
+    push_values,
+)
 from qpsil.comparison import extract_steps
 from qpsil.validation import push_hook
 from qpsil.variations import Variation, VariationLimits, draw, nominal, of_session
@@ -184,3 +193,15 @@ def test_variations_are_a_function_of_seed_and_index():
         assert 0.0 <= v.sensor_noise <= lim.sensor_noise and 0.0 <= v.sensor_delay_s <= lim.sensor_delay_s
         assert v.wind.turbulence in lim.turbulence
     assert nominal().nominal and not draw(1, 0).nominal
+
+
+def test_flights_are_scored_over_the_tuners_window():
+    """Refinement and Monte Carlo fly the step as long as DE scored it (the
+    sag and the settling of a 4 s hold), not a shorter one of their own."""
+    from qpsil.montecarlo import CampaignSpec
+    from qpsil.refine import RefineSettings
+    from tuner.cost import StepTest
+
+    assert HORIZON_S == StepTest().duration
+    assert TestFlight("quad", "roll").horizon_s == RefineSettings().horizon_s == HORIZON_S
+    assert CampaignSpec().horizon_s == HORIZON_S

@@ -156,6 +156,9 @@ def test_bad_config_is_refused():
         ClientConfig(retries=0)
     with pytest.raises(PushError, match="timeout_s"):
         ClientConfig(timeout_s=math.nan)
+    with pytest.raises(PushError, match="heartbeat_period_s"):
+        ClientConfig(heartbeat_period_s=0.0)
+    assert ClientConfig(heartbeat_period_s=None).heartbeat_period_s is None  # announce only
 
 
 # -- against a real server --------------------------------------------------------

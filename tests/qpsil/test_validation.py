@@ -4,10 +4,13 @@ model's predictions; and one short validation flown in the SIL."""
 
 from __future__ import annotations
 
+import asyncio
 import dataclasses
 import json
 import math
+import time
 import tomllib
+from pathlib import Path
 from types import MappingProxyType
 
 import numpy as np
@@ -409,3 +412,59 @@ def test_in_turbulence_each_step_is_flown_three_times_and_judged_on_the_mean():
     assert averaged(reps[:1]) == reps[:1]
     with pytest.raises(validation.ValidationError, match="different gains"):
         averaged([reps[0], dataclasses.replace(reps[1], gains=Gains(3, 0.1, 0.3, 0.1))])
+
+
+SHORT_FLIGHT = """\
+[scenario]
+name = "short"
+
+[wind]
+north_mps = 1.0
+turbulence = "light"
+
+[[step]]
+action = "arm"
+
+[[step]]
+action = "takeoff"
+height_m = 3.0
+
+[[step]]
+action = "hover"
+duration_s = 1.0
+
+[[step]]
+action = "land"
+"""
+
+
+@pytest.mark.sil
+def test_a_push_before_the_release_leaves_the_log_byte_for_byte(tmp_path, monkeypatch):
+    """Validation's flights: gains pushed over MAVLink to the paused lockstep
+    autopilot, then the flight. The push is a conversation on the wall clock
+    (its pace, its heartbeats, the ground station leaving), yet one seed gives
+    one file: the seed decides the log, not the machine."""
+    from sil.scenario import parse_scenario
+    from sil.supervisor import Session, SessionConfig, run_cancellable
+
+    gains = gainsfile.parse(tomllib.loads(gainsfile.dumps([
+        gainsfile.GainsEntry.of("quad", "roll", 2.1, 0.3, 0.12, damp=0.1),
+        gainsfile.GainsEntry.of("quad", "pitch", 2.2, 0.25, 0.11, damp=0.1)])))
+    scenario = parse_scenario(SHORT_FLIGHT, "short.toml")
+    logs, pushed = [], []
+    from qpsil.paramclient import ParamClient
+
+    pump = ParamClient._pump
+    for k in range(2):
+        if k:  # the second push at a slow machine's pace: over two wall seconds longer
+            monkeypatch.setattr(ParamClient, "_pump", lambda self, deadline: (time.sleep(0.05), pump(self, deadline))[1])
+        got: dict[str, float] = {}
+        cfg = SessionConfig(scenario=scenario, out_dir=tmp_path / f"s{k}", lockstep=True, seed=3,
+                            gcs_targets=(), live=False)
+        session = Session(cfg, before_release=validation.push_hook(gains, got))
+        (res,) = run_cancellable(lambda: asyncio.gather(session.run()))
+        assert res.ok, res.reason
+        logs.append(Path(res.log_path).read_bytes())
+        pushed.append(got)
+    assert pushed[0] == pushed[1] and pushed[0]["Q_RLL_P"] == pytest.approx(2.1)
+    assert logs[0] == logs[1]

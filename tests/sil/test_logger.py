@@ -19,7 +19,7 @@ from sil.log.format import meta_path
 from sil.log.reader import LogReader
 from sil.log.recover import recover
 from sil.wire.link import parse_endpoint
-from tests.sil.fake_session import FakeSession, TapRig, canonical, expected_records
+from tests.sil.fake_session import GROUND, FakeSession, TapRig, canonical, expected_records
 from tests.sil.fake_session import play as play_through
 
 REPO = Path(__file__).resolve().parents[2]
@@ -217,6 +217,45 @@ def test_unreadable_metadata_is_reported_not_fatal(tmp_path):
 
 
 @pytest.mark.sil
+def test_reproducible_logs_do_not_keep_the_wall_clocks_interleaving_before_the_first_state(tmp_path):
+    """Before the vehicle's first state a lockstep session stands at t = 0 and
+    ground stations talk to the paused autopilot on the wall clock: the same
+    conversation interleaved two ways gives one file, each sender's messages
+    in its own order, the senders one after another."""
+    files = []
+    for k in range(2):
+        out = tmp_path / f"r{k}"
+        out.mkdir()
+        proc, ports = start_logger(out, "--reproducible")
+        session = FakeSession(steps=300)
+        rig = TapRig(parse_endpoint(ports["tap_sil"]), parse_endpoint(ports["tap_gcs"]))
+        try:
+            first = session.step(0)
+            # the ground's requests and the autopilot's (untimed) answers; then the state
+            talk = first[:6]
+            assert [d.msgs[0].get_type() for d in talk] == ["COMMAND_LONG", "SYSTEM_TIME", "COMMAND_ACK"] + [
+                "PARAM_VALUE"] * 3
+            if k:  # another way round
+                talk = [d for d in talk if d.sender != GROUND] + [d for d in talk if d.sender == GROUND]
+            for d in talk + first[6:]:
+                rig.send(d)
+            for step in range(1, session.steps):
+                for d in session.step(step):
+                    rig.send(d)
+        finally:
+            rig.close()
+        time.sleep(0.3)
+        rc, err = stop(proc)
+        assert rc == 0, err
+        files.append(out / "session.mcap")
+    assert files[0].read_bytes() == files[1].read_bytes()
+    got = list(LogReader(files[0]).messages())
+    head = [(g.data["_sysid"], g.data["_compid"], g.topic) for g in got[:6]]
+    assert head == [(1, 1, "mavlink/COMMAND_ACK")] + [(1, 1, "mavlink/PARAM_VALUE")] * 3 + [
+        (255, 190, "mavlink/COMMAND_LONG"), (255, 190, "mavlink/SYSTEM_TIME")]
+    assert got[6].topic == "mavlink/HIL_SENSOR" and all(g.log_time_ns == 0 for g in got[:7])
+
+
 def test_reproducible_logs_are_the_same_bytes(tmp_path):
     """--reproducible (what a lockstep session asks for): one session played
     twice, at whatever pace the machine gives, into two directories gives one
