@@ -38,6 +38,7 @@ from sil.log.format import message_schema
 from sil.log.records import RecordEncoder
 from sil.log.writer import LogWriter
 from sil.scenario import parse_scenario
+from tests.sil.test_supervisor import SHORT
 from tests.tuner.synthmodels import write_model_file
 from tuner import tuning
 from tuner.baselines import PAPER_MANUAL
@@ -414,28 +415,8 @@ def test_in_turbulence_each_step_is_flown_three_times_and_judged_on_the_mean():
         averaged([reps[0], dataclasses.replace(reps[1], gains=Gains(3, 0.1, 0.3, 0.1))])
 
 
-SHORT_FLIGHT = """\
-[scenario]
-name = "short"
-
-[wind]
-north_mps = 1.0
-turbulence = "light"
-
-[[step]]
-action = "arm"
-
-[[step]]
-action = "takeoff"
-height_m = 3.0
-
-[[step]]
-action = "hover"
-duration_s = 1.0
-
-[[step]]
-action = "land"
-"""
+# the supervisor tests' short hover, in light turbulence
+SHORT_FLIGHT = SHORT.replace('name = "short"', 'name = "short"\n\n[wind]\nnorth_mps = 1.0\nturbulence = "light"')
 
 
 @pytest.mark.sil
