@@ -5,7 +5,7 @@ and the model's predictions for the same gains (:class:`Predictor`)."""
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from types import MappingProxyType
 from typing import TYPE_CHECKING, Any, Mapping, Sequence
@@ -209,6 +209,12 @@ class Predicted:
     y: np.ndarray
     metrics: Mapping[str, float]
     rms_error: float  # against the flown response over the horizon, rad
+    #: signal -> fraction of the predicted step outside the range the model
+    #: was identified in (tuner.results.Prediction.outside)
+    outside: Mapping[str, float] = field(default_factory=lambda: MappingProxyType({}))
+    #: the model's identified range of the loop's command (deviation from trim), if recorded
+    cmd_range: tuple[float, float] | None = None
+    u: np.ndarray | None = None  # the predicted command (deviation from trim), normalised
 
 
 @dataclass(frozen=True, eq=False)
@@ -435,7 +441,9 @@ class Predictor:
         p = t.predict(loop, step.gains, test, CostWeights(), NOMINAL)
         n = min(len(p.y), len(step.y))
         rms = float(np.sqrt(np.mean((p.y[:n] - step.y[:n]) ** 2)))
-        return Predicted(p.t, p.y, MappingProxyType(judged(p.metrics)), rms)
+        rng = (getattr(choice.model, "ranges", None) or {}).get(step.axis + "_cmd")
+        return Predicted(p.t, p.y, MappingProxyType(judged(p.metrics)), rms, p.outside,
+                         (float(rng[0]), float(rng[1])) if rng is not None else None, p.u)
 
     def pair(self, baseline: FlownStep, tuned: FlownStep, plan_: Plan
              ) -> tuple[Predicted | None, Predicted | None, str]:

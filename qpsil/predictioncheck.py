@@ -19,6 +19,11 @@ few checks that fits, each read off the two responses:
   full surface travel; the rate-limited servos (15 full scales/s) give it
   later and the response then catches up, which the model, identified on
   small sweeps, smooths over (rise and peak times);
+* *beyond the identified range*: the step's command leaves the range the
+  model was identified in (a 0.2 rad step under a stiff PID asks for a
+  full-scale command at once; the sweeps stayed within about a third of it),
+  and there the model extrapolates (overshoot, rise, peak and settling; the
+  steady error is of the hold, back within range);
 * otherwise the model misses it, which is said with the size of the miss.
 """
 
@@ -105,6 +110,13 @@ def _reason(metric: str, predicted: float, flown: float, a: AxisValidation) -> s
     if metric in ("rise_time", "peak_time") and a.mode in SURFACE_MODES and abs(a.tuned.u[0]) >= 0.9:
         return ("the surfaces' rate limit: the step asks for full travel at once, which the rate-limited servos "
                 "give later and then catch up on; the model, identified on small sweeps, smooths that over")
+    off = p.outside.get(a.axis + "_cmd", 0.0)
+    if metric != "steady_state_error" and off > 0.0 and p.cmd_range is not None and p.u is not None:
+        lo, hi = p.cmd_range
+        return (f"beyond the identified range: the step's command reaches {float(np.max(p.u)):+.2f} / "
+                f"{float(np.min(p.u)):+.2f} from trim, the model was identified on {lo:+.2f} .. {hi:+.2f} "
+                f"({100 * off:.0f} % of the step outside it): there it extrapolates, and the sweeps would "
+                f"have to ask for more to cover it")
     if math.isinf(predicted) != math.isinf(flown):
         return (f"{'the flight' if math.isinf(flown) else 'the model'} never gets there within the "
                 f"{a.tuned.t[-1] + a.tuned.t[1]:.0f} s window and the other does: the model misses it")

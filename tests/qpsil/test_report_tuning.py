@@ -2,6 +2,7 @@
 the tuning's quality, from validation and tuning records, and the check of
 each predicted metric against the flown one."""
 
+import dataclasses
 import math
 from types import MappingProxyType
 
@@ -127,3 +128,11 @@ def test_a_miss_says_why():
     assert "misses it by" in plain["rise_time"].reason
     doc = plain["rise_time"].to_json()
     assert doc["agrees"] is False and doc["predicted"] == pytest.approx(plain["rise_time"].predicted)
+    # beyond the identified range: the model's command left what the sweeps covered
+    v = validation_of(response(rise=0.05), response(rise=0.1), mode="quad", u0=0.3)
+    u = np.where(T < 0.05, 1.0, 0.1)
+    v = dataclasses.replace(v, predicted_tuned=dataclasses.replace(
+        v.predicted_tuned, outside=MappingProxyType({"roll_cmd": 0.05}), cmd_range=(-0.35, 0.35), u=u))
+    far = predictioncheck.check(v)
+    assert far["rise_time"].reason.startswith("beyond the identified range") and "+1.00" in far["rise_time"].reason
+    assert "-0.35 .. +0.35" in far["rise_time"].reason
