@@ -576,6 +576,11 @@ class Session:
         watchers: list[asyncio.Task] = []
         try:
             (self.out / "scenario.toml").write_text(self.scenario.source)
+            if self.cfg.params_file is None:
+                # the session's own parameter storage starts as the vehicle's defaults: a
+                # folder flown into before keeps what that flight saved (a push), and the
+                # session would then depend on what the folder held, not on its seed
+                (self.out / "params.json").unlink(missing_ok=True)
             key = load_key(self.cfg.signing_key) if self.cfg.signing_key is not None else None
             self.link = Link("supervisor", system_id=GCS_SYSTEM, component_id=GCS_COMPONENT,
                              accept_ids=_MONITOR_IDS, signing=Signing(key) if key is not None else None)

@@ -424,7 +424,8 @@ def test_a_push_before_the_release_leaves_the_log_byte_for_byte(tmp_path, monkey
     """Validation's flights: gains pushed over MAVLink to the paused lockstep
     autopilot, then the flight. The push is a conversation on the wall clock
     (its pace, its heartbeats, the ground station leaving), yet one seed gives
-    one file: the seed decides the log, not the machine."""
+    one file: the seed decides the log, not the machine (nor what the folder
+    held from a flight before)."""
     from sil.scenario import parse_scenario
     from sil.supervisor import Session, SessionConfig, run_cancellable
 
@@ -440,7 +441,8 @@ def test_a_push_before_the_release_leaves_the_log_byte_for_byte(tmp_path, monkey
         if k:  # the second push at a slow machine's pace: over two wall seconds longer
             monkeypatch.setattr(ParamClient, "_pump", lambda self, deadline: (time.sleep(0.05), pump(self, deadline))[1])
         got: dict[str, float] = {}
-        cfg = SessionConfig(scenario=scenario, out_dir=tmp_path / f"s{k}", lockstep=True, seed=3,
+        # into the same folder: the first flight's saved parameters must not carry over
+        cfg = SessionConfig(scenario=scenario, out_dir=tmp_path / "s", lockstep=True, seed=3,
                             gcs_targets=(), live=False)
         session = Session(cfg, before_release=validation.push_hook(gains, got))
         (res,) = run_cancellable(lambda: asyncio.gather(session.run()))
