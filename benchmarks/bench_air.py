@@ -106,7 +106,8 @@ def spec_window_std(T: float, V: float, level: str = "light", n_real: int = 300)
 def part2(seeds: list[int], hover_s: float) -> None:
     print(f"\n2. qpsil run: hover {hover_s:g} s at {HEIGHT:g} m in a {WIND} m/s wind, light turbulence, "
           "typical sensors, varied airframe")
-    mean_w, sd_w, ens = spec_window_std(hover_s - 10.0, WIND)
+    # fewer realisations for a longer window: the same cost (samples x realisations), still >= 30
+    mean_w, sd_w, ens = spec_window_std(hover_s - 10.0, WIND, n_real=max(30, int(300 * 300 / hover_s)))
     print(f"   specification (spectral synthesis): airspeed std over {hover_s - 10:g} s = {mean_w:.3f} "
           f"+- {sd_w:.3f} m/s (window), {ens:.3f} m/s (ensemble)")
     with tempfile.TemporaryDirectory() as tmp:
