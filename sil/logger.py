@@ -130,6 +130,10 @@ class LoggerConfig:
     # wall duration, socket addresses, the file's path) stay beside the log in
     # session.meta.json and --stats, out of the MCAP.
     reproducible: bool = False
+    #: reproducible: bytes of messages before the vehicle's first state held
+    #: for their canonical order; past it they are written as they came (a
+    #: ground station talking to a session that never starts must not fill memory)
+    pre_state_max_bytes: int = 16 << 20
 
     def __post_init__(self) -> None:
         if self.compression not in COMPRESSIONS:
@@ -143,6 +147,8 @@ class LoggerConfig:
             raise ConfigError(f"--batch: expected 0..0.1 s, got {self.batch_s}")
         if not 0 <= self.nice <= 19:
             raise ConfigError(f"--nice: expected 0..19, got {self.nice}")
+        if not 0 <= self.pre_state_max_bytes <= 1 << 30:
+            raise ConfigError(f"--pre-state-max: expected 0..1 GiB, got {self.pre_state_max_bytes}")
         if not 0 <= self.vehicle_sysid <= 255:
             raise ConfigError(f"--vehicle-sysid: expected 0..255, got {self.vehicle_sysid}")
 
@@ -244,6 +250,7 @@ class Logger:
         # reproducible: what came before the vehicle's first time-carrying
         # message (None once it came), written in a canonical order then
         self._before: list[tuple[tuple[int, int, int], Any, int, bytes]] | None = [] if cfg.reproducible else None
+        self._before_bytes = 0
         self.datagrams = [0] * len(self.links)
         self.rx_bytes = [0] * len(self.links)
         self.rx_errors = 0
@@ -401,6 +408,11 @@ class Logger:
                         t = sim_ns
                     if self._before is not None:
                         self._before.append(((k, sysid, compid), codec, epoch + t, payload))
+                        self._before_bytes += len(payload)
+                        if self._before_bytes > self.cfg.pre_state_max_bytes:
+                            self.records = records
+                            self._write_before()
+                            records = self.records
                         continue
                     c = codec.channel
                     if c < 0:
@@ -620,6 +632,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--reproducible", action="store_true",
                    help="publish_time = log time and no wall-clock facts in the file (lockstep: one seed, "
                         "one file byte for byte); they stay in session.meta.json and --stats")
+    p.add_argument("--pre-state-max", type=int, default=16 << 20, metavar="BYTES",
+                   help="with --reproducible: at most this much held before the first state for its "
+                        "canonical order (default 16 MiB; past it, written as it came)")
     p.add_argument("--no-foxglove", action="store_true",
                    help="no Foxglove pose, transform and location channels")
     p.add_argument("--live", default=None, metavar="HOST:PORT",
@@ -649,7 +664,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             raise ConfigError(f"--epoch: {exc}") from None
         cfg = LoggerConfig(
             out=out, epoch_ns=epoch_ns, epoch_source=epoch_source, foxglove=not args.no_foxglove,
-            reproducible=args.reproducible, live=None if args.live is None else parse_endpoint(args.live, what="--live"),
+            reproducible=args.reproducible, pre_state_max_bytes=args.pre_state_max, live=None if args.live is None else parse_endpoint(args.live, what="--live"),
             bind_sil=parse_endpoint(args.bind_sil, what="--bind-sil"),
             bind_gcs=parse_endpoint(args.bind_gcs, what="--bind-gcs"),
             bind_json=parse_endpoint(args.bind_json, what="--bind-json"),

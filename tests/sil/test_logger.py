@@ -256,6 +256,24 @@ def test_reproducible_logs_do_not_keep_the_wall_clocks_interleaving_before_the_f
     assert got[6].topic == "mavlink/HIL_SENSOR" and all(g.log_time_ns == 0 for g in got[:7])
 
 
+def test_what_is_held_before_the_first_state_is_bounded(tmp_path):
+    """Past --pre-state-max bytes the logger stops holding the pre-state group
+    for its order and writes it as it came: nothing is lost either way."""
+    proc, ports = start_logger(tmp_path, "--reproducible", "--pre-state-max", "300")
+    session = FakeSession(steps=50)
+    sent = play(ports, session)
+    time.sleep(0.3)
+    rc, err = stop(proc)
+    assert rc == 0, err
+    got = list(LogReader(tmp_path / "session.mcap").messages())
+    assert Counter(canonical(g.data) for g in got) == Counter(expected_records(sent))
+    # past the bound the rest of step 0's conversation came in arrival order: the ground's two first
+    assert [g.topic for g in got[:2]] == ["mavlink/COMMAND_LONG", "mavlink/SYSTEM_TIME"]
+    _, err = subprocess.Popen([sys.executable, "-m", "sil.logger", "--out", str(tmp_path / "x.mcap"),
+                               "--pre-state-max", "-1"], cwd=REPO, stderr=subprocess.PIPE, text=True).communicate(timeout=30)
+    assert "--pre-state-max" in err
+
+
 def test_reproducible_logs_are_the_same_bytes(tmp_path):
     """--reproducible (what a lockstep session asks for): one session played
     twice, at whatever pace the machine gives, into two directories gives one
