@@ -163,14 +163,17 @@ def sysid_rbf() -> object:
     return train_rbf((y[:, None], u[:, None]), RbfStructure(lay, 5), 0).model
 
 
-def identified(path: str) -> list[tuple[str, object]]:
-    """The models an autotune or sysid run marked for the tuner (argument: model.json)."""
-    from sysid import modelfile
+def identified(path: str) -> list[tuple[str, ClosedLoop]]:
+    """The loops qpsil tune closes around the models an autotune or sysid run
+    marked for the tuner (argument: model.json): the other axis held, a
+    scheduling airspeed at the mode's operating airspeed, the trim shift."""
+    from tuner import tuning
 
-    mf = modelfile.load(path)
-    marks = mf.meta.get("tune_models", {})
-    return [(pair, mf.entries[key].model) for pair, key in marks.items()
-            if key in mf.entries and len(mf.entries[key].model.output_names) == 1]
+    mf, _ = tuning.load_model_file(path)
+    opts = tuning.TuneOptions()
+    return [(c.label, tuning.build_loop(c.model, c.mode, c.axis, opts, airspeed=tuning.operating_airspeed(c, opts),
+                                        trim_cmd=tuning.trim_command(c.entry, c.mode, c.axis)))
+            for c in tuning.select_models(mf)]
 
 
 def held_steps_beside(path: str) -> dict:
@@ -201,9 +204,8 @@ def main() -> None:
         bench(label, loop)
         bench(label + " nominal", loop, NOMINAL, None)
     held = held_steps_beside(sys.argv[1]) if len(sys.argv) > 1 else {}
-    for label, model in identified(sys.argv[1]) if len(sys.argv) > 1 else []:
-        bench(label[:14], ClosedLoop(model))
-        loop = ClosedLoop(model)
+    for label, loop in identified(sys.argv[1]) if len(sys.argv) > 1 else []:
+        bench(label[:14], loop)
         t0 = time.perf_counter()
         plant_bounds(LoopMargins(loop, Robustness().plants()))
         print(f"               plant bounds (tuner.bounds) found in {time.perf_counter() - t0:.3f} s")
