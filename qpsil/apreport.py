@@ -70,17 +70,9 @@ def figures(out: Path) -> dict[str, Path]:
             ax.plot(s["t"], s["y"], color=style, label=f"{name}, flown")
             if s.get("y_model") is not None:
                 ax.plot(s["t"], s["y_model"], color=style, ls="--", lw=1, label=f"{name}, model")
-        amp = a["stock"]["amplitude"]
-        ax.axhline(amp, color="k", lw=0.6)
-        ax.axhspan(0.98 * amp, 1.02 * amp, color="k", alpha=0.06)
-        ax.set(xlabel="s after the step", ylabel=f"{a['axis']} rad", title=f"ArduPilot {a['mode']} {a['axis']}: "
-               f"0.2 rad step")
-        ax.legend(fontsize=7, loc="lower right")
-        fig.tight_layout()
-        path = folder / f"validate-{a['mode']}-{a['axis']}.png"
-        fig.savefig(path)
-        plt.close(fig)
-        made[f"validate/{a['mode']}/{a['axis']}"] = path
+        made[f"validate/{a['mode']}/{a['axis']}"] = _finish(
+            fig, ax, a["stock"]["amplitude"], a["axis"], f"ArduPilot {a['mode']} {a['axis']}: 0.2 rad step",
+            folder / f"validate-{a['mode']}-{a['axis']}.png")
     cmp = _joined(out) or {}
     for axis in cmp.get("axes", []):
         fig, ax = plt.subplots(figsize=(6.0, 3.2), dpi=110)
@@ -88,16 +80,23 @@ def figures(out: Path) -> dict[str, Path]:
             s = row.get("steps", {}).get(axis)
             if s:
                 ax.plot(s["t"], s["y"], label=row["method"])
-        ax.axhline(0.2, color="k", lw=0.6)
-        ax.axhspan(0.196, 0.204, color="k", alpha=0.06)
-        ax.set(xlabel="s after the step", ylabel=f"{axis} rad", title=f"hover {axis}: stock, qpsil and ArduPilot's tuners")
-        ax.legend(fontsize=7, loc="lower right")
-        fig.tight_layout()
-        path = folder / f"compare-{axis}.png"
-        fig.savefig(path)
-        plt.close(fig)
-        made[f"compare/{axis}"] = path
+        made[f"compare/{axis}"] = _finish(fig, ax, 0.2, axis, f"hover {axis}: stock, qpsil and ArduPilot's tuners",
+                                          folder / f"compare-{axis}.png")
     return made
+
+
+def _finish(fig: Any, ax: Any, amp: float, axis: str, title: str, path: Path) -> Path:
+    """A step figure's reference, its 2 % band, labels and legend; saved to ``path``, closed."""
+    import matplotlib.pyplot as plt
+
+    ax.axhline(amp, color="k", lw=0.6)
+    ax.axhspan(0.98 * amp, 1.02 * amp, color="k", alpha=0.06)
+    ax.set(xlabel="s after the step", ylabel=f"{axis} rad", title=title)
+    ax.legend(fontsize=7, loc="lower right")
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+    return path
 
 
 # -- sections ----------------------------------------------------------------------------------------------------

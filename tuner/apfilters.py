@@ -140,31 +140,17 @@ class SlewLimiter:
         decay = min(dt, self.tau) / self.tau
         new_pos = ~self.pos_stored & (rate > smax)
         if new_pos.any():
-            idx = np.where(self.pos_i >= SLEW_EVENTS, 0, self.pos_i)
-            ln = self.lanes[new_pos]
-            self.pos_ev[ln, idx[new_pos]] = now
-            self.pos_i = np.where(new_pos, idx + 1, self.pos_i)
+            self.pos_i = _slew_event(new_pos, self.pos_ev, self.pos_i, now, self.lanes)
             self.pos_stored |= new_pos
             self.neg_stored &= ~new_pos
         new_neg = ~self.neg_stored & (rate < -smax)
         if new_neg.any():
-            idx = np.where(self.neg_i >= SLEW_EVENTS, 0, self.neg_i)
-            ln = self.lanes[new_neg]
-            self.neg_ev[ln, idx[new_neg]] = now
-            self.neg_i = np.where(new_neg, idx + 1, self.neg_i)
+            self.neg_i = _slew_event(new_neg, self.neg_ev, self.neg_i, now, self.lanes)
             self.neg_stored |= new_neg
             self.pos_stored &= ~new_neg
         oldest = np.minimum(self.pos_ev.min(axis=1), self.neg_ev.min(axis=1))
-        up = rate > self.max_pos
-        self.max_pos = np.where(up, np.minimum(rate, 10.0 * smax),
-                                np.where(now - self.max_pos_t > SLEW_WINDOW_S, self.max_pos * (1.0 - decay),
-                                         self.max_pos))
-        self.max_pos_t = np.where(up, now, self.max_pos_t)
-        dn = rate < -self.max_neg
-        self.max_neg = np.where(dn, np.minimum(-rate, 10.0 * smax),
-                                np.where(now - self.max_neg_t > SLEW_WINDOW_S, self.max_neg * (1.0 - decay),
-                                         self.max_neg))
-        self.max_neg_t = np.where(dn, now, self.max_neg_t)
+        self.max_pos, self.max_pos_t = _slew_peak(rate, self.max_pos, self.max_pos_t, now, smax, decay)
+        self.max_neg, self.max_neg_t = _slew_peak(-rate, self.max_neg, self.max_neg_t, now, smax, decay)
         raw = 0.5 * (self.max_pos + self.max_neg)
         late = now - oldest - (SLEW_EVENTS + 1) * SLEW_WINDOW_S
         inp = np.where(late > 0, raw * np.exp(-np.maximum(late, 0.0) / self.tau), raw)
@@ -174,6 +160,25 @@ class SlewLimiter:
         with np.errstate(divide="ignore", invalid="ignore"):
             mod = np.where(over, smax / (smax + SLEW_MODIFIER_GAIN * (self.mod_rate - smax)), 1.0)
         return np.where(smax > 0, mod, 1.0)
+
+
+def _slew_event(new: np.ndarray, ev: np.ndarray, i: np.ndarray, now: float, lanes: np.ndarray) -> np.ndarray:
+    """Record a slew event at ``now`` on the lanes in ``new`` in their ring
+    ``ev`` of SLEW_EVENTS; returns the rings' next indices."""
+    idx = np.where(i >= SLEW_EVENTS, 0, i)
+    ev[lanes[new], idx[new]] = now
+    return np.where(new, idx + 1, i)
+
+
+def _slew_peak(rate: np.ndarray, peak: np.ndarray, t: np.ndarray, now: float, smax: float | np.ndarray,
+               decay: float) -> tuple[np.ndarray, np.ndarray]:
+    """One direction's peak slew rate (``rate`` signed so that direction is
+    positive) and its time: a new peak is held (at most 10 ``smax``), an old
+    one decays once it is older than SLEW_WINDOW_S."""
+    up = rate > peak
+    peak = np.where(up, np.minimum(rate, 10.0 * smax),
+                    np.where(now - t > SLEW_WINDOW_S, peak * (1.0 - decay), peak))
+    return peak, np.where(up, now, t)
 
 
 class AcPid:

@@ -52,7 +52,7 @@ import math
 import socket
 import time
 from pathlib import Path
-from typing import Any, Callable, Mapping, Protocol
+from typing import Any, Awaitable, Callable, Mapping, Protocol
 
 import numpy as np
 
@@ -451,31 +451,8 @@ class FlightTests:
         what = f"QAUTOTUNE {','.join(axes)}"
         bits = sum(AUTOTUNE_AXES[a] for a in axes)
         await self._set_params({"Q_AUTOTUNE_AXES": float(bits)})
-        before = await self.read_params(watch)
-        self.rc = [1500, 1500, 1500, 1500]
-        if self.mode != MODES["QLOITER"]:
-            await self._set_mode("QLOITER")
-        await self._sim_sleep(2.0, what)
-        n = len(self.texts)
-        t0 = self.sim_time
-        await self._set_mode("QAUTOTUNE")
-        texts = self.texts
 
-        def finished() -> str | None:
-            return next((x for _, x in texts[n:] if x == "AutoTune: Success" or "Failed" in x), None)
-
-        try:
-            await self._until(lambda: finished() is not None, timeout_s, what)
-        except SessionFailed as exc:
-            failed = {"result": f"not finished: {exc}", "ok": False, "tune_s": self.sim_time - t0,
-                      "messages": [x for _, x in texts[n:]]}
-            self.tuning_runs.append({"method": "qautotune", "axes": list(axes), **failed})
-            return failed
-        result = finished() or ""
-        t_done = self.sim_time
-        out: dict[str, Any] = {"result": result, "ok": result == "AutoTune: Success", "tune_s": t_done - t0,
-                               "t_start": t0, "t_end": t_done}
-        if out["ok"]:
+        async def save(n: int) -> bool:
             self.rc = [1500, 1500, 1100, 1500]
             await self._until(lambda: self.height < 0.3 and abs(self.vz) < 0.2, 120.0,
                               f"{what}: landing in QAUTOTUNE")
@@ -483,11 +460,11 @@ class FlightTests:
             await self._command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 21196)  # force: landed, saves
             await self._until(lambda: not self.armed, 10.0, f"{what}: disarm")
             await self._sim_sleep(1.0, what)
-            out["saved"] = any("Saved" in x or "saved" in x for _, x in texts[n:])
-        out["messages"] = [x for _, x in texts[n:]]
-        out["params_before"], out["params_after"] = before, await self.read_params(watch)
-        self.tuning_runs.append({"method": "qautotune", "axes": list(axes), **out})
-        return out
+            return any("Saved" in x or "saved" in x for _, x in self.texts[n:])
+
+        return await self._fly_tuner("qautotune", axes, what, lambda: self._set_mode("QAUTOTUNE"),
+                                     lambda x: x == "AutoTune: Success" or "Failed" in x, "AutoTune: Success",
+                                     save, timeout_s, watch)
 
     async def quiktune(self, axes: tuple[str, ...], timeout_s: float = 900.0,
                        watch: tuple[str, ...] = ()) -> dict[str, Any]:
@@ -498,6 +475,27 @@ class FlightTests:
         bits = sum(AUTOTUNE_AXES[a] for a in axes)
         await self._set_params({"QWIK_ENABLE": 1.0})
         await self._set_params({"QWIK_AXES": float(bits)})
+
+        async def save(n: int) -> bool:
+            await self._command(MAV_CMD_DO_AUX_FUNCTION, AUX_QUICKTUNE, SWITCH_HIGH)
+            await self._until(lambda: any(x == "Quicktune: Saved" for _, x in self.texts[n:]), 10.0,
+                              f"{what}: save")
+            return True
+
+        return await self._fly_tuner(
+            "quiktune", axes, what, lambda: self._command(MAV_CMD_DO_AUX_FUNCTION, AUX_QUICKTUNE, SWITCH_MID),
+            lambda x: x == "Quicktune: DONE" or "ABORT" in x or "aborted" in x or x == "Quicktune: Reverted",
+            "Quicktune: DONE", save, timeout_s, watch)
+
+    async def _fly_tuner(self, method: str, axes: tuple[str, ...], what: str,
+                         start: Callable[[], Awaitable[Any]], verdict: Callable[[str], bool], ok_text: str,
+                         save: Callable[[int], Awaitable[bool]], timeout_s: float,
+                         watch: tuple[str, ...]) -> dict[str, Any]:
+        """One of the firmware's own tuners, from a level QLOITER: ``start()`` it,
+        wait for the STATUSTEXT ``verdict`` picks, on ``ok_text`` ``save`` (given
+        the index of the first message since the start: whether it saved).
+        Returns the record (also kept in :attr:`tuning_runs`): result text,
+        simulated seconds tuning, its messages, ``watch`` before and after."""
         before = await self.read_params(watch)
         self.rc = [1500, 1500, 1500, 1500]
         if self.mode != MODES["QLOITER"]:
@@ -506,30 +504,27 @@ class FlightTests:
         n = len(self.texts)
         texts = self.texts
         t0 = self.sim_time
-        await self._command(MAV_CMD_DO_AUX_FUNCTION, AUX_QUICKTUNE, SWITCH_MID)
+        await start()
 
         def finished() -> str | None:
-            return next((x for _, x in texts[n:] if x == "Quicktune: DONE" or "ABORT" in x or "aborted" in x
-                         or x == "Quicktune: Reverted"), None)
+            return next((x for _, x in texts[n:] if verdict(x)), None)
 
         try:
             await self._until(lambda: finished() is not None, timeout_s, what)
         except SessionFailed as exc:
             failed = {"result": f"not finished: {exc}", "ok": False, "tune_s": self.sim_time - t0,
                       "messages": [x for _, x in texts[n:]]}
-            self.tuning_runs.append({"method": "quiktune", "axes": list(axes), **failed})
+            self.tuning_runs.append({"method": method, "axes": list(axes), **failed})
             return failed
         result = finished() or ""
         t_done = self.sim_time
-        out: dict[str, Any] = {"result": result, "ok": result == "Quicktune: DONE", "tune_s": t_done - t0,
+        out: dict[str, Any] = {"result": result, "ok": result == ok_text, "tune_s": t_done - t0,
                                "t_start": t0, "t_end": t_done}
         if out["ok"]:
-            await self._command(MAV_CMD_DO_AUX_FUNCTION, AUX_QUICKTUNE, SWITCH_HIGH)
-            await self._until(lambda: any(x == "Quicktune: Saved" for _, x in texts[n:]), 10.0, f"{what}: save")
-            out["saved"] = True
+            out["saved"] = await save(n)
         out["messages"] = [x for _, x in texts[n:]]
         out["params_before"], out["params_after"] = before, await self.read_params(watch)
-        self.tuning_runs.append({"method": "quiktune", "axes": list(axes), **out})
+        self.tuning_runs.append({"method": method, "axes": list(axes), **out})
         return out
 
 
