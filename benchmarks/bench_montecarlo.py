@@ -8,9 +8,11 @@ current gains, ``--runs`` varied flights each plus the nominal) on
 * a real ``dask scheduler`` with two ``dask worker`` processes started
   here (free ports), as docs/scale.md runs a cluster,
 
-in rounds that take the clusters in turn (all started and warm first; an
-idle cluster costs nothing), so a change of the shared machine's load falls
-on each; checks that all give the same numbers, and prints flights per second, the
+in rounds that take the clusters in turn, each round starting with the
+next one (all started and warm first; an idle one costs little: its
+workers run with qpsil's dask settings, qpsil.cluster.QUIET_CONFIG, 1.4 %
+of a core for a scheduler and two workers), so a change of the shared
+machine's load falls on each; checks that all give the same numbers, and prints flights per second, the
 speed-up of 2 workers over 1 (the target: at least 1.6x on a 2-core
 machine) and what a 10,000-flight campaign costs on 1 and 2 workers here,
 projected for more (linear in the workers, from the per-worker rate of the
@@ -39,7 +41,7 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 from kernel import gainsfile  # noqa: E402
-from qpsil.cluster import Cluster, ClusterSpec  # noqa: E402
+from qpsil.cluster import Cluster, ClusterSpec, quiet_environ  # noqa: E402
 from qpsil.montecarlo import CampaignSpec, run_campaign  # noqa: E402
 from tuner.tuning import current_gains  # noqa: E402
 
@@ -62,8 +64,10 @@ def start_dask(folder: Path, workers: int) -> tuple[str, list[subprocess.Popen]]
     sfile = folder / "scheduler.json"
 
     def start(args: list[str], name: str) -> subprocess.Popen:
+        # as docs/scale.md starts them: dask's housekeeping set for flights (qpsil.cluster.QUIET_CONFIG)
         p = subprocess.Popen([sys.executable, "-m", "dask", *args], stdout=open(folder / f"{name}.log", "w"),
-                             stderr=subprocess.STDOUT, cwd=folder, start_new_session=True)
+                             stderr=subprocess.STDOUT, cwd=folder, start_new_session=True,
+                             env={**os.environ, **quiet_environ()})
         procs.append(p)
         return p
 
@@ -84,7 +88,9 @@ def start_dask(folder: Path, workers: int) -> tuple[str, list[subprocess.Popen]]
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--runs", type=int, default=15, help="varied flights per mode/axis and round (default 15: 96 flights)")
-    p.add_argument("--rounds", type=int, default=3, help="rounds, each flown on every cluster in turn (default 3)")
+    p.add_argument("--rounds", type=int, default=5,
+                   help="rounds, each flown on every cluster in turn (default 5: the shared machine's per-core "
+                        "speed moves +-20 %% between rounds)")
     args = p.parse_args()
     print(f"load average before: {' '.join(f'{x:.2f}' for x in os.getloadavg())} ({os.cpu_count()} cores)")
     with tempfile.TemporaryDirectory() as tmp:
@@ -102,9 +108,11 @@ def main() -> None:
                 print(f"  {name}: up and warm in {time.perf_counter() - t0:.1f} s", flush=True)
             # rounds alternate the clusters, so a change of the machine's load falls on all of them
             rows: dict[str, list[dict]] = {name: [] for name in clusters}
+            names = list(clusters)
             for r in range(args.rounds):
-                for name, c in clusters.items():
-                    rows[name].append(campaign(c, args.runs, r))
+                # each round starts with another cluster: none always follows the same one
+                for name in names[r % len(names):] + names[:r % len(names)]:
+                    rows[name].append(campaign(clusters[name], args.runs, r))
                 loads = " ".join(f"{x:.2f}" for x in os.getloadavg())
                 print(f"  round {r + 1}: " + ", ".join(f"{n.split(',')[0] if 'scheduler' in n else n} "
                                                         f"{rows[n][-1]['flights_per_s']:.2f}/s" for n in clusters)
@@ -136,8 +144,10 @@ def main() -> None:
     for name in ("local, 2 workers", "dask scheduler + 2 dask workers"):
         ratio = [rows[name][r]["flights_per_s"] / rows["local, 1 worker"][r]["flights_per_s"] for r in range(args.rounds)]
         s2 = best[name] / one
-        print(f"speed-up of 2 workers over 1 ({name}): {s2:.2f}x best to best, per round "
-              f"{', '.join(f'{x:.2f}' for x in ratio)} (target {TARGET_SPEEDUP}x: {'met' if s2 >= TARGET_SPEEDUP else 'not met'})")
+        med = sorted(ratio)[len(ratio) // 2]
+        print(f"speed-up of 2 workers over 1 ({name}): {s2:.2f}x best to best, median of the rounds' ratios "
+              f"{med:.2f}x, per round {', '.join(f'{x:.2f}' for x in ratio)} (target {TARGET_SPEEDUP}x: "
+              f"{'met' if min(s2, med) >= TARGET_SPEEDUP else 'not met'} on both)")
     two = best["local, 2 workers"]
     per_worker = two / 2
     print(f"\na 10,000-flight campaign (these flights: mean {sim / n:.1f} s simulated each), at the best rates:")

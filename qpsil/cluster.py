@@ -21,6 +21,17 @@ either route (the scheduler's own count of worker losses per task,
 ``TaskState.suspicious``, read before the futures are released).
 
 Progress: ``progress(done, total)`` after each chunk.
+
+Dask's housekeeping is set for CPU-bound tasks of a fraction of a second
+(:data:`QUIET_CONFIG`): its statistical profiler samples every worker's
+stack every 10 ms, its event loops tick every 20 ms and its system monitor
+reads psutil every 0.5 s. Measured here, an idle scheduler with two
+workers and their nannies cost 2.1 CPU seconds per 20 s (10.6 % of a core)
+with dask's defaults and 0.27 s with these settings; on a 2-core machine
+that CPU is taken from the flights. A LocalCluster is started with them;
+the workers of a running scheduler get the profiler stopped and the
+ticks slowed by a worker plugin (:class:`QuietWorker`), and docs/scale.md
+gives the environment that sets all of it for ``dask worker``.
 """
 
 from __future__ import annotations
@@ -36,6 +47,44 @@ from kernel.errors import ConfigError
 from .errors import AppError
 
 ProgressFn = Callable[[int, int], None]
+
+
+#: Dask settings for flights (module doc); ``DASK_...`` environment names in docs/scale.md.
+QUIET_CONFIG = {
+    "distributed.worker.profile.enabled": False,
+    "distributed.admin.tick.interval": "1s",
+    "distributed.admin.system-monitor.interval": "2s",
+    "distributed.admin.system-monitor.gil.enabled": False,
+    "distributed.worker.memory.monitor-interval": "1s",
+}
+
+
+def quiet_environ() -> dict[str, str]:
+    """:data:`QUIET_CONFIG` as the ``DASK_*`` environment a ``dask scheduler``
+    or ``dask worker`` process reads at start (dask's names: upper case,
+    ``__`` between levels, ``_`` for ``-``)."""
+    return {"DASK_" + k.upper().replace(".", "__").replace("-", "_"): str(v) for k, v in QUIET_CONFIG.items()}
+
+
+def _quiet_worker_plugin() -> Any:
+    from distributed import WorkerPlugin
+
+    class QuietWorker(WorkerPlugin):
+        """On a worker started with dask's defaults: the profiler stopped,
+        the tick and the system monitor slowed (module doc)."""
+
+        name = "qpsil-quiet-worker"
+
+        def setup(self, worker: Any) -> None:
+            pcs = worker.periodic_callbacks
+            for key in ("profile", "profile-cycle"):
+                if key in pcs:
+                    pcs[key].stop()
+            for key, ms in (("tick", 1000.0), ("monitor", 2000.0)):
+                if key in pcs:
+                    pcs[key].callback_time = ms
+
+    return QuietWorker()
 
 
 class ClusterError(AppError):
@@ -116,13 +165,18 @@ class Cluster:
             from distributed import Client, LocalCluster
         except ImportError as exc:  # pragma: no cover - a dependency of the project
             raise ClusterError(f"Dask distributed is not installed ({exc}): pip install distributed") from None
+        import dask
+
         spec = self.spec
         if spec.local:
             n = spec.workers or os.cpu_count() or 1
-            # Flights are CPU-bound Python: one process per worker, one thread each.
-            self._local = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0",
-                                       scheduler_port=0, host="127.0.0.1", silence_logs=40)
-            self.client = Client(self._local)
+            # Flights are CPU-bound Python: one process per worker, one thread each; the
+            # nannies hand the quiet settings to the worker processes they spawn.
+            with dask.config.set(QUIET_CONFIG):
+                self._local = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                                           dashboard_address=":0", scheduler_port=0, host="127.0.0.1",
+                                           silence_logs=40)
+                self.client = Client(self._local)
         else:
             try:
                 self.client = Client(spec.address, timeout=spec.connect_timeout_s)
@@ -138,6 +192,8 @@ class Cluster:
                 raise ClusterError(f"--cluster {spec.address}: {have} worker(s) joined within "
                                    f"{spec.connect_timeout_s:g} s, {want} wanted (start them with "
                                    f"'dask worker {spec.address} --nthreads 1')") from None
+            # also on workers that join later
+            self.client.register_plugin(_quiet_worker_plugin())
 
     def close(self) -> None:
         if self.client is not None:
@@ -294,4 +350,4 @@ def parse_workers(text: str | None) -> int | None:
         raise ConfigError(f"--workers must be an integer, got {text!r}") from None
 
 
-__all__ = ["Cluster", "ClusterSpec", "ClusterError", "parse_workers"]
+__all__ = ["QUIET_CONFIG", "quiet_environ", "Cluster", "ClusterSpec", "ClusterError", "parse_workers"]

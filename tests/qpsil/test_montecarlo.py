@@ -165,6 +165,29 @@ def test_scheduler_with_two_workers_gives_the_local_numbers(tmp_path, dask_clust
     assert run["flights"] == 18 and run["workers"] == 2
 
 
+def test_workers_are_quiet_on_a_scheduler_and_locally(dask_cluster):
+    """Dask's 10 ms profiler and 20 ms tick cost CPU the flights need: stopped
+    and slowed on the workers of a running scheduler (started with dask's
+    defaults, as the fixture does) and on a LocalCluster's."""
+    from distributed import Client
+
+    def _housekeeping(dask_worker) -> dict:  # nested: pickled by value, the workers cannot import tests/
+        pcs = dask_worker.periodic_callbacks
+        return {"profile": "profile" in pcs and pcs["profile"].is_running(), "tick_ms": pcs["tick"].callback_time}
+
+    before = Cluster(ClusterSpec(address=dask_cluster.address, workers=2))
+
+    with Client(dask_cluster.address) as plain:
+        plain.wait_for_workers(2, timeout=60)
+        assert all(v["profile"] and v["tick_ms"] == 20 for v in plain.run(_housekeeping).values())
+    with before as c:
+        states = c.client.run(_housekeeping)
+    assert len(states) == 2 and all(not v["profile"] and v["tick_ms"] == 1000 for v in states.values()), states
+    with Cluster(ClusterSpec(workers=1)) as c:
+        states = c.client.run(_housekeeping)
+    assert len(states) == 1 and all(not v["profile"] and v["tick_ms"] == 1000 for v in states.values()), states
+
+
 @pytest.mark.sil
 def test_a_killed_worker_has_its_flights_rerun(tmp_path, dask_cluster):
     gains = gainsfile.load(_gains(tmp_path / "g.toml"))
