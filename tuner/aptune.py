@@ -23,7 +23,7 @@ The cost of a candidate, per plant (the identified one and its variants,
 the sideslip's moment x1.5, which the stick doublets identify short of what
 a 3 s step builds; the worst counts), of the paper's 0.2 rad step over the
 validation horizon:
-``J = settling + W_OVERSHOOT overshoot% + 2 ITAE / (A T) + 2 |steady error| / A
+``J = settling (into COST_BAND, 1.5 %) + W_OVERSHOOT overshoot% + 2 ITAE / (A T) + 2 |steady error| / A
 + 0.5 saturation time``, with an unsettled response counted as
 ``T + 5 |error at T| / A`` and a diverged or unstable one as ``10 + T``:
 the 2 % settling time and the overshoot first (what the comparison with
@@ -32,6 +32,17 @@ not yet settle (:data:`W_OVERSHOOT`, 0.05 s per point: on hover pitch the
 model then predicts no overshoot for the tuned set and 0.31 s of settling;
 0.5 s per point gives the same zero overshoot at 0.33 s). The vehicle's own gains are one member of the initial
 population, so DE never returns worse than them on the model.
+
+**No worse than the vehicle's own gains** on what the comparison judges
+(``qpsil.aptuning.verdict``: ITAE lower, 2 % settling and overshoot no
+worse): per plant, the nominal step's settling (the unsettled surrogate
+above) beyond the stock gains' costs :data:`W_WORSE_SETTLING` per second
+and its overshoot beyond theirs :data:`W_WORSE_OVERSHOOT` per point. Without
+it the sum over plants bought a cruise gain with a worse transition (one
+fixed-wing gain set flies both): in the shared SITL's run the model itself
+predicted transition roll settling 2.03 -> 2.09 s and cruise pitch
+overshoot 0 -> 1.19 %, and both flew as "not better". The stock gains pay
+nothing, so a candidate that keeps them is always there to fall back on.
 
 Pure numpy and scipy; the population is one vectorised run of the loop.
 """
@@ -56,6 +67,15 @@ HORIZON_S = 3.0
 #: The plants each candidate flies: (control effectiveness, drift coupling) x the identified ones.
 #: s of cost per percent of overshoot (module doc).
 W_OVERSHOOT = 0.05
+#: The settling band the cost prices, a fraction of the step: the 2 % that flights are judged by with a
+#: margin for the model's error late in the step (as qpsil's own tuner, tuner.cost.StepTest.settling_band).
+#: At 2 % the shared SITL's hover pitch settled on the model at 0.29 s and flew 0.711 s, sitting just
+#: under the band's edge.
+COST_BAND = 0.015
+#: s of cost per second of settling and per point of overshoot beyond the stock gains' (module doc):
+#: large against the whole cost of a step (0.3-10 s), so DE trades no judged metric for another plant's.
+W_WORSE_SETTLING = 20.0
+W_WORSE_OVERSHOOT = 20.0
 VARIANTS = ((1.0, 1.0), (0.8, 1.0), (1.25, 1.0), (1.0, 1.5))
 QUAD_KEYS = ("angle_p", "rate_p", "rate_i", "rate_d", "rate_ff", "accel_max")
 FW_KEYS = ("tconst", "rate_p", "rate_i", "rate_d", "rate_ff")
@@ -109,13 +129,19 @@ class TuneSettings:
                              f"{self.recombination}")
 
 
+def settle_surrogate(m: Any, attitude: np.ndarray, amplitude: float) -> np.ndarray:
+    """2 % settling per lane, s; an unsettled response ``T + 5 |error at T| / A``."""
+    err_end = np.abs(amplitude - attitude[:, -1]) / abs(amplitude)
+    return np.where(np.isfinite(m.settling_time), m.settling_time, m.horizon + 5.0 * err_end)
+
+
 def cost(t: np.ndarray, attitude: np.ndarray, saturated: np.ndarray, diverged: np.ndarray, amplitude: float
          ) -> tuple[np.ndarray, Any]:
-    """J per lane (module doc) and the step metrics it used (StepMetrics)."""
-    m = step_metrics(t, attitude, amplitude, saturated=saturated, diverged=diverged)
+    """J per lane (module doc) and the step metrics it used (StepMetrics;
+    settling into :data:`COST_BAND`)."""
+    m = step_metrics(t, attitude, amplitude, saturated=saturated, diverged=diverged, band=COST_BAND)
     T = m.horizon
-    err_end = np.abs(amplitude - attitude[:, -1]) / abs(amplitude)
-    settle = np.where(np.isfinite(m.settling_time), m.settling_time, T + 5.0 * err_end)
+    settle = settle_surrogate(m, attitude, amplitude)
     j = (settle + W_OVERSHOOT * np.nan_to_num(m.overshoot_pct, posinf=200.0) + 2.0 * m.itae / (abs(amplitude) * T)
          + 2.0 * np.abs(m.steady_state_error) / abs(amplitude) + 0.5 * m.saturation_time)
     bad = m.diverged | m.unstable | ~np.isfinite(j)
@@ -164,16 +190,32 @@ class TuneResult:
 class Objective:
     """The vectorised cost of candidates over ``plants`` (module doc)."""
 
-    def __init__(self, keys: Sequence[str], plants: Sequence[Plant], settings: TuneSettings) -> None:
+    def __init__(self, keys: Sequence[str], plants: Sequence[Plant], settings: TuneSettings,
+                 reference: np.ndarray | None = None) -> None:
         self.keys, self.plants, self.s = tuple(keys), tuple(plants), settings
         self.n = int(round(settings.horizon_s / plants[0].loop.config.dt))
+        #: per plant, the stock gains' nominal (settling surrogate s, overshoot %): none worse (module doc)
+        self.reference: list[tuple[float, float]] | None = None
+        if reference is not None:
+            self.reference = [self._judged(pl, {k: np.full(1, v) for k, v in zip(self.keys, reference)}, 1)[:, 0]
+                              .tolist() for pl in self.plants]
+
+    def _judged(self, pl: Plant, g: Mapping[str, np.ndarray], S: int) -> np.ndarray:
+        """(2, S): the nominal step's settling surrogate and overshoot on ``pl``."""
+        kw: dict[str, Any] = {"copter": {k: np.full(S, v) for k, v in pl.copter.items()}} if pl.copter else {}
+        r = pl.loop.step(self.s.amplitude, self.s.horizon_s, dict(g), lanes=S, **kw)
+        m = step_metrics(r.t, r.attitude, self.s.amplitude, saturated=r.saturated, diverged=r.diverged,
+                         band=COST_BAND)
+        bad = m.diverged | m.unstable
+        settle = np.where(bad, np.inf, settle_surrogate(m, r.attitude, self.s.amplitude))
+        return np.stack([settle, np.where(bad, np.inf, np.nan_to_num(m.overshoot_pct, posinf=np.inf))])
 
     def __call__(self, x: np.ndarray) -> np.ndarray:
         """(S, D) candidates -> (S,) costs."""
         S = x.shape[0]
         g = {k: x[:, i] for i, k in enumerate(self.keys)}
         total = np.zeros(S)
-        for pl in self.plants:
+        for ip, pl in enumerate(self.plants):
             variants = [v for v in self.s.variants if v[1] == 1.0 or getattr(pl.loop, "drift", None) is not None]
             reps = len(variants)
             gg = {k: np.tile(v, reps) for k, v in g.items()}
@@ -184,17 +226,27 @@ class Objective:
             if pl.copter:
                 kw["copter"] = {k: np.full(S * reps, v) for k, v in pl.copter.items()}
             r = pl.loop.step(self.s.amplitude, self.s.horizon_s, gg, lanes=S * reps, plant_gain=pg, **kw)
-            j, _ = cost(r.t, r.attitude, r.saturated, r.diverged, self.s.amplitude)
+            j, m = cost(r.t, r.attitude, r.saturated, r.diverged, self.s.amplitude)
             worst = j.reshape(reps, S).max(axis=0)
             total += pl.weight * worst
+            if self.reference is not None and variants[0] == (1.0, 1.0):
+                # the nominal plant's lanes come first (variants keep VARIANTS' order)
+                settle = settle_surrogate(m, r.attitude, self.s.amplitude)[:S]
+                over = np.nan_to_num(m.overshoot_pct[:S], posinf=200.0)
+                ref_settle, ref_over = self.reference[ip]
+                worse = (W_WORSE_SETTLING * np.maximum(0.0, settle - ref_settle)
+                         + W_WORSE_OVERSHOOT * np.maximum(0.0, over - ref_over))
+                total += pl.weight * np.where(np.isfinite(worse), worse, 0.0)
         return total
 
     def response(self, values: Mapping[str, float], plant: Plant) -> tuple[np.ndarray, np.ndarray, dict[str, Any]]:
         """The nominal step of one gain set on one plant: t, attitude, metrics."""
         kw: dict[str, Any] = {"copter": dict(plant.copter)} if plant.copter else {}
         r = plant.loop.step(self.s.amplitude, self.s.horizon_s, dict(values), lanes=1, **kw)
-        j, metrics = cost(r.t, r.attitude, r.saturated, r.diverged, self.s.amplitude)
-        m: dict[str, Any] = metrics.lane(0).as_dict()
+        j, _ = cost(r.t, r.attitude, r.saturated, r.diverged, self.s.amplitude)
+        # what is shown: the 2 % metrics flights are judged by
+        m: dict[str, Any] = step_metrics(r.t, r.attitude, self.s.amplitude, saturated=r.saturated,
+                                         diverged=r.diverged).lane(0).as_dict()
         m["cost"] = float(j[0])
         return r.t, r.attitude[0], m
 
@@ -207,12 +259,12 @@ def tune(mode: str, axis: str, plants: Sequence[Plant], stock: Mapping[str, floa
     keys = tuple(b)
     lo = np.array([b[k][0] for k in keys])
     hi = np.array([b[k][1] for k in keys])
-    obj = Objective(keys, plants, settings)
+    x_stock = np.clip(np.array([float(stock[k]) for k in keys]), lo, hi)
+    obj = Objective(keys, plants, settings, reference=x_stock)
     seeds = np.random.SeedSequence(settings.seed).spawn(2)
     unit = qmc.LatinHypercube(d=len(keys), **{_QMC_RNG_KEYWORD: np.random.default_rng(seeds[0])}).random(
         settings.population)
     init = lo + unit * (hi - lo)
-    x_stock = np.clip(np.array([float(stock[k]) for k in keys]), lo, hi)
     init[0] = x_stock
     history: list[float] = []
     evaluations = [0]

@@ -42,3 +42,26 @@ def test_the_cost_ranks_a_settled_step_before_a_slow_one():
     assert j[0] < j[1]
     div, _ = aptune.cost(t, np.stack([fast]), np.zeros((1, 900), bool), np.ones(1, bool), 0.2)
     assert div[0] >= 10.0
+
+
+def test_one_fixed_wing_set_flies_no_plant_worse_than_the_stock_gains():
+    """One fixed-wing gain set flies cruise and the held transition: DE may
+    not buy one plant's gain with the other's settling or overshoot, which
+    the comparison with stock judges per mode (the module doc)."""
+    surf = rate_plant(("aileron",), b=(0.05, 0.05), pole=(0.95, 0.6))
+    two = rate_plant(("aileron", "mix_roll"), b=(0.01, 0.01), extra=((0.0014, 0.0093),))
+    plants = [aptune.Plant(aploops.build(aploops.spec("fw", "roll"), surf, PARAMS, airspeed=18.0), label="fw"),
+              aptune.Plant(aploops.build(aploops.spec("transition", "roll"), two, PARAMS, airspeed=11.0),
+                           label="transition")]
+    stock = aptune.stock_values("fw", "roll", PARAMS)
+    res = aptune.tune("fw", "roll", plants, stock, aptune.TuneSettings(population=10, generations=8, seed=1))
+    assert res.cost < res.stock_cost
+    for label, p in res.predicted.items():
+        s, t = p["stock"], p["tuned"]
+        assert t["overshoot_pct"] <= s["overshoot_pct"] + 0.05, (label, s, t)
+        assert not np.isfinite(s["settling_time"]) or t["settling_time"] <= s["settling_time"] + 0.01, (label, s, t)
+    # the term itself: a candidate worse than stock on one plant pays for it there
+    obj = aptune.Objective(res.keys, plants, aptune.TuneSettings(), reference=np.array([stock[k] for k in res.keys]))
+    plain = aptune.Objective(res.keys, plants, aptune.TuneSettings())
+    x = np.array([[stock[k] for k in res.keys]])
+    assert obj(x)[0] == plain(x)[0]  # the stock gains pay nothing
