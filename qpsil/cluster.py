@@ -216,10 +216,20 @@ class Cluster:
         return f"{kind}, {self.n_workers} worker thread(s)"
 
     # -- mapping ---------------------------------------------------------------------
-    def chunk_size(self, n_items: int) -> int:
-        """Items per task: a few tasks per worker (load balance) of at most 8 items."""
+    def chunk_sizes(self, n_items: int) -> list[int]:
+        """Items per task, in order: at most 8 (a task's overhead is a few ms
+        against a flight's 0.1-0.3 s), and shrinking toward the end (guided
+        self-scheduling: each task a quarter of what is left per worker), so
+        the last tasks are short and no worker waits long for another's
+        last chunk (with equal chunks of 8, 66 flights on 2 workers left one
+        worker idle for up to a chunk: ~10 % of the round)."""
         workers = max(1, self.n_workers)
-        return max(1, min(8, math.ceil(n_items / (4 * workers))))
+        sizes, left = [], n_items
+        while left > 0:
+            size = max(1, min(8, math.ceil(left / (4 * workers))))
+            sizes.append(size)
+            left -= size
+        return sizes
 
     def __call__(self, fn: Callable[[Any], Any], items: Iterable[Any]) -> list[Any]:
         """``map(fn, items)``: scipy's ``workers`` protocol."""
@@ -238,8 +248,9 @@ class Cluster:
         items = list(items)
         if not items:
             return []
-        size = chunk or self.chunk_size(len(items))
-        chunks = [items[i:i + size] for i in range(0, len(items), size)]
+        sizes = [chunk] * math.ceil(len(items) / chunk) if chunk else self.chunk_sizes(len(items))
+        starts = [sum(sizes[:i]) for i in range(len(sizes))]
+        chunks = [items[a:a + n] for a, n in zip(starts, sizes)]
         self._seq += 1
         tag = f"qpsil-{os.getpid()}-{id(self):x}-{self._seq}"
         client = self.client
@@ -292,7 +303,7 @@ class Cluster:
                             rerun.add(i)
                             again(i)
                             continue
-                        raise ClusterError(f"flights {i * size}..{i * size + len(chunks[i]) - 1} failed: "
+                        raise ClusterError(f"flights {starts[i]}..{starts[i] + len(chunks[i]) - 1} failed: "
                                            f"{type(exc).__name__}: {exc}") from None
                     done_items += len(chunks[i])
                     if progress is not None:

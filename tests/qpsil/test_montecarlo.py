@@ -81,6 +81,16 @@ def test_cluster_spec_is_checked():
             ClusterSpec(**kw)
 
 
+def test_chunks_shrink_toward_the_end(monkeypatch):
+    monkeypatch.setattr(Cluster, "n_workers", property(lambda self: 2))
+    c = Cluster()
+    for n in (1, 7, 66, 1000):
+        sizes = c.chunk_sizes(n)
+        assert sum(sizes) == n and max(sizes) <= 8 and sizes == sorted(sizes, reverse=True)
+        assert sizes[-1] == 1
+    assert c.chunk_sizes(66)[:2] == [8, 8]
+
+
 def test_no_scheduler_is_one_line(tmp_path, capsys):
     import socket
 
