@@ -41,8 +41,12 @@ and its overshoot beyond theirs :data:`W_WORSE_OVERSHOOT` per point. Without
 it the sum over plants bought a cruise gain with a worse transition (one
 fixed-wing gain set flies both): in the shared SITL's run the model itself
 predicted transition roll settling 2.03 -> 2.09 s and cruise pitch
-overshoot 0 -> 1.19 %, and both flew as "not better". The stock gains pay
-nothing, so a candidate that keeps them is always there to fall back on.
+overshoot 0 -> 1.19 %, and both flew as "not better". Settling is asked
+:data:`SETTLE_MARGIN` (5 %) under the stock gains', a margin for the
+model's error: with none, transition roll settled on the model in 1.981 s
+against stock's 1.982 and flew 1.970 against 1.956. The stock gains pay only
+that margin, and a candidate that keeps them is always there to fall back on
+(DE keeps the vehicle's gains unless it finds a lower cost).
 
 Pure numpy and scipy; the population is one vectorised run of the loop.
 """
@@ -76,6 +80,8 @@ COST_BAND = 0.015
 #: large against the whole cost of a step (0.3-10 s), so DE trades no judged metric for another plant's.
 W_WORSE_SETTLING = 20.0
 W_WORSE_OVERSHOOT = 20.0
+#: Settling is asked this fraction under the stock gains' (module doc).
+SETTLE_MARGIN = 0.05
 VARIANTS = ((1.0, 1.0), (0.8, 1.0), (1.25, 1.0), (1.0, 1.5))
 QUAD_KEYS = ("angle_p", "rate_p", "rate_i", "rate_d", "rate_ff", "accel_max")
 FW_KEYS = ("tconst", "rate_p", "rate_i", "rate_d", "rate_ff")
@@ -234,7 +240,7 @@ class Objective:
                 settle = settle_surrogate(m, r.attitude, self.s.amplitude)[:S]
                 over = np.nan_to_num(m.overshoot_pct[:S], posinf=200.0)
                 ref_settle, ref_over = self.reference[ip]
-                worse = (W_WORSE_SETTLING * np.maximum(0.0, settle - ref_settle)
+                worse = (W_WORSE_SETTLING * np.maximum(0.0, settle - (1.0 - SETTLE_MARGIN) * ref_settle)
                          + W_WORSE_OVERSHOOT * np.maximum(0.0, over - ref_over))
                 total += pl.weight * np.where(np.isfinite(worse), worse, 0.0)
         return total

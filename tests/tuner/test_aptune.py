@@ -2,6 +2,7 @@
 inside the documented ranges, named as ArduPilot names them."""
 
 import numpy as np
+import pytest
 
 from tests.tuner.test_apmodels import PARAMS, rate_plant
 from tuner import aploops, aptune
@@ -64,4 +65,6 @@ def test_one_fixed_wing_set_flies_no_plant_worse_than_the_stock_gains():
     obj = aptune.Objective(res.keys, plants, aptune.TuneSettings(), reference=np.array([stock[k] for k in res.keys]))
     plain = aptune.Objective(res.keys, plants, aptune.TuneSettings())
     x = np.array([[stock[k] for k in res.keys]])
-    assert obj(x)[0] == plain(x)[0]  # the stock gains pay nothing
+    ref = obj.reference
+    margin = sum(aptune.W_WORSE_SETTLING * aptune.SETTLE_MARGIN * r[0] for r in ref)
+    assert obj(x)[0] == pytest.approx(plain(x)[0] + margin)  # the stock gains pay only the settling margin
