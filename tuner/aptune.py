@@ -42,9 +42,13 @@ it the sum over plants bought a cruise gain with a worse transition (one
 fixed-wing gain set flies both): in the shared SITL's run the model itself
 predicted transition roll settling 2.03 -> 2.09 s and cruise pitch
 overshoot 0 -> 1.19 %, and both flew as "not better". Settling is asked
-:data:`SETTLE_MARGIN` (5 %) under the stock gains', a margin for the
-model's error: with none, transition roll settled on the model in 1.981 s
-against stock's 1.982 and flew 1.970 against 1.956. The stock gains pay only
+:data:`SETTLE_MARGIN` (15 %) under the stock gains', a margin for the
+model's error and the flights' scatter: with none, transition roll settled
+on the model in 1.981 s against stock's 1.982 and flew 1.970 against
+1.956; with 5 %, 1.850 against 1.966 on the model and 1.936 against 1.911
+flown (the model's error on a slow creep into the band 3-4.5 %, the stock
+flight's own settling 1.91-2.00 s over four runs); with 15 %, 1.761 against
+1.960 and 1.759 against 1.946 flown on two collections. The stock gains pay only
 that margin, and a candidate that keeps them is always there to fall back on
 (DE keeps the vehicle's gains unless it finds a lower cost).
 
@@ -81,7 +85,7 @@ COST_BAND = 0.015
 W_WORSE_SETTLING = 20.0
 W_WORSE_OVERSHOOT = 20.0
 #: Settling is asked this fraction under the stock gains' (module doc).
-SETTLE_MARGIN = 0.05
+SETTLE_MARGIN = 0.15
 VARIANTS = ((1.0, 1.0), (0.8, 1.0), (1.25, 1.0), (1.0, 1.5))
 QUAD_KEYS = ("angle_p", "rate_p", "rate_i", "rate_d", "rate_ff", "accel_max")
 FW_KEYS = ("tconst", "rate_p", "rate_i", "rate_d", "rate_ff")
