@@ -52,6 +52,15 @@ flight's own settling 1.91-2.00 s over four runs); with 15 %, 1.761 against
 that margin, and a candidate that keeps them is always there to fall back on
 (DE keeps the vehicle's gains unless it finds a lower cost).
 
+**Overshoot is priced from 99.5 % of the step** (:data:`PEAK_MARGIN`), in
+the cost and in the guard: the comparison with QAUTOTUNE judges hover
+overshoot against a set that flies none, with no allowance, and a model
+response that peaks at the reference flew 0.02-0.03 % over it (hover
+pitch, model 0.000 %, two overshoot weights: "not at least as good" by that
+hair). With the margin, on two collections: hover pitch 0.00 % and 0.32 s
+both times (QAUTOTUNE 0.00 %, 0.36 s). The figures shown stay the plain
+overshoot.
+
 Pure numpy and scipy; the population is one vectorised run of the loop.
 """
 
@@ -86,6 +95,8 @@ W_WORSE_SETTLING = 20.0
 W_WORSE_OVERSHOOT = 20.0
 #: Settling is asked this fraction under the stock gains' (module doc).
 SETTLE_MARGIN = 0.15
+#: Overshoot is priced from this fraction under the step's level (module doc).
+PEAK_MARGIN = 0.005
 VARIANTS = ((1.0, 1.0), (0.8, 1.0), (1.25, 1.0), (1.0, 1.5))
 QUAD_KEYS = ("angle_p", "rate_p", "rate_i", "rate_d", "rate_ff", "accel_max")
 FW_KEYS = ("tconst", "rate_p", "rate_i", "rate_d", "rate_ff")
@@ -145,6 +156,14 @@ def settle_surrogate(m: Any, attitude: np.ndarray, amplitude: float) -> np.ndarr
     return np.where(np.isfinite(m.settling_time), m.settling_time, m.horizon + 5.0 * err_end)
 
 
+def priced_overshoot(attitude: np.ndarray, amplitude: float) -> np.ndarray:
+    """Overshoot per lane as the cost prices it, % of the step: the peak above
+    ``1 - PEAK_MARGIN`` of it (module doc); a lane with NaN counts 200."""
+    with np.errstate(invalid="ignore"):
+        peak = np.max(attitude / amplitude, axis=-1)
+    return np.nan_to_num(100.0 * np.maximum(0.0, peak - (1.0 - PEAK_MARGIN)), nan=200.0, posinf=200.0)
+
+
 def cost(t: np.ndarray, attitude: np.ndarray, saturated: np.ndarray, diverged: np.ndarray, amplitude: float
          ) -> tuple[np.ndarray, Any]:
     """J per lane (module doc) and the step metrics it used (StepMetrics;
@@ -152,7 +171,7 @@ def cost(t: np.ndarray, attitude: np.ndarray, saturated: np.ndarray, diverged: n
     m = step_metrics(t, attitude, amplitude, saturated=saturated, diverged=diverged, band=COST_BAND)
     T = m.horizon
     settle = settle_surrogate(m, attitude, amplitude)
-    j = (settle + W_OVERSHOOT * np.nan_to_num(m.overshoot_pct, posinf=200.0) + 2.0 * m.itae / (abs(amplitude) * T)
+    j = (settle + W_OVERSHOOT * priced_overshoot(attitude, amplitude) + 2.0 * m.itae / (abs(amplitude) * T)
          + 2.0 * np.abs(m.steady_state_error) / abs(amplitude) + 0.5 * m.saturation_time)
     bad = m.diverged | m.unstable | ~np.isfinite(j)
     j = np.where(bad, 10.0 + T, j)
@@ -218,7 +237,7 @@ class Objective:
                          band=COST_BAND)
         bad = m.diverged | m.unstable
         settle = np.where(bad, np.inf, settle_surrogate(m, r.attitude, self.s.amplitude))
-        return np.stack([settle, np.where(bad, np.inf, np.nan_to_num(m.overshoot_pct, posinf=np.inf))])
+        return np.stack([settle, np.where(bad, np.inf, priced_overshoot(r.attitude, self.s.amplitude))])
 
     def __call__(self, x: np.ndarray) -> np.ndarray:
         """(S, D) candidates -> (S,) costs."""
@@ -242,7 +261,7 @@ class Objective:
             if self.reference is not None and variants[0] == (1.0, 1.0):
                 # the nominal plant's lanes come first (variants keep VARIANTS' order)
                 settle = settle_surrogate(m, r.attitude, self.s.amplitude)[:S]
-                over = np.nan_to_num(m.overshoot_pct[:S], posinf=200.0)
+                over = priced_overshoot(r.attitude[:S], self.s.amplitude)
                 ref_settle, ref_over = self.reference[ip]
                 worse = (W_WORSE_SETTLING * np.maximum(0.0, settle - (1.0 - SETTLE_MARGIN) * ref_settle)
                          + W_WORSE_OVERSHOOT * np.maximum(0.0, over - ref_over))
