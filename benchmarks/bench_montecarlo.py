@@ -12,9 +12,10 @@ in rounds that take the clusters in turn, each round starting with the
 next one (all started and warm first; an idle one costs little: its
 workers run with qpsil's dask settings, qpsil.cluster.QUIET_CONFIG, 1.4 %
 of a core for a scheduler and two workers), so a change of the shared
-machine's load falls on each; checks that all give the same numbers, and prints flights per second, the
-speed-up of 2 workers over 1 (the target: at least 1.6x on a 2-core
-machine) and what a 10,000-flight campaign costs on 1 and 2 workers here,
+machine's load falls on each; checks that all give the same numbers, and
+prints flights per second, the speed-up of 2 workers over 1 (best round
+to best round and the median of the rounds' ratios; the target: at least
+1.6x on a 2-core machine) and what a 10,000-flight campaign costs on 1 and 2 workers here,
 projected for more (linear in the workers, from the per-worker rate of the
 2-worker run). Cluster start-up (worker processes, JSBSim loads) is timed
 apart. The machine is shared: the load average is printed, and so are the

@@ -30,12 +30,14 @@ workers and their nannies cost 2.1 CPU seconds per 20 s (10.6 % of a core)
 with dask's defaults and 0.27 s with these settings; on a 2-core machine
 that CPU is taken from the flights. A LocalCluster is started with them;
 the workers of a running scheduler get the profiler stopped and the
-ticks slowed by a worker plugin (:class:`QuietWorker`), and docs/scale.md
+ticks slowed by a worker plugin (``QuietWorker``, for every client of that
+scheduler), and docs/scale.md
 gives the environment that sets all of it for ``dask worker``.
 """
 
 from __future__ import annotations
 
+import itertools
 import math
 import os
 import time
@@ -249,7 +251,7 @@ class Cluster:
         if not items:
             return []
         sizes = [chunk] * math.ceil(len(items) / chunk) if chunk else self.chunk_sizes(len(items))
-        starts = [sum(sizes[:i]) for i in range(len(sizes))]
+        starts = [0, *itertools.accumulate(sizes)][:-1]
         chunks = [items[a:a + n] for a, n in zip(starts, sizes)]
         self._seq += 1
         tag = f"qpsil-{os.getpid()}-{id(self):x}-{self._seq}"

@@ -664,7 +664,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             raise ConfigError(f"--epoch: {exc}") from None
         cfg = LoggerConfig(
             out=out, epoch_ns=epoch_ns, epoch_source=epoch_source, foxglove=not args.no_foxglove,
-            reproducible=args.reproducible, pre_state_max_bytes=args.pre_state_max, live=None if args.live is None else parse_endpoint(args.live, what="--live"),
+            reproducible=args.reproducible, pre_state_max_bytes=args.pre_state_max,
+            live=None if args.live is None else parse_endpoint(args.live, what="--live"),
             bind_sil=parse_endpoint(args.bind_sil, what="--bind-sil"),
             bind_gcs=parse_endpoint(args.bind_gcs, what="--bind-gcs"),
             bind_json=parse_endpoint(args.bind_json, what="--bind-json"),

@@ -47,7 +47,7 @@ model's error and the flights' scatter: with none, transition roll settled
 on the model in 1.981 s against stock's 1.982 and flew 1.970 against
 1.956; with 5 %, 1.850 against 1.966 on the model and 1.936 against 1.911
 flown (the model's error on a slow creep into the band 3-4.5 %, the stock
-flight's own settling 1.91-2.00 s over four runs); with 15 %, 1.761 against
+flight's own settling 1.91-2.07 s over ten flights); with 15 %, 1.761 against
 1.960 and 1.759 against 1.946 flown on two collections. The stock gains pay only
 that margin, and a candidate that keeps them is always there to fall back on
 (DE keeps the vehicle's gains unless it finds a lower cost).
@@ -66,6 +66,7 @@ Pure numpy and scipy; the population is one vectorised run of the loop.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Any, Callable, Mapping, Sequence
 
@@ -81,7 +82,6 @@ from .stepmetrics import step_metrics
 
 STEP_RAD = 0.2
 HORIZON_S = 3.0
-#: The plants each candidate flies: (control effectiveness, drift coupling) x the identified ones.
 #: s of cost per percent of overshoot (module doc).
 W_OVERSHOOT = 0.05
 #: The settling band the cost prices, a fraction of the step: the 2 % that flights are judged by with a
@@ -97,6 +97,7 @@ W_WORSE_OVERSHOOT = 20.0
 SETTLE_MARGIN = 0.15
 #: Overshoot is priced from this fraction under the step's level (module doc).
 PEAK_MARGIN = 0.005
+#: The plants each candidate flies: (control effectiveness, drift coupling) x the identified ones.
 VARIANTS = ((1.0, 1.0), (0.8, 1.0), (1.25, 1.0), (1.0, 1.5))
 QUAD_KEYS = ("angle_p", "rate_p", "rate_i", "rate_d", "rate_ff", "accel_max")
 FW_KEYS = ("tconst", "rate_p", "rate_i", "rate_d", "rate_ff")
@@ -150,12 +151,6 @@ class TuneSettings:
                              f"{self.recombination}")
 
 
-def settle_surrogate(m: Any, attitude: np.ndarray, amplitude: float) -> np.ndarray:
-    """2 % settling per lane, s; an unsettled response ``T + 5 |error at T| / A``."""
-    err_end = np.abs(amplitude - attitude[:, -1]) / abs(amplitude)
-    return np.where(np.isfinite(m.settling_time), m.settling_time, m.horizon + 5.0 * err_end)
-
-
 def priced_overshoot(attitude: np.ndarray, amplitude: float) -> np.ndarray:
     """Overshoot per lane as the cost prices it, % of the step: the peak above
     ``1 - PEAK_MARGIN`` of it (module doc); a lane with NaN counts 200."""
@@ -164,18 +159,38 @@ def priced_overshoot(attitude: np.ndarray, amplitude: float) -> np.ndarray:
     return np.nan_to_num(100.0 * np.maximum(0.0, peak - (1.0 - PEAK_MARGIN)), nan=200.0, posinf=200.0)
 
 
-def cost(t: np.ndarray, attitude: np.ndarray, saturated: np.ndarray, diverged: np.ndarray, amplitude: float
-         ) -> tuple[np.ndarray, Any]:
-    """J per lane (module doc) and the step metrics it used (StepMetrics;
-    settling into :data:`COST_BAND`)."""
+@dataclass(frozen=True, eq=False)
+class Scored:
+    """A step scored per lane: ``j`` the cost (module doc), ``metrics`` the
+    StepMetrics it used (settling into :data:`COST_BAND`), ``settle`` that
+    settling, s (an unsettled lane ``T + 5 |error at T| / A``), ``overshoot``
+    :func:`priced_overshoot`: the two the guard compares with the stock gains'."""
+
+    j: np.ndarray
+    metrics: Any
+    settle: np.ndarray
+    overshoot: np.ndarray
+
+
+def score(t: np.ndarray, attitude: np.ndarray, saturated: np.ndarray, diverged: np.ndarray,
+          amplitude: float) -> Scored:
+    """Every lane's cost and the terms it is made of (module doc)."""
     m = step_metrics(t, attitude, amplitude, saturated=saturated, diverged=diverged, band=COST_BAND)
     T = m.horizon
-    settle = settle_surrogate(m, attitude, amplitude)
-    j = (settle + W_OVERSHOOT * priced_overshoot(attitude, amplitude) + 2.0 * m.itae / (abs(amplitude) * T)
+    err_end = np.abs(amplitude - attitude[:, -1]) / abs(amplitude)
+    settle = np.where(np.isfinite(m.settling_time), m.settling_time, T + 5.0 * err_end)
+    over = priced_overshoot(attitude, amplitude)
+    j = (settle + W_OVERSHOOT * over + 2.0 * m.itae / (abs(amplitude) * T)
          + 2.0 * np.abs(m.steady_state_error) / abs(amplitude) + 0.5 * m.saturation_time)
     bad = m.diverged | m.unstable | ~np.isfinite(j)
-    j = np.where(bad, 10.0 + T, j)
-    return j, m
+    return Scored(np.where(bad, 10.0 + T, j), m, settle, over)
+
+
+def cost(t: np.ndarray, attitude: np.ndarray, saturated: np.ndarray, diverged: np.ndarray, amplitude: float
+         ) -> tuple[np.ndarray, Any]:
+    """J per lane (module doc) and the step metrics it used (:func:`score`)."""
+    sc = score(t, attitude, saturated, diverged, amplitude)
+    return sc.j, sc.metrics
 
 
 @dataclass(frozen=True)
@@ -223,21 +238,21 @@ class Objective:
                  reference: np.ndarray | None = None) -> None:
         self.keys, self.plants, self.s = tuple(keys), tuple(plants), settings
         self.n = int(round(settings.horizon_s / plants[0].loop.config.dt))
-        #: per plant, the stock gains' nominal (settling surrogate s, overshoot %): none worse (module doc)
+        #: per plant, the stock gains' nominal (settling s, priced overshoot %): none worse (module doc);
+        #: a stock step that diverges bounds nothing (inf)
         self.reference: list[tuple[float, float]] | None = None
         if reference is not None:
-            self.reference = [self._judged(pl, {k: np.full(1, v) for k, v in zip(self.keys, reference)}, 1)[:, 0]
-                              .tolist() for pl in self.plants]
+            self.reference = []
+            for pl in self.plants:
+                sc = self._nominal(pl, {k: float(v) for k, v in zip(self.keys, reference)})
+                bad = bool(sc.metrics.diverged[0] | sc.metrics.unstable[0])
+                self.reference.append((math.inf, math.inf) if bad else (float(sc.settle[0]), float(sc.overshoot[0])))
 
-    def _judged(self, pl: Plant, g: Mapping[str, np.ndarray], S: int) -> np.ndarray:
-        """(2, S): the nominal step's settling surrogate and overshoot on ``pl``."""
-        kw: dict[str, Any] = {"copter": {k: np.full(S, v) for k, v in pl.copter.items()}} if pl.copter else {}
-        r = pl.loop.step(self.s.amplitude, self.s.horizon_s, dict(g), lanes=S, **kw)
-        m = step_metrics(r.t, r.attitude, self.s.amplitude, saturated=r.saturated, diverged=r.diverged,
-                         band=COST_BAND)
-        bad = m.diverged | m.unstable
-        settle = np.where(bad, np.inf, settle_surrogate(m, r.attitude, self.s.amplitude))
-        return np.stack([settle, np.where(bad, np.inf, priced_overshoot(r.attitude, self.s.amplitude))])
+    def _nominal(self, pl: Plant, values: Mapping[str, float]) -> Scored:
+        """One gain set's nominal step on ``pl``, scored."""
+        kw: dict[str, Any] = {"copter": dict(pl.copter)} if pl.copter else {}
+        r = pl.loop.step(self.s.amplitude, self.s.horizon_s, dict(values), lanes=1, **kw)
+        return score(r.t, r.attitude, r.saturated, r.diverged, self.s.amplitude)
 
     def __call__(self, x: np.ndarray) -> np.ndarray:
         """(S, D) candidates -> (S,) costs."""
@@ -255,16 +270,13 @@ class Objective:
             if pl.copter:
                 kw["copter"] = {k: np.full(S * reps, v) for k, v in pl.copter.items()}
             r = pl.loop.step(self.s.amplitude, self.s.horizon_s, gg, lanes=S * reps, plant_gain=pg, **kw)
-            j, m = cost(r.t, r.attitude, r.saturated, r.diverged, self.s.amplitude)
-            worst = j.reshape(reps, S).max(axis=0)
-            total += pl.weight * worst
+            sc = score(r.t, r.attitude, r.saturated, r.diverged, self.s.amplitude)
+            total += pl.weight * sc.j.reshape(reps, S).max(axis=0)
             if self.reference is not None and variants[0] == (1.0, 1.0):
                 # the nominal plant's lanes come first (variants keep VARIANTS' order)
-                settle = settle_surrogate(m, r.attitude, self.s.amplitude)[:S]
-                over = priced_overshoot(r.attitude[:S], self.s.amplitude)
                 ref_settle, ref_over = self.reference[ip]
-                worse = (W_WORSE_SETTLING * np.maximum(0.0, settle - (1.0 - SETTLE_MARGIN) * ref_settle)
-                         + W_WORSE_OVERSHOOT * np.maximum(0.0, over - ref_over))
+                worse = (W_WORSE_SETTLING * np.maximum(0.0, sc.settle[:S] - (1.0 - SETTLE_MARGIN) * ref_settle)
+                         + W_WORSE_OVERSHOOT * np.maximum(0.0, sc.overshoot[:S] - ref_over))
                 total += pl.weight * np.where(np.isfinite(worse), worse, 0.0)
         return total
 
@@ -272,7 +284,7 @@ class Objective:
         """The nominal step of one gain set on one plant: t, attitude, metrics."""
         kw: dict[str, Any] = {"copter": dict(plant.copter)} if plant.copter else {}
         r = plant.loop.step(self.s.amplitude, self.s.horizon_s, dict(values), lanes=1, **kw)
-        j, _ = cost(r.t, r.attitude, r.saturated, r.diverged, self.s.amplitude)
+        j = score(r.t, r.attitude, r.saturated, r.diverged, self.s.amplitude).j
         # what is shown: the 2 % metrics flights are judged by
         m: dict[str, Any] = step_metrics(r.t, r.attitude, self.s.amplitude, saturated=r.saturated,
                                          diverged=r.diverged).lane(0).as_dict()

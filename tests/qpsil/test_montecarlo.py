@@ -185,12 +185,12 @@ def test_workers_are_quiet_on_a_scheduler_and_locally(dask_cluster):
         pcs = dask_worker.periodic_callbacks
         return {"profile": "profile" in pcs and pcs["profile"].is_running(), "tick_ms": pcs["tick"].callback_time}
 
-    before = Cluster(ClusterSpec(address=dask_cluster.address, workers=2))
+    on_scheduler = Cluster(ClusterSpec(address=dask_cluster.address, workers=2))
 
     with Client(dask_cluster.address) as plain:
         plain.wait_for_workers(2, timeout=60)
         assert all(v["profile"] and v["tick_ms"] == 20 for v in plain.run(_housekeeping).values())
-    with before as c:
+    with on_scheduler as c:
         states = c.client.run(_housekeeping)
     assert len(states) == 2 and all(not v["profile"] and v["tick_ms"] == 1000 for v in states.values()), states
     with Cluster(ClusterSpec(workers=1)) as c:
