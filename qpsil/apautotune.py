@@ -19,7 +19,10 @@ Stages (resumable, :mod:`qpsil.pipeline`), all under ``DIR``:
    documented ranges, all or nothing, verified), 0.2 rad steps in QSTABILIZE,
    in the held transition and in cruise (FBWA); each step beside qpsil's
    model of it; the model checked against the stock flight (rise and
-   overshoot) -> ``validate/``;
+   overshoot); where a loop's steps did not fly better than stock, that
+   loop's parameters backed off toward stock by bisection in probe flights
+   and the result flown again (:mod:`qpsil.apbackoff`; ``--no-refine``:
+   not) -> ``validate/``, ``refined.toml`` (when it backed off);
 6. **compare**: QAUTOTUNE and QUIKTUNE as ArduPilot documents them, each
    in its own flight, the parameters they saved read back, then flown on
    the same hover steps -> ``compare/``;
@@ -68,6 +71,8 @@ class ApAutotuneOptions:
     horizon_s: float = 3.0
     ardupilot_bin: Path | None = None
     force: bool | tuple[str, ...] = False
+    #: back off in flight where the model's set does not fly better (qpsil.apbackoff); --no-refine: off
+    refine: bool = True
 
     def __post_init__(self) -> None:
         CollectOptions(self.modes, self.axes, self.sweep_s, self.hold_airspeed_mps, self.seed)  # validates
@@ -241,7 +246,12 @@ class ApAutotune:
         data = validate(self, self._models())
         _write_json(self.path("validate", "validation.json"), clean(data))
         better = data["improved"]
-        return (f"pushed {len(data['pushed'])} parameters (verified); tuned better than stock on "
+        back = ""
+        if data.get("backoff"):
+            groups = data["backoff"]["groups"]
+            back = ("; backed off in flight " + ", ".join(f"{k} to {g['lam']:g} of the way" for k, g in groups.items())
+                    + f" ({len(data['backoff']['probes'])} probe flights, refined.toml)")
+        return (f"pushed {len(data['pushed'])} parameters (verified){back}; tuned better than stock on "
                 f"{better} of {len(data['axes'])} mode/axes; model check {'passed' if data['check']['ok'] else 'FAILED'}",
                 {"improved": better})
 
@@ -276,7 +286,7 @@ class ApAutotune:
             return {"sets": []}
         models = self._models()
         sets = []
-        for name, log in (("qpsil", ("validate", "tuned")), ("qautotune", ("compare", "qautotune", "steps")),
+        for name, log in (("qpsil", ("validate", "tuned")), ("qpsil model's set", ("validate", "model")), ("qautotune", ("compare", "qautotune", "steps")),
                           ("quiktune", ("compare", "quiktune", "steps"))):
             path = self.path(*log, "session.mcap")
             if not path.exists():
@@ -299,6 +309,7 @@ class ApAutotune:
         model_code = _source_digest("sysid", "kernel", "tuner/aploops.py", "tuner/apcopter.py", "tuner/apfixedwing.py",
                                     "tuner/apfilters.py", "tuner/errors.py", "qpsil/apdata.py", "qpsil/apidentify.py")
         tune_code = _source_digest("tuner", "kernel", "qpsil/aptuning.py", "qpsil/apautotune.py")
+        validate_code = _source_digest("qpsil/aptuning.py", "qpsil/apbackoff.py")
         flights = {"ardupilot": str(o.ardupilot_bin or "")}
 
         def files(*names: str) -> list[Path]:
@@ -318,7 +329,8 @@ class ApAutotune:
             Stage("tune", lambda: ({**base, "code": tune_code, "de": [o.population, o.generations]},
                                    files("model.json")),
                   self._tune, out("gains.toml", "tune.json")),
-            Stage("validate", lambda: ({**base, "code": fly_code + model_code, **flights},
+            Stage("validate", lambda: ({**base, "code": fly_code + model_code + validate_code, "refine": o.refine,
+                                        **flights},
                                        files("gains.toml", "model.json")),
                   self._validate, out("validate/validation.json")),
         ]

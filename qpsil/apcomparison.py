@@ -25,8 +25,11 @@ def comparison(compare_doc: Mapping[str, Any], validation: Mapping[str, Any],
 
     axes = list(compare_doc["axes"])
     ours = {a["axis"]: a for a in validation["axes"] if a["mode"] == "quad"}
-    qpsil_row = {"method": "qpsil", "ok": True, "result": "identified and tuned on the model",
-                 "tune_s": sum(tests_time(c) for c in collect), "tune_train_s": tests_time(collect[0]),
+    back = validation.get("backoff") or {}
+    hover_probes = float(back.get("hover_tests_s") or 0.0)  # hover steps flown while backing off count too
+    qpsil_row = {"method": "qpsil", "ok": True, "result": "identified and tuned on the model"
+                 + (", backed off in flight" if back else ""),
+                 "tune_s": sum(tests_time(c) for c in collect) + hover_probes, "tune_train_s": tests_time(collect[0]),
                  "flight_s": sum(float(c.get("sim_time_s", 0.0)) for c in collect),
                  "steps": {a: v["tuned"] for a, v in ours.items()}}
     stock_row = {"method": "stock", "ok": True, "result": "the shipped parameters", "tune_s": 0.0,

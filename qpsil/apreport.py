@@ -63,6 +63,7 @@ def figures(out: Path) -> dict[str, Path]:
     folder = out / "figures"
     folder.mkdir(parents=True, exist_ok=True)
     val = _load(out / "validate" / "validation.json") or {}
+    model_set = _model_set_steps(val)
     for a in val.get("axes", []):
         fig, ax = plt.subplots(figsize=(6.0, 3.2), dpi=110)
         for name, style in (("stock", "tab:gray"), ("tuned", "tab:blue")):
@@ -70,6 +71,9 @@ def figures(out: Path) -> dict[str, Path]:
             ax.plot(s["t"], s["y"], color=style, label=f"{name}, flown")
             if s.get("y_model") is not None:
                 ax.plot(s["t"], s["y_model"], color=style, ls="--", lw=1, label=f"{name}, model")
+        m = model_set.get(f"{a['mode']}/{a['axis']}")
+        if m is not None:
+            ax.plot(m["t"], m["y"], color="tab:orange", lw=1, label="model's set before backing off, flown")
         made[f"validate/{a['mode']}/{a['axis']}"] = _finish(
             fig, ax, a["stock"]["amplitude"], a["axis"], f"ArduPilot {a['mode']} {a['axis']}: 0.2 rad step",
             folder / f"validate-{a['mode']}-{a['axis']}.png")
@@ -119,10 +123,50 @@ def _result(out: Path, figs: Mapping[str, Path]) -> list[str]:
         rows.append(cells)
     lines += _table(["mode/axis"] + [lab for _, lab, _ in METRICS] + ["ITAE", "verdict"], rows)
     lines += [f"Pushed {len(val['pushed'])} parameters; the tuned flight flew them (read back from the vehicle).", ""]
+    lines += _backoff(val)
     for key in sorted(figs):
         if key.startswith("validate/"):
             lines += [f"![{key}]({figs[key].relative_to(out).as_posix()})", ""]
     return lines
+
+
+def _model_set_steps(val: Mapping[str, Any]) -> dict[str, Any]:
+    """The tuned steps of the model's own set where a back-off flew another (mode/axis -> step)."""
+    back = val.get("backoff") or {}
+    moved = {label for g in back.get("groups", {}).values() for label in g["steps"]}
+    return {f"{a['mode']}/{a['axis']}": a["tuned"] for a in back.get("model_axes", [])
+            if f"{a['mode']}/{a['axis']}" in moved}
+
+
+def _backoff(val: Mapping[str, Any]) -> list[str]:
+    back = val.get("backoff")
+    if not back:
+        return []
+    lines = ["### Backed off in flight", "",
+             "Where the model's set did not fly better than stock, its loop's parameters were moved from stock "
+             "toward the model's set by bisection in probe flights (`lam` 0 = stock, 1 = the model's set; a probe "
+             "passes with half the overshoot allowance and 2 % settling 2 % under stock's: qpsil/apbackoff.py "
+             "says why); the set that resulted is the tuned one above (`refined.toml`).", ""]
+    rows = []
+    for key, g in back["groups"].items():
+        model = {f"{a['mode']}/{a['axis']}": a for a in back.get("model_axes", [])}
+        flown = "; ".join(f"{label} {_n(model[label]['tuned']['metrics'].get('overshoot_pct'), '.2f')} % overshoot, "
+                          f"{'better' if model[label]['better'] else 'not better'}" for label in g["steps"]
+                          if label in model)
+        rows.append([key, flown, _n(g["lam"], ".3g")])
+    lines += _table(["loop", "the model's set flown", "kept lam"], rows)
+    rows = []
+    for p in back["probes"]:
+        for key, lam in p["lam"].items():
+            cells = []
+            for label, st in p["steps"].items():
+                if label.split("/")[1] != key.split("/")[1] or st["metrics"] is None:
+                    continue
+                m = st["metrics"]
+                cells.append(f"{label}: {_n(m.get('overshoot_pct'), '.2f')} %, rise {_n(m.get('rise_time'), '.3f')} s, "
+                             f"settling {_n(m.get('settling_time'), '.3f')} s, ITAE {_n(m.get('itae'), '.4f')}")
+            rows.append([p["name"], key, _n(lam, ".3g"), "; ".join(cells), "passed" if p["passed"][key] else "failed"])
+    return lines + _table(["probe", "loop", "lam", "flown", "result"], rows)
 
 
 def _joined(out: Path) -> dict[str, Any] | None:
@@ -196,15 +240,27 @@ def _parameters(out: Path) -> list[str]:
     tune = _load(out / "tune.json")
     if not tune:
         return []
+    flown = ((_load(out / "validate" / "validation.json") or {}).get("pushed") or {})
+    backed = (out / "refined.toml").exists()
     rows = []
     for a in tune["axes"]:
         for k in a["keys"]:
             name = a["parameters"][k]
             lo, hi = a["bounds"][k]
-            rows.append([name, _n(a["stock"][k], ".4g"), _n(a["pushed"][name], ".4g"), f"{lo:g}..{hi:g}"])
+            row = [name, _n(a["stock"][k], ".4g")]
+            if backed:
+                row.append(_n(a["pushed"][name], ".4g"))
+            if backed:  # a loop backed off all the way is not pushed: the vehicle keeps its own value
+                value = _n(flown[name], ".4g") if name in flown else f"{_n(a['stock'][k], '.4g')} (not pushed)"
+            else:
+                value = _n(a["pushed"][name], ".4g")
+            rows.append(row + [value, f"{lo:g}..{hi:g}"])
+    where = ("`refined.toml` holds them as `[params]` (`gains.toml`: the model's set, before backing off)" if backed
+             else "`gains.toml` holds them as `[params]`")
     lines = ["## Parameters pushed", "", "Written with `qpsil push` (profile `ardupilot`: documented ranges, all or "
-             "nothing, each write verified by its echo); `gains.toml` holds them as `[params]`.", ""]
-    return lines + _table(["parameter", "stock", "tuned", "DE bounds"], rows)
+             f"nothing, each write verified by its echo); {where}.", ""]
+    header = ["parameter", "stock"] + (["model's set"] if backed else []) + ["tuned", "DE bounds"]
+    return lines + _table(header, rows)
 
 
 def _check(out: Path) -> list[str]:
@@ -299,11 +355,12 @@ def _collection(out: Path) -> list[str]:
 
 
 def _stages(out: Path, records: Mapping[str, Any]) -> list[str]:
+    gains = "refined.toml" if (out / "refined.toml").exists() else "gains.toml"
     rows = [[name, "skipped" if getattr(r, "skipped", False) else _n(getattr(r, "seconds", None), ".1f"),
              getattr(r, "summary", "")] for name, r in records.items()]
     lines = ["## Stages", ""] + _table(["stage", "wall s", "summary"], rows)
     return lines + ["Regenerate: `qpsil autotune --autopilot ardupilot --out DIR` (a rerun resumes; `--force STAGES` "
-                    "redoes stages); `qpsil push DIR/gains.toml --profile ardupilot --to tcp:HOST:PORT` pushes the "
+                    f"redoes stages); `qpsil push DIR/{gains} --profile ardupilot --to tcp:HOST:PORT` pushes the "
                     "set to a vehicle.", ""]
 
 

@@ -22,12 +22,15 @@ and its 2 % settling time and overshoot are no worse (an overshoot within
 
 from __future__ import annotations
 
+import json
 import math
+from pathlib import Path
 from typing import TYPE_CHECKING, Any, Callable, Mapping, Sequence
 
 import numpy as np
 
 from kernel import gainsfile
+from kernel.files import write_text_atomic
 from tuner import aploops, aptune
 
 if TYPE_CHECKING:
@@ -136,30 +139,85 @@ def _step_json(s: Any) -> dict[str, Any]:
 
 
 def validate(run: "ApAutotune", models: Mapping[str, Mapping[str, Any]]) -> dict[str, Any]:
-    """Fly the stock and the tuned step flights; the validation document."""
+    """Fly the stock and the tuned step flights, backing off in flight the
+    groups the model's set did not fly better (:mod:`qpsil.apbackoff`,
+    unless ``--no-refine``; the set that results in ``refined.toml``); the
+    validation document."""
+    import shutil
+
+    from . import apbackoff
+    from .apautotune import tests_time
     from .apflights import SHAPING_OFF, flown_steps, fly, push_gains_hook, steps_scenario
 
     o = run.opts
     steps = [(m, a) for m in o.modes for a in o.axes]
     text = steps_scenario(steps, seed=o.seed, horizon_s=o.horizon_s)
     gains = gainsfile.load(run.path("gains.toml"))
-    pushed: dict[str, float] = {}
-    flights = {}
-    for name, hook in (("stock", None), ("tuned", push_gains_hook(gains, pushed))):
-        res = fly(name, text, run.path("validate", name), seed=o.seed, ardupilot_bin=o.ardupilot_bin,
-                  extra_params=SHAPING_OFF, before_release=hook, status=run._status("validate"))
-        flights[name] = res
-    flown = {name: flown_steps(run.path("validate", name, "session.mcap"), horizon_s=o.horizon_s, models=models)
-             for name in flights}
-    params_tuned = flown["tuned"][1]
-    for k, v in pushed.items():
-        have = params_tuned.get(k)
-        if have is None or abs(float(np.float32(have)) - float(np.float32(v))) > 1e-6 * max(1.0, abs(v)):
-            raise RuntimeError(f"the tuned flight flew {k} = {have}, not the {v:g} pushed")
-    axes = []
-    checks = []
+    run.path("refined.toml").unlink(missing_ok=True)
+    for stale in ("model", "backoff"):
+        shutil.rmtree(run.path("validate", stale), ignore_errors=True)
+
+    def fly_set(name: str, scenario: str, folder: Path, gains_file: gainsfile.GainsFile | None
+                ) -> tuple[Any, list[Any], dict[str, float], dict[str, float]]:
+        pushed: dict[str, float] = {}
+        hook = push_gains_hook(gains_file, pushed) if gains_file is not None else None
+        res = fly(name, scenario, folder, seed=o.seed, ardupilot_bin=o.ardupilot_bin, extra_params=SHAPING_OFF,
+                  before_release=hook, status=run._status("validate"))
+        flown, params = flown_steps(folder / "session.mcap", horizon_s=o.horizon_s, models=models)
+        for k, v in pushed.items():
+            have = params.get(k)
+            if have is None or abs(float(np.float32(have)) - float(np.float32(v))) > 1e-6 * max(1.0, abs(v)):
+                raise RuntimeError(f"the {name} flight flew {k} = {have}, not the {v:g} pushed")
+        return res, flown, params, pushed
+
+    flights, flown = {}, {}
+    flights["stock"], flown["stock"], stock_params, _ = fly_set("stock", text, run.path("validate", "stock"), None)
+    flights["tuned"], flown["tuned"], _, pushed = fly_set("tuned", text, run.path("validate", "tuned"), gains)
+    axes, checks = _judged(steps, flown, run)
+    backoff = None
+    failing = apbackoff.failing(apbackoff.groups(steps, gains.params), axes) if o.refine else []
+    if failing:
+        model_axes = axes
+        shutil.move(str(run.path("validate", "tuned")), str(run.path("validate", "model")))
+        flights["model"] = flights.pop("tuned")
+        stock_steps = {s.label: s.metrics for s in flown["stock"]}
+        hover_s = [0.0]
+
+        def fly_probe(name: str, values: Mapping[str, float], probe_steps: Any) -> dict[str, Mapping[str, float]]:
+            folder = run.path("validate", "backoff", name)
+            folder.mkdir(parents=True, exist_ok=True)
+            write_text_atomic(folder / "gains.toml", gainsfile.dumps((), _provenance(gains, name), values))
+            probe_text = steps_scenario(list(probe_steps), seed=o.seed, horizon_s=o.horizon_s)
+            res, got, _, _ = fly_set(name, probe_text, folder, gainsfile.load(folder / "gains.toml"))
+            hover_s[0] += tests_time(json.loads((folder / "summary.json").read_text()))
+            flights[name] = res
+            return {s.label: s.metrics for s in got}
+
+        final, backoff = apbackoff.search(failing, stock_params, dict(gains.params), stock_steps, fly_probe)
+        backoff.update(model_axes=model_axes, hover_tests_s=hover_s[0])
+        write_text_atomic(run.path("refined.toml"), gainsfile.dumps((), _provenance(gains, "refined in flight"), final))
+        flights["tuned"], flown["tuned"], _, pushed = fly_set("tuned", text, run.path("validate", "tuned"),
+                                                              gainsfile.load(run.path("refined.toml")))
+        axes, checks = _judged(steps, flown, run)
+    return {"axes": axes, "pushed": pushed, "improved": sum(a["better"] for a in axes),
+            "backoff": backoff,
+            "check": {"ok": all(c["ok"] for c in checks), "quad_ok": all(c["ok"] for c in checks
+                                                                        if c["key"].startswith("quad")),
+                      "steps": checks},
+            "flights": {n: {"sim_time_s": r.sim_time_s, "wall_time_s": r.wall_time_s, "log": str(r.log_path)}
+                        for n, r in flights.items()}}
+
+
+def _provenance(gains: gainsfile.GainsFile, how: str) -> dict[str, Any]:
+    return {**{k: v for k, v in gains.provenance.items() if isinstance(v, (str, int, float))}, "backoff": how}
+
+
+def _judged(steps: Sequence[tuple[str, str]], flown: Mapping[str, Sequence[Any]], run: "ApAutotune"
+            ) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
+    """Per mode/axis the stock and tuned steps, the verdict and the model check (on the stock flight)."""
+    axes, checks = [], []
     for mode, axis in steps:
-        pick = {n: next((s for s in flown[n][0] if s.mode == mode and s.axis == axis), None) for n in flown}
+        pick = {n: next((s for s in flown[n] if s.mode == mode and s.axis == axis), None) for n in ("stock", "tuned")}
         if pick["stock"] is None or pick["tuned"] is None:
             raise RuntimeError(f"the validation flights have no {mode}/{axis} step (logs in {run.path('validate')})")
         s, t = pick["stock"], pick["tuned"]
@@ -169,12 +227,7 @@ def validate(run: "ApAutotune", models: Mapping[str, Mapping[str, Any]]) -> dict
         axes.append({"mode": mode, "axis": axis, "stock": _step_json(s), "tuned": _step_json(t),
                      "better": verdict(s.metrics, t.metrics),
                      "improvement_pct": {m: _improvement(s.metrics[m], t.metrics[m]) for m in COMPARED}})
-    return {"axes": axes, "pushed": pushed, "improved": sum(a["better"] for a in axes),
-            "check": {"ok": all(c["ok"] for c in checks), "quad_ok": all(c["ok"] for c in checks
-                                                                        if c["key"].startswith("quad")),
-                      "steps": checks},
-            "flights": {n: {"sim_time_s": r.sim_time_s, "wall_time_s": r.wall_time_s, "log": str(r.log_path)}
-                        for n, r in flights.items()}}
+    return axes, checks
 
 
 def _improvement(stock: float, tuned: float) -> float | None:

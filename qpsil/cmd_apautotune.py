@@ -45,7 +45,7 @@ def run(args: argparse.Namespace) -> int:
     opts = ApAutotuneOptions(out_dir=args.out, modes=split_list(args.modes), axes=split_list(args.axes),
                              seed=args.seed, compare=compare, ardupilot_bin=args.ardupilot_bin,
                              qautotune_aggr=args.qautotune_aggr if args.qautotune_aggr is not None else QAUTOTUNE_AGGR,
-                             force=force, **kw)
+                             force=force, refine=not args.no_refine, **kw)
     from sil.ardupilot.sitl import find_binary
 
     find_binary(opts.ardupilot_bin)  # one line saying how to get one, before anything flies

@@ -32,7 +32,9 @@ def register(p: argparse.ArgumentParser) -> None:
                    help="redo all stages, or the comma-separated ones "
                         "(collect,sysid,heldout,tune,refine,validate,montecarlo,report; on ArduPilot: "
                         "collect,heldout,sysid,tune,validate,compare,report)")
-    p.add_argument("--no-refine", action="store_true", help="skip the refine stage (DE scored by batch-SIL flights)")
+    p.add_argument("--no-refine", action="store_true",
+                   help="skip the refine stage (DE scored by batch-SIL flights; on ArduPilot: backing a loop off "
+                        "toward stock in probe flights where the model's set did not fly better)")
     p.add_argument("--montecarlo-runs", type=int, default=10, metavar="N",
                    help="varied flights per mode/axis and gain set in the montecarlo stage (default 10; 0 = off)")
     from .cmd_montecarlo import add_cluster_arguments

@@ -221,14 +221,25 @@ class TuneResult:
         """ArduPilot's names and the tuned values (rounded as ArduPilot stores
         them: float32); a fixed-wing rate D below its documented 0.001 is 0
         (the term off, as AC_PID reads it)."""
-        out = {}
-        for k, v in self.best.items():
-            name = param_name(self.mode, self.axis, k)
-            r = ARDUPILOT_RANGES.get(name)
-            if r is not None and r.zero_off and 0.0 <= v < r.lo:
-                v = 0.0
-            out[name] = float(np.float32(v))
-        return out
+        return {param_name(self.mode, self.axis, k): stored_value(param_name(self.mode, self.axis, k), v)
+                for k, v in self.best.items()}
+
+
+def stored_value(name: str, value: float) -> float:
+    """``value`` of ArduPilot parameter ``name`` as the vehicle will hold it:
+    float32 (the nearest inside the documented range where the value is),
+    and a term whose documented range lets 0 switch it off (a rate D) at 0
+    when it is below that range's low end."""
+    r = ARDUPILOT_RANGES.get(name)
+    if r is not None and r.zero_off and 0.0 <= value < r.lo:
+        value = 0.0
+    f = np.float32(value)
+    if r is not None and r.lo <= value <= r.hi:  # float32 rounding must not leave the range (0.08 -> 0.07999...)
+        if float(f) < r.lo:
+            f = np.nextafter(f, np.float32(np.inf))
+        elif float(f) > r.hi:
+            f = np.nextafter(f, np.float32(-np.inf))
+    return float(f)
 
 
 class Objective:
@@ -356,4 +367,4 @@ def copter_rate_gains(params: Mapping[str, float], axis: str, tuned: Mapping[str
 
 
 __all__ = ["TuneSettings", "TuneResult", "Plant", "Objective", "tune", "bounds", "param_name", "stock_values",
-           "copter_rate_gains", "cost", "QUAD_KEYS", "FW_KEYS", "STEP_RAD", "HORIZON_S"]
+           "stored_value", "copter_rate_gains", "cost", "QUAD_KEYS", "FW_KEYS", "STEP_RAD", "HORIZON_S"]
