@@ -198,7 +198,9 @@ class ApAutotune:
             results.append(res)
             for c in res["candidates"]:
                 rows.append({"key": sp.key, "candidate": c.name, "chosen": c is res["chosen"],
-                             "inputs": list(sp.rate_inputs), "output": sp.rate, **clean(c.scores)})
+                             "inputs": list(c.model.input_names) if c.model is not None else list(sp.rate_inputs),
+                             "output": ", ".join(c.model.output_names) if c.model is not None else sp.rate,
+                             **clean(c.scores)})
         logs = {"collect/session.mcap": file_digest(self.path("collect", "session.mcap")),
                 "heldout/session.mcap": file_digest(self.path("heldout", "session.mcap"))}
         apidentify.save(self.path("model.json"), results, logs,

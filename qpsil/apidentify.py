@@ -15,7 +15,9 @@ Per mode and axis (:mod:`tuner.aploops` names the signals):
   (``arx-sweep``): the rate dynamics from the sweeps alone, then the drift
   term from what they leave of the stick doublets; in hover also the drift
   model (ARX, velocity from the attitude: the kinematics of a tilted hover,
-  identified); then the paper's RBF-NNARX (5 Gaussian neurons, CT training,
+  identified); in cruise roll the lateral ARX (``arx-lat``: the roll rate
+  and the sideslip velocity together from aileron, rudder and roll,
+  :attr:`tuner.aploops.AxisSpec.lateral`); then the paper's RBF-NNARX (5 Gaussian neurons, CT training,
   :func:`sysid.training.train_rbf`) on every test at the lags of the best
   linear candidate;
 * **choice**: the candidate that best matches the training flight (the
@@ -23,8 +25,9 @@ Per mode and axis (:mod:`tuner.aploops` names the signals):
   doublets and physics-side signals: the recorded setpoint and injected
   signal through qpsil's model of ArduPilot's loop, :mod:`tuner.aploops`,
   with the gains that flew, against the flown attitude; and of the free
-  run of the rate from the recorded inputs of every test), simpler forms
-  first within 0.002. The free run is what exposes a model trained one
+  run of the rate from the recorded inputs of every test, the attitude
+  integrated from it: :func:`free_run_r2`), simpler forms first within
+  0.002. The free run is what exposes a model trained one
   step ahead that drifts on its own;
 * **judged** on the held-out flight (another seed, other signals): one
   step ahead (the rate, the paper's Table 4 figure) and the closed-loop
@@ -52,6 +55,7 @@ from sysid.narx import RegressorLayout, free_run, one_step, signal_ranges
 from sysid.rbf import RbfStructure
 from sysid.training import train_rbf
 from tuner import aploops
+from tuner.apcopter import NarxPlant
 
 from .apdata import FlightData
 
@@ -93,7 +97,8 @@ class TestData:
                 np.stack([self.signals[n] for n in inputs], axis=1))
 
 
-_SIGNALS = ("p", "q", "roll", "pitch", "vx", "vy", "vx_sq", "vy_sq", "aileron", "elevator", "mix_roll", "mix_pitch")
+_SIGNALS = ("p", "q", "roll", "pitch", "vx", "vy", "vx_sq", "vy_sq", "aileron", "elevator", "rudder", "mix_roll",
+            "mix_pitch")
 
 
 def tests_of(flight: FlightData, *, modes: Sequence[str] = aploops.MODES, axes: Sequence[str] = aploops.AXES,
@@ -152,11 +157,44 @@ def _replay_mixer(loop: Any, test: TestData, gains: Mapping[str, float] | None) 
     return loop.run(test.setpoint, gains, lanes=1, mixer_injection=test.injection)
 
 
+def signals(model: Any) -> tuple[tuple[str, ...], tuple[str, ...]]:
+    """A model's output and input names."""
+    return tuple(str(n) for n in model.output_names), tuple(str(n) for n in model.input_names)
+
+
 def free_run_r2(sp: aploops.AxisSpec, rate_model: Any, test: TestData) -> float:
-    """R2 of the rate simulated from the recorded inputs alone (-inf if it diverges)."""
-    y, u = test.arrays((sp.rate,), sp.rate_inputs)
-    f = free_run(rate_model, y, u)
-    return float(np.ravel(r2(y, f))[0]) if np.all(np.isfinite(f)) else -math.inf
+    """R2 of the rate the model simulates from the test's recorded inputs
+    alone, its outputs fed back (-inf if it diverges). Where the model takes
+    the attitude, it is the attitude integrated from the simulated rate, as
+    in the loop: the attitude is the plant's state, not a recorded input. Fed
+    the flown attitude instead, the forward-flight ARX models whose closed
+    loops replay the held-out tests at R2 0.92-0.99 ran away (R2 -1e180 on
+    the shared SITL's cruise roll): a small error in the attitude's
+    coefficient that the integrated attitude corrects, the recorded one
+    cannot."""
+    outs, ins = signals(rate_model)
+    y, u = test.arrays(outs, ins)
+    k_rate = outs.index(sp.rate)
+    if sp.attitude not in ins:
+        f = free_run(rate_model, y, u)
+        return float(np.ravel(r2(y[:, k_rate:k_rate + 1], f[:, k_rate:k_rate + 1]))[0]) if np.all(np.isfinite(f)) \
+            else -math.inf
+    plant = NarxPlant(rate_model, 1)
+    k_att = ins.index(sp.attitude)
+    dt = float(rate_model.dt)
+    att = prev = 0.0
+    sim = np.empty(len(y))
+    with np.errstate(over="ignore", invalid="ignore"):
+        for k in range(len(y)):
+            out = plant.predict()
+            rate = float(out[0, k_rate])
+            att += 0.5 * dt * (rate + prev)
+            prev = rate
+            inputs = u[k:k + 1].copy()
+            inputs[0, k_att] = att
+            plant.push(out, inputs)
+            sim[k] = rate
+    return float(np.ravel(r2(y[:, k_rate:k_rate + 1], sim[:, None]))[0]) if np.all(np.isfinite(sim)) else -math.inf
 
 
 def closed_loop_r2(sp: aploops.AxisSpec, rate_model: Any, test: TestData, *, drift: Any = None) -> float:
@@ -218,7 +256,7 @@ def _fit(kind: str, segments: list[tuple[np.ndarray, np.ndarray]], layout: Regre
     return train_rbf(segments, RbfStructure.paper(layout), seed).model
 
 
-KINDS = ("arx-sweep", "arx", "rbf")
+KINDS = ("arx-sweep", "arx", "arx-lat", "rbf")
 
 
 def identify(sp: aploops.AxisSpec, train: Sequence[TestData], held: Sequence[TestData], *, seed: int = 0,
@@ -239,8 +277,9 @@ def identify(sp: aploops.AxisSpec, train: Sequence[TestData], held: Sequence[Tes
     others = [t for t in train if t.signal != "sweep"]
     cands: list[Candidate] = []
     for kind in kinds:
-        if kind == "arx-sweep" and not (sweeps and others):
+        if (kind == "arx-sweep" and not (sweeps and others)) or (kind == "arx-lat" and sp.lateral is None):
             continue
+        k_outs, k_ins = sp.lateral if kind == "arx-lat" else (outs, ins)  # type: ignore[misc]
         orders = ORDERS
         if kind == "rbf":  # one network, at the lags the best linear candidate chose (training one costs most)
             lin = [c for c in cands if c.model is not None and math.isfinite(c.train_cl)]
@@ -251,9 +290,11 @@ def identify(sp: aploops.AxisSpec, train: Sequence[TestData], held: Sequence[Tes
             if progress:
                 progress(f"{sp.key} {name}")
             try:
-                layout = RegressorLayout(outs, ins, ny, nu, dt)
+                layout = RegressorLayout(k_outs, k_ins, ny, nu, dt)
                 if kind == "arx-sweep":
                     model = _fit_two_stage(sp, sweeps, others, layout)
+                elif kind == "arx-lat":  # every output on every regressor: the roll rate and the sideslip together
+                    model = fit_arx([t.arrays(k_outs, k_ins) for t in train], layout)
                 else:
                     model = _fit(kind, segs, layout, seed)
             except (SysidError, ValueError, np.linalg.LinAlgError) as exc:
@@ -283,11 +324,13 @@ def score(sp: aploops.AxisSpec, model: Any, held: Sequence[TestData], *, drift: 
     """Held-out scores: one step ahead on the rate (R2, RMSE), the closed-loop
     replay of each replayable test (attitude R2, RMSE) and their mean."""
     ys, yh = [], []
+    outs, ins = signals(model)
+    k_rate = outs.index(sp.rate)
     for t in held:
-        y, u = t.arrays((sp.rate,), sp.rate_inputs)
+        y, u = t.arrays(outs, ins)
         pred = one_step(model, y, u)
-        ys.append(y[len(y) - len(pred):])
-        yh.append(pred)
+        ys.append(y[len(y) - len(pred):, k_rate:k_rate + 1])
+        yh.append(pred[:, k_rate:k_rate + 1])
     y_all, p_all = np.concatenate(ys), np.concatenate(yh)
     tests = []
     for t in held:

@@ -17,7 +17,10 @@ Fixed wing (FBWA), per loop period ``dt``:
    its underspeed (roll: ``AIRSPEED_MIN``, pitch: half of it), slew limiter
    scaled by 45 (``AP_FW_Controller``);
 3. output = FF + P + I + D (deg), limited to +-45: the surface command is
-   ``output / 45`` (-1..1 of travel, the unit the model was identified in).
+   ``output / 45`` (-1..1 of travel, the unit the model was identified in);
+   a model that takes the rudder gets ``KFF_RDDRMIX`` x that command
+   (Plane's aileron-to-rudder mix; the shipped file's yaw damper is off,
+   ``YAW2SRV_DAMP`` 0, and is not modelled).
 
 Transition (ArduPlane's TRANSITION_AIRSPEED_WAIT, held below
 ``AIRSPEED_MIN``): the same angle loop and surface rate loop, their I
@@ -87,7 +90,8 @@ class FixedWingConfig:
     """What does not vary across lanes: loop period (s), gyro filter (Hz),
     the speed scaler of the test point, whether its I term is held
     (underspeed), whether it is reset every loop (the transition's airspeed
-    wait), the divergence bound (rad)."""
+    wait), the divergence bound (rad), the aileron-to-rudder mix
+    (``KFF_RDDRMIX``, fed to a model that takes the rudder)."""
 
     dt: float
     scaler: float
@@ -96,6 +100,7 @@ class FixedWingConfig:
     reset_i: bool = False
     divergence_bound: float = 1.5
     slew_tau: float = 1.0
+    rudder_mix: float = 0.0
 
     @classmethod
     def of(cls, axis: str, airspeed: float, params: Mapping[str, float], *, transition: bool = False
@@ -103,7 +108,8 @@ class FixedWingConfig:
         a_min = float(params.get("AIRSPEED_MIN", 9.0))
         under = airspeed <= (a_min if axis == "roll" else 0.5 * a_min)
         return cls(dt=1.0 / float(params.get("SCHED_LOOP_RATE", 300.0)), scaler=speed_scaler(airspeed, params),
-                   gyro_filter_hz=float(params.get("INS_GYRO_FILTER", 20.0)), hold_i=under, reset_i=transition)
+                   gyro_filter_hz=float(params.get("INS_GYRO_FILTER", 20.0)), hold_i=under, reset_i=transition,
+                   rudder_mix=float(params.get("KFF_RDDRMIX", 0.5)))
 
 
 class _FwAxis:
@@ -166,6 +172,8 @@ class FixedWingLoop:
             raise TunerError(f"the model (outputs {outs}, inputs {ins}) lacks a signal: {exc}") from None
         # the attitude, where the model takes it (named roll or pitch): fed back as the loop integrates it
         self.attitude_index = next((ins.index(n) for n in ("roll", "pitch") if n in ins), None)
+        # the rudder, where the model takes it: ArduPlane's aileron-to-rudder mix of the controller's output
+        self.rudder_index = ins.index("rudder") if "rudder" in ins else None
         if abs(float(model.dt) - config.dt) > 1e-6 * config.dt:
             raise TunerError(f"the rate model's dt {model.dt} s is not the loop period {config.dt} s")
 
@@ -249,11 +257,14 @@ def _run(loop: FixedWingLoop, setpoint, gains, copter, injection, exogenous, lan
             meas = gyro(rate)
             desired = axis.desired_rate(sp[k] - att)
             u = axis.surface(desired, meas)
+            u_fw = u  # the firmware's command (the rudder mix is of it, not of a physics-side signal)
             if inj is not None:
                 u = np.clip(u + inj[k], -1.0, 1.0)
             if ex is not None:
                 inputs[:] = ex[k]
             inputs[:, loop.input_index] = u * pg
+            if loop.rudder_index is not None:
+                inputs[:, loop.rudder_index] = cfg.rudder_mix * u_fw * pg
             if loop.attitude_index is not None:
                 inputs[:, loop.attitude_index] = att
             if qpid is not None:

@@ -11,7 +11,8 @@ transition  RLL2SRV/PTCH2SRV angle loop ->     p <- aileron, mix_roll, roll (q <
             RLL_RATE_* on the surface and      elevator, mix_pitch, pitch)
             Q_A_RAT_* on the mixer
 fw          AP_RollController /                p <- aileron, roll (q <- elevator,
-            AP_PitchController                 pitch)
+            AP_PitchController                 pitch); also p, vy <- aileron,
+                                               rudder, roll (the sideslip)
 =========== ================================== ===================================== ========================
 
 Rates in rad/s, attitudes in rad, velocities m/s in body axes, mixer inputs
@@ -61,6 +62,21 @@ class AxisSpec:
         if self.velocity:
             return self.controls + (self.drift_input,)  # type: ignore[operator]
         return self.controls + (self.attitude,)
+
+    @property
+    def lateral(self) -> tuple[tuple[str, ...], tuple[str, ...]] | None:
+        """Cruise roll's lateral model, where there is one: outputs (roll rate,
+        sideslip velocity ``vy``), inputs (aileron, rudder, roll). The wing's
+        dihedral rolls the aircraft back as the bank's sideslip builds; a
+        roll-rate model without ``vy`` has nothing to hold that with (on the
+        shared SITL's held-out flight: closed-loop replay R2 0.998/0.989
+        against 0.925/0.991, the stock step's overshoot 2.16 % against 3.42 %
+        modelled, 2.85 % flown). The rudder is ArduPlane's aileron-to-rudder
+        mix (``KFF_RDDRMIX``), which the loop feeds
+        (:class:`tuner.apfixedwing.FixedWingLoop`)."""
+        if self.mode == "fw" and self.axis == "roll":
+            return (self.rate, "vy"), self.controls + ("rudder", self.attitude)
+        return None
 
     @property
     def surface(self) -> str:

@@ -3,6 +3,7 @@ apfixedwing, aploops) on plants whose answer is known, and their
 vectorisation: a lane of a population flies as the same gains alone."""
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -123,6 +124,28 @@ def test_fixed_wing_and_transition_loops():
     assert not rt.diverged[0] and abs(rt.attitude[0, -1] - 0.2) < 0.03
     weaker = tr.step(0.2, 3.0, copter={"rate_p": 0.01, "rate_i": 0.01})
     assert np.abs(weaker.attitude - rt.attitude).max() > 1e-3  # the lift motors fly the rate loop beside it
+
+
+def test_the_lateral_cruise_model_gets_arduplanes_aileron_to_rudder_mix():
+    # p, vy <- aileron, rudder, roll: the rudder rolls the aircraft the other way through the sideslip
+    lay = RegressorLayout(("p", "vy"), ("aileron", "rudder", "roll"), 1, 1, DT)
+    a = np.array([[[-0.95], [0.002]], [[0.0], [-0.99]]])  # the sideslip rolls it back (dihedral)
+    b = np.zeros((2, 3, 1))
+    b[0, 0, 0] = 0.05
+    b[1, 1, 0] = 0.5
+    b[0, 2, 0] = -1.0 * DT
+    b[1, 2, 0] = 9.8 * DT
+    lat = ArxModel(lay, a, b, np.zeros(2))
+    cfg = apfixedwing.FixedWingConfig.of("roll", 18.0, {**PARAMS, "KFF_RDDRMIX": 0.5})
+    assert cfg.rudder_mix == 0.5 and apfixedwing.FixedWingConfig.of("roll", 18.0, PARAMS).rudder_mix == 0.5
+    base = apfixedwing.axis_params("roll", PARAMS)
+    loop = apfixedwing.FixedWingLoop(lat, base, cfg, rate="p", control="aileron")
+    assert loop.rudder_index == 1
+    mixed = loop.step(0.2, 3.0)
+    unmixed = apfixedwing.FixedWingLoop(lat, base, replace(cfg, rudder_mix=0.0), rate="p", control="aileron").step(0.2, 3.0)
+    assert not mixed.diverged[0] and np.abs(mixed.attitude - unmixed.attitude).max() > 1e-3
+    assert aploops.spec("fw", "roll").lateral == (("p", "vy"), ("aileron", "rudder", "roll"))
+    assert aploops.spec("fw", "pitch").lateral is None and aploops.spec("transition", "roll").lateral is None
 
 
 def test_specs_name_the_signals_of_each_mode():
