@@ -14,7 +14,9 @@ each needed to tune.
 
 Prints the comparison table (from ``DIR/comparison.json``), whether qpsil's
 steps are at least as good on overshoot and 2 % settling with no more
-flight time, and the wall time of each stage.
+flight time, stock against tuned on every flown mode/axis with what was
+backed off in flight (``DIR/validate/validation.json``), and the wall time
+of each stage.
 
 Run by hand: ``.venv/bin/python benchmarks/bench_ardupilot_tune.py [--out DIR] [--all] [--qautotune-default]``
 (needs $QPSIL_ARDUPILOT or --ardupilot-bin; 196 s wall for the default --modes quad on this 2-core machine at load 4).
@@ -64,6 +66,25 @@ def table(comparison: dict) -> None:
                                         + f" {json.dumps(v['axes'])}, flight time {'no more' if v['time'] else 'MORE'}"))
 
 
+def verdicts(validation: dict) -> None:
+    """Stock against tuned on every flown mode/axis, and what was backed off in flight."""
+    print(f"{'mode/axis':<17} overshoot %     rise s          2 % settling s    ITAE              verdict")
+    for a in validation["axes"]:
+        s, t = a["stock"]["metrics"], a["tuned"]["metrics"]
+        cells = [f"{fmt(s[k], f)} -> {fmt(t[k], f)}" for k, f in (("overshoot_pct", ".2f"), ("rise_time", ".3f"),
+                                                                 ("settling_time", ".3f"), ("itae", ".4f"))]
+        print(f"{a['mode'] + '/' + a['axis']:<17} " + "  ".join(f"{c:<16}" for c in cells) + "  "
+              + ("better" if a["better"] else "not better"))
+    back = validation.get("backoff")
+    if back:
+        model = {f"{a['mode']}/{a['axis']}": a for a in back["model_axes"]}
+        for key, g in back["groups"].items():
+            flown = ", ".join(f"{lab} {fmt(model[lab]['tuned']['metrics']['overshoot_pct'], '.2f')} %" for lab in g["steps"])
+            probes = ", ".join(f"{p['lam'][key]:g} {'passed' if p['passed'][key] else 'failed'}" for p in back["probes"])
+            print(f"backed off {key}: the model's set flew {flown} overshoot; probes {probes}; kept {g['lam']:g}")
+    print(f"better than stock on {validation['improved']} of {len(validation['axes'])}")
+
+
 def qautotune_default(out: Path, binary: str | None) -> None:
     from qpsil.apflights import fly
     from sil.scenario import toml_step
@@ -106,6 +127,7 @@ def main() -> int:
             raise SystemExit(f"autotune failed: {done.stderr.strip()[-600:]}")
         print(done.stderr.strip())
         table(json.loads((out / "comparison.json").read_text()))
+        verdicts(json.loads((out / "validate" / "validation.json").read_text()))
         timing = json.loads((out / "timing.json").read_text())
         print(f"wall {wall:.0f} s: " + ", ".join(f"{n} {s['seconds']:.0f} s" for n, s in timing["stages"].items()))
         if a.qautotune_default:
