@@ -20,15 +20,22 @@ and in cruise, judged on both steps). A group any of whose steps did not
 fly *better* (:func:`qpsil.aptuning.verdict`) is moved along the line from
 the vehicle's values to the tuned ones, ``x = stock + lam (tuned -
 stock)``, and ``lam`` found by bisection in flight: :data:`PROBES` probe
-flights (``lam`` 0.5, then 0.75 or 0.25, ...), each flying the steps of
-every group still searching at that group's ``lam``, the other parameters
-at the tuned set. A probe passes when each of its group's steps is better
+flights (``lam`` 0.5, then 0.75 or 0.25, ...), each flying every group
+still searching at that group's ``lam``, the other parameters at the tuned
+set. A probe passes when each of its group's steps is better
 than the stock flight's with a margin for the flights' scatter
 (:func:`passes`: overshoot within half the verdict's allowance, 2 %
 settling :data:`SETTLE_MARGIN` under stock's). The group keeps the largest
 ``lam`` that passed, or the vehicle's own values (``lam`` 0) when none did.
-The set that results is flown once more as the validation's tuned flight,
-so what the report shows is one flight of what is pushed.
+Each probe flies the whole validation flight (a step flown after other
+tests does not start where it starts alone). The set that results is then
+flown once more, a flight of its own, and that is the validation's tuned
+flight: not the probe that picked it, whose pass is partly the flight's
+luck (the same cruise pitch set, 0.875 of the way, flew 0.00 % and 0.94 %
+overshoot in two flights of the same scenario). A group that this
+confirming flight does not show better steps down to the next ``lam`` that
+passed a probe (or to stock) and is confirmed again, up to
+:data:`CONFIRMATIONS` flights; the last one is what the report shows.
 
 The search is pure (:func:`search`, a flight function given); the flights
 are :func:`qpsil.apflights.fly` with the probe's set written as a gains
@@ -46,6 +53,8 @@ from tuner.paramranges import ARDUPILOT_RANGES
 
 #: Probe flights per search: lam to 1/8 of the way from stock to tuned.
 PROBES = 3
+#: Flights of the refined set at most (each stepping the groups it did not show better down).
+CONFIRMATIONS = 2
 #: A probe's 2 % settling must be this fraction under the stock flight's (where that settles).
 SETTLE_MARGIN = 0.02
 #: A probe's overshoot may exceed the stock flight's by this many points (half the verdict's allowance).
@@ -173,4 +182,19 @@ def search(failing: Sequence[Group], stock: Mapping[str, float], tuned: Mapping[
     return final, record
 
 
-__all__ = ["Group", "groups", "failing", "passes", "blend", "search", "PROBES"]
+def lower(record: Mapping[str, Any], key: str, lam: float) -> float:
+    """The next ``lam`` under ``lam`` at which group ``key`` passed a probe, or 0 (stock)."""
+    passed = [float(p["lam"][key]) for p in record["probes"] if p["passed"].get(key) and p["lam"][key] < lam]
+    return max(passed, default=0.0)
+
+
+def refined(failing: Sequence[Group], stock: Mapping[str, float], tuned: Mapping[str, float],
+            lams: Mapping[str, float]) -> dict[str, float]:
+    """``tuned`` with each group at its ``lam`` (:func:`blend`)."""
+    out = dict(tuned)
+    for g in failing:
+        out = blend(stock, out, g.params, lams[g.key])
+    return out
+
+
+__all__ = ["Group", "groups", "failing", "passes", "lower", "refined", "blend", "search", "PROBES", "CONFIRMATIONS"]

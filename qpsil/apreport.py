@@ -166,7 +166,16 @@ def _backoff(val: Mapping[str, Any]) -> list[str]:
                 cells.append(f"{label}: {_n(m.get('overshoot_pct'), '.2f')} %, rise {_n(m.get('rise_time'), '.3f')} s, "
                              f"settling {_n(m.get('settling_time'), '.3f')} s, ITAE {_n(m.get('itae'), '.4f')}")
             rows.append([p["name"], key, _n(lam, ".3g"), "; ".join(cells), "passed" if p["passed"][key] else "failed"])
-    return lines + _table(["probe", "loop", "lam", "flown", "result"], rows)
+    lines += _table(["probe", "loop", "lam", "flown", "result"], rows)
+    conf = back.get("confirmations") or []
+    said = []
+    for i, c in enumerate(conf, start=1):
+        part = ", ".join(f"{k} at {v:.3g} {'better' if c['better'][k] else 'not better'}" for k, v in c["lam"].items())
+        said.append(f"flight {i}: {part}")
+    lines.append("The refined set was then flown in a validation flight of its own, the tuned flight above (a "
+                 "loop it did not show better steps down to the next lam that passed and flies again): "
+                 + ("; ".join(said) if said else "-") + ".")
+    return lines + [""]
 
 
 def _joined(out: Path) -> dict[str, Any] | None:
@@ -189,7 +198,9 @@ def _comparison(out: Path, figs: Mapping[str, Path]) -> list[str]:
              "disarm in it to save; QUIKTUNE: aux function 181, tune then save), the parameters it saved read "
              "back and flown on the same hover steps as stock and qpsil's. Tuning flight time: the time of the "
              "tuning manoeuvres (QAUTOTUNE: in the mode until *Success*; QUIKTUNE: start to *DONE*; qpsil: its "
-             "hover tests in both collection flights, lead-ins included).", ""]
+             "hover tests in both collection flights and in any probe flights, lead-ins included). *At least as "
+             "good*: overshoot no more (within the table's 0.01 point) and 2 % settling no later, on both axes, "
+             "with no more flight time.", ""]
     header = ["method"]
     for axis in cmp["axes"]:
         header += [f"{axis} overshoot %", f"{axis} rise s", f"{axis} 2 % settling s", f"{axis} steady error rad"]

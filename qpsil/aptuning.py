@@ -183,28 +183,51 @@ def validate(run: "ApAutotune", models: Mapping[str, Mapping[str, Any]]) -> dict
         stock_steps = {s.label: s.metrics for s in flown["stock"]}
         hover_s = [0.0]
 
-        def fly_probe(name: str, values: Mapping[str, float], probe_steps: Any) -> dict[str, Mapping[str, float]]:
+        def fly_probe(name: str, values: Mapping[str, float], _steps: Any) -> dict[str, Mapping[str, float]]:
+            # the whole validation flight, not only the group's steps: each step starts where
+            # the validation flight starts it, after the tests before it
             folder = run.path("validate", "backoff", name)
             folder.mkdir(parents=True, exist_ok=True)
             write_text_atomic(folder / "gains.toml", gainsfile.dumps((), _provenance(gains, name), values))
-            probe_text = steps_scenario(list(probe_steps), seed=o.seed, horizon_s=o.horizon_s)
-            res, got, _, _ = fly_set(name, probe_text, folder, gainsfile.load(folder / "gains.toml"))
+            res, got, _, _ = fly_set(name, text, folder, gainsfile.load(folder / "gains.toml"))
             hover_s[0] += tests_time(json.loads((folder / "summary.json").read_text()))
             flights[name] = res
             return {s.label: s.metrics for s in got}
 
-        final, backoff = apbackoff.search(failing, stock_params, dict(gains.params), stock_steps, fly_probe)
+        tuned_params = dict(gains.params)
+        _, backoff = apbackoff.search(failing, stock_params, tuned_params, stock_steps, fly_probe)
+        lams = {k: g["lam"] for k, g in backoff["groups"].items()}
+        backoff["confirmations"] = []
+        for attempt in range(apbackoff.CONFIRMATIONS):
+            final = apbackoff.refined(failing, stock_params, tuned_params, lams)
+            write_text_atomic(run.path("refined.toml"),
+                              gainsfile.dumps((), _provenance(gains, "refined in flight"), final))
+            if attempt:  # the confirmation that stepped down stays beside the probes, its flight time counted
+                moved = run.path("validate", "backoff", f"confirm-{attempt}")
+                shutil.move(str(run.path("validate", "tuned")), str(moved))
+                flights[f"probe-confirm-{attempt}"] = flights.pop("tuned")
+                hover_s[0] += tests_time(json.loads((moved / "summary.json").read_text()))
+            flights["tuned"], flown["tuned"], _, pushed = fly_set("tuned", text, run.path("validate", "tuned"),
+                                                                  gainsfile.load(run.path("refined.toml")))
+            axes, checks = _judged(steps, flown, run)
+            short = apbackoff.failing(failing, axes)
+            backoff["confirmations"].append({"lam": dict(lams), "better": {g.key: g not in short for g in failing}})
+            stepped = {g.key: apbackoff.lower(backoff, g.key, lams[g.key]) for g in short if lams[g.key] > 0.0}
+            if not stepped or attempt == apbackoff.CONFIRMATIONS - 1:
+                break
+            lams.update(stepped)
+        for g in failing:
+            backoff["groups"][g.key].update(lam=lams[g.key], flown={n: final.get(n, float(stock_params[n]))
+                                                                    for n in g.params})
         backoff.update(model_axes=model_axes, hover_tests_s=hover_s[0])
-        write_text_atomic(run.path("refined.toml"), gainsfile.dumps((), _provenance(gains, "refined in flight"), final))
-        flights["tuned"], flown["tuned"], _, pushed = fly_set("tuned", text, run.path("validate", "tuned"),
-                                                              gainsfile.load(run.path("refined.toml")))
-        axes, checks = _judged(steps, flown, run)
     return {"axes": axes, "pushed": pushed, "improved": sum(a["better"] for a in axes),
             "backoff": backoff,
             "check": {"ok": all(c["ok"] for c in checks), "quad_ok": all(c["ok"] for c in checks
                                                                         if c["key"].startswith("quad")),
                       "steps": checks},
-            "flights": {n: {"sim_time_s": r.sim_time_s, "wall_time_s": r.wall_time_s, "log": str(r.log_path)}
+            "flights": {n: {"sim_time_s": r.sim_time_s, "wall_time_s": r.wall_time_s,
+                            "log": str(run.path("validate", *(("backoff",) if n.startswith("probe-") else ()),
+                                                n.replace("probe-confirm", "confirm"), "session.mcap"))}
                         for n, r in flights.items()}}
 
 

@@ -5,6 +5,7 @@ until it flies better than stock (needs $QPSIL_ARDUPILOT)."""
 
 import json
 import math
+from pathlib import Path
 
 import pytest
 
@@ -79,6 +80,17 @@ def test_a_loop_that_flies_better_nowhere_goes_back_to_the_vehicles_own_gains():
     assert record["groups"]["fw/pitch"]["flown"]["PTCH_RATE_P"] == STOCK["PTCH_RATE_P"]
 
 
+def test_a_confirmation_that_fails_steps_down_to_the_next_lam_that_passed():
+    record = {"probes": [{"lam": {"fw/pitch": 0.5}, "passed": {"fw/pitch": True}},
+                         {"lam": {"fw/pitch": 0.75}, "passed": {"fw/pitch": True}},
+                         {"lam": {"fw/pitch": 0.875}, "passed": {"fw/pitch": False}}]}
+    assert apbackoff.lower(record, "fw/pitch", 0.75) == 0.5
+    assert apbackoff.lower(record, "fw/pitch", 0.5) == 0.0  # none under it: stock
+    group = apbackoff.groups([("fw", "pitch")], TUNED)
+    out = apbackoff.refined(group, STOCK, TUNED, {"fw/pitch": 0.5})
+    assert out["PTCH_RATE_I"] == pytest.approx(0.35, rel=1e-6) and out["Q_A_RAT_PIT_P"] == TUNED["Q_A_RAT_PIT_P"]
+
+
 def test_a_probe_passes_only_with_margin_on_settling_and_overshoot():
     stock = {"overshoot_pct": 0.5, "settling_time": 2.0, "itae": 0.1}
     assert apbackoff.passes(stock, {"overshoot_pct": 0.7, "settling_time": 1.9, "itae": 0.09})
@@ -110,9 +122,13 @@ def test_an_overshooting_cruise_pitch_set_is_backed_off_in_flight_on_the_firmwar
     assert lam < 1.0
     refined = gainsfile.load(out / "refined.toml")
     assert doc["pushed"] == pytest.approx({k: v for k, v in refined.params.items()})  # flown as written, read back
-    for name in ("model", "tuned", "backoff/probe-1"):
+    for name in ("model", "tuned"):
         assert (out / "validate" / name / "session.mcap").exists(), name
-    (axis,) = doc["axes"]
-    if lam > 0:  # a set between stock and the aggressive one flew better in its probe: it flies better again
-        assert axis["better"], axis
+    for p in back["probes"]:  # each probe flew the whole validation flight
+        assert (out / "validate" / "backoff" / p["name"] / "session.mcap").exists()
+    conf = back["confirmations"]  # the refined set flown again on its own: the tuned flight
+    assert 1 <= len(conf) <= apbackoff.CONFIRMATIONS and conf[-1]["lam"]["fw/pitch"] == lam
+    assert conf[-1]["better"]["fw/pitch"] == (axis_better := doc["axes"][0]["better"])
+    assert all(Path(f["log"]).exists() for f in doc["flights"].values())  # the model's set's flight where it is now
+    assert axis_better or lam == 0.0 or len(conf) == apbackoff.CONFIRMATIONS  # else it would have stepped down
     json.dumps(doc, allow_nan=True)

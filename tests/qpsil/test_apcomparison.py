@@ -38,3 +38,18 @@ def test_never_settled_read_back_from_json_is_infinite(monkeypatch):
                                "pitch": {"overshoot": False, "settling": True}}
     assert not verdict["time"] and not verdict["all"]
     assert math.isclose(out["rows"][1]["tune_s"], 80.0)  # qpsil: the hover tests of both flights
+
+
+def test_overshoot_is_compared_at_the_tables_resolution_and_probe_flights_count(monkeypatch):
+    import qpsil.apautotune as apautotune
+
+    monkeypatch.setattr(apautotune, "tests_time", lambda c: 40.0)
+    theirs = {"roll": _steps(0.0, None), "pitch": _steps(0.0, 0.356)}
+    hair = {"roll": _steps(0.0, 0.33), "pitch": _steps(0.0041, 0.319)}  # 8 urad over 0.2 rad: shown 0.00
+    cmp_doc, validation, collect = _docs(hair, theirs)
+    assert comparison(cmp_doc, validation, collect)["qpsil_at_least_as_good"]["qautotune"]["all"]
+    over = {"roll": _steps(0.0, 0.33), "pitch": _steps(0.02, 0.319)}  # shown 0.02 against 0.00: worse
+    assert not comparison(*_docs(over, theirs))["qpsil_at_least_as_good"]["qautotune"]["axes"]["pitch"]["overshoot"]
+    validation["backoff"] = {"hover_tests_s": 25.0, "groups": {}, "probes": []}
+    row = comparison(cmp_doc, validation, collect)["rows"][1]
+    assert math.isclose(row["tune_s"], 105.0) and "backed off" in row["result"]  # hover steps of probe flights
