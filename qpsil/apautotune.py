@@ -311,7 +311,8 @@ class ApAutotune:
         model_code = _source_digest("sysid", "kernel", "tuner/aploops.py", "tuner/apcopter.py", "tuner/apfixedwing.py",
                                     "tuner/apfilters.py", "tuner/errors.py", "qpsil/apdata.py", "qpsil/apidentify.py")
         tune_code = _source_digest("tuner", "kernel", "qpsil/aptuning.py", "qpsil/apautotune.py")
-        validate_code = _source_digest("qpsil/aptuning.py", "qpsil/apbackoff.py")
+        validate_code = _source_digest("qpsil/aptuning.py", "qpsil/apbackoff.py", "tuner/aptune.py",
+                                       "tuner/paramranges.py", "qpsil/push.py")
         flights = {"ardupilot": str(o.ardupilot_bin or "")}
 
         def files(*names: str) -> list[Path]:
@@ -334,7 +335,9 @@ class ApAutotune:
             Stage("validate", lambda: ({**base, "code": fly_code + model_code + validate_code, "refine": o.refine,
                                         **flights},
                                        files("gains.toml", "model.json")),
-                  self._validate, out("validate/validation.json")),
+                  # refined.toml when it backed off: recorded as an output then, so a lost one reruns the stage
+                  self._validate, lambda: files("validate/validation.json", *(
+                      ["refined.toml"] if self.path("refined.toml").exists() else []))),
         ]
         if o.compare and "quad" in o.modes:
             # ArduPilot's tuners fly on their own: nothing of qpsil's tune is an input

@@ -8,7 +8,7 @@ fixed throttle the climb it starts costs airspeed (18.4 -> 15.6 m/s over
 3 s in the shared SITL's flights) and the flight path catches up with the
 attitude (the angle of attack back from 0.068 to 0.05 rad by 1.5 s): the
 pitch attitude rises above the model's from 0.8 s and sags after 2 s.
-The model predicted no overshoot for the tuned set and it flew 3.7-4.2 %
+The model predicted no overshoot for the tuned set and it flew 2.6-9.1 %
 (ARX, MIMO q/alpha/airspeed and angle-of-attack models were tried, none
 holds that slow mode on the held-out flight). A flight decides where the
 model cannot.
@@ -35,7 +35,14 @@ luck (the same cruise pitch set, 0.875 of the way, flew 0.00 % and 0.94 %
 overshoot in two flights of the same scenario). A group that this
 confirming flight does not show better steps down to the next ``lam`` that
 passed a probe (or to stock) and is confirmed again, up to
-:data:`CONFIRMATIONS` flights; the last one is what the report shows.
+:data:`CONFIRMATIONS` flights (:func:`confirm`); the last one is what the
+report shows. A group at ``lam`` 0 is left out of the set: the vehicle keeps
+its own values (pushing the refined set over a vehicle that holds the
+model's set leaves the model's there).
+
+Both fixed-wing and hover loops of an axis fly the held transition (its
+mixer runs the hover rate gains), so with both backing off a transition
+step judges the pair; the confirming flight judges the result as flown.
 
 The search is pure (:func:`search`, a flight function given); the flights
 are :func:`qpsil.apflights.fly` with the probe's set written as a gains
@@ -114,18 +121,25 @@ def passes(stock: Mapping[str, float], flown: Mapping[str, float]) -> bool:
                 and inf(flown["overshoot_pct"]) <= inf(stock["overshoot_pct"]) + OVERSHOOT_PP)
 
 
+#: Parameters where 0 means "no limit": a stock 0 is not the low end of a line to the tuned value.
+UNLIMITED_AT_ZERO = ("Q_A_ACCEL_R_MAX", "Q_A_ACCEL_P_MAX")
+
+
 def blend(stock: Mapping[str, float], tuned: Mapping[str, float], names: Sequence[str], lam: float
           ) -> dict[str, float]:
     """``tuned`` with ``names`` moved to ``stock + lam (tuned - stock)``,
     within their documented ranges (ArduPlane's own pitch rate P, 0.04, is
     under its documented 0.08), as the vehicle stores them; at ``lam`` 0
-    the names are left out: the vehicle keeps its own values."""
+    the names are left out: the vehicle keeps its own values. A limit whose
+    stock value is 0 (none, :data:`UNLIMITED_AT_ZERO`) takes the tuned one."""
     out = dict(tuned)
     for n in names:
         if lam <= 0.0:
             out.pop(n, None)
             continue
         s = float(stock[n])
+        if n in UNLIMITED_AT_ZERO and s == 0.0:
+            continue
         v = s + lam * (float(tuned[n]) - s)
         r = ARDUPILOT_RANGES.get(n)
         if r is not None and not (r.zero_off and v < r.lo):
@@ -137,29 +151,30 @@ def blend(stock: Mapping[str, float], tuned: Mapping[str, float], names: Sequenc
 FlyFn = Callable[[str, Mapping[str, float], Sequence[tuple[str, str]]], Mapping[str, Mapping[str, float]]]
 
 
-def search(failing: Sequence[Group], stock: Mapping[str, float], tuned: Mapping[str, float],
+def search(moving: Sequence[Group], stock: Mapping[str, float], tuned: Mapping[str, float],
            stock_steps: Mapping[str, Mapping[str, float]], fly: FlyFn, *, probes: int = PROBES
            ) -> tuple[dict[str, float], dict[str, Any]]:
-    """Bisect each failing group's ``lam`` in flight (module doc).
+    """Bisect each of the ``moving`` groups' ``lam`` in flight (module doc).
 
     ``stock``: the vehicle's values of every parameter the groups move;
     ``tuned``: the tuned set; ``stock_steps``: the stock flight's metrics
     per step label ("fw/pitch"); ``fly(name, values, steps)``: flies the
-    probe set ``values`` on ``steps`` and returns each step's metrics by
-    label. Returns the set to fly and the record of every probe."""
-    lo = {g.key: 0.0 for g in failing}
-    hi = {g.key: 1.0 for g in failing}
+    probe set ``values`` (at least the ``steps``, the groups' own; the
+    pipeline flies the whole validation flight) and returns each step's
+    metrics by label. Returns the set to fly and the record of every probe."""
+    lo = {g.key: 0.0 for g in moving}
+    hi = {g.key: 1.0 for g in moving}
     record: dict[str, Any] = {"probes": [], "groups": {}}
     for i in range(probes):
-        lam = {g.key: 0.5 * (lo[g.key] + hi[g.key]) for g in failing}
+        lam = {g.key: 0.5 * (lo[g.key] + hi[g.key]) for g in moving}
         values = dict(tuned)
-        for g in failing:
+        for g in moving:
             values = blend(stock, values, g.params, lam[g.key])
-        steps = [s for g in failing for s in g.steps]
+        steps = [s for g in moving for s in g.steps]
         name = f"probe-{i + 1}"
         flown = fly(name, values, steps)
         entry: dict[str, Any] = {"name": name, "lam": dict(lam), "steps": {}, "passed": {}}
-        for g in failing:
+        for g in moving:
             ok = True
             for label in g.labels:
                 m = flown.get(label)
@@ -173,7 +188,7 @@ def search(failing: Sequence[Group], stock: Mapping[str, float], tuned: Mapping[
                 hi[g.key] = lam[g.key]
         record["probes"].append(entry)
     final = dict(tuned)
-    for g in failing:
+    for g in moving:
         final = blend(stock, final, g.params, lo[g.key])
         record["groups"][g.key] = {"lam": lo[g.key], "steps": list(g.labels), "params": list(g.params),
                                    "model": {n: float(tuned[n]) for n in g.params},
@@ -188,13 +203,41 @@ def lower(record: Mapping[str, Any], key: str, lam: float) -> float:
     return max(passed, default=0.0)
 
 
-def refined(failing: Sequence[Group], stock: Mapping[str, float], tuned: Mapping[str, float],
+def refined(moving: Sequence[Group], stock: Mapping[str, float], tuned: Mapping[str, float],
             lams: Mapping[str, float]) -> dict[str, float]:
     """``tuned`` with each group at its ``lam`` (:func:`blend`)."""
     out = dict(tuned)
-    for g in failing:
+    for g in moving:
         out = blend(stock, out, g.params, lams[g.key])
     return out
 
 
-__all__ = ["Group", "groups", "failing", "passes", "lower", "refined", "blend", "search", "PROBES", "CONFIRMATIONS"]
+ConfirmFn = Callable[[int, Mapping[str, float]], Sequence[Mapping[str, Any]]]
+
+
+def confirm(moving: Sequence[Group], stock: Mapping[str, float], tuned: Mapping[str, float],
+            record: dict[str, Any], fly: ConfirmFn, *, flights: int = CONFIRMATIONS) -> dict[str, float]:
+    """Fly the set :func:`search` found in flights of its own (module doc):
+    ``fly(attempt, values)`` flies ``values`` (empty: the vehicle's own
+    gains) and returns the validation's rows (mode, axis, better); a group
+    a flight does not show better steps down (:func:`lower`) and flies
+    again, up to ``flights``. Adds ``confirmations`` to ``record``, updates
+    each group's kept ``lam`` and values; returns the set the last flight flew."""
+    lams = {g.key: float(record["groups"][g.key]["lam"]) for g in moving}
+    record["confirmations"] = []
+    final: dict[str, float] = {}
+    for attempt in range(flights):
+        final = refined(moving, stock, tuned, lams)
+        short = failing(moving, fly(attempt, final))
+        record["confirmations"].append({"lam": dict(lams), "better": {g.key: g not in short for g in moving}})
+        stepped = {g.key: lower(record, g.key, lams[g.key]) for g in short if lams[g.key] > 0.0}
+        if not stepped or attempt == flights - 1:
+            break
+        lams.update(stepped)
+    for g in moving:
+        record["groups"][g.key].update(lam=lams[g.key], flown={n: final.get(n, float(stock[n])) for n in g.params})
+    return final
+
+
+__all__ = ["Group", "groups", "failing", "passes", "lower", "refined", "confirm", "blend", "search", "PROBES",
+           "CONFIRMATIONS", "OVERSHOOT_PP", "SETTLE_MARGIN"]

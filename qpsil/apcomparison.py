@@ -39,10 +39,10 @@ def comparison(compare_doc: Mapping[str, Any], validation: Mapping[str, Any],
             "qpsil_at_least_as_good": _at_least(qpsil_row, methods, axes)}
 
 
-#: Overshoot compared at the tables' resolution, percentage points (0.01 of a 0.2 rad step is 20 urad):
-#: a hover pitch step of qpsil's flew 0.004 % over the reference (8 urad), shown 0.00 beside QAUTOTUNE's
-#: 0.00, and was "not at least as good" by it.
-OVERSHOOT_RESOLUTION_PP = 0.01
+#: Overshoot compared as the tables show it, to this many decimals of a percentage point (0.01 of a
+#: 0.2 rad step is 20 urad): a hover pitch step of qpsil's flew 0.004 % over the reference (8 urad),
+#: shown 0.00 beside QAUTOTUNE's 0.00, and was "not at least as good" by it.
+OVERSHOOT_DECIMALS = 2
 
 
 def _finite(v: Any) -> float:
@@ -51,7 +51,7 @@ def _finite(v: Any) -> float:
 
 
 def _at_least(ours: Mapping[str, Any], methods: Sequence[Mapping[str, Any]], axes: Sequence[str]) -> dict[str, Any]:
-    """On each axis: qpsil's overshoot (within :data:`OVERSHOOT_RESOLUTION_PP`)
+    """On each axis: qpsil's overshoot (as shown, :data:`OVERSHOOT_DECIMALS`)
     and 2 % settling no worse than each baseline's that completed, and no
     more tuning flight time."""
     out: dict[str, Any] = {}
@@ -64,7 +64,8 @@ def _at_least(ours: Mapping[str, Any], methods: Sequence[Mapping[str, Any]], axe
             q, b = ours["steps"][a]["metrics"], m["steps"][a]["metrics"]
             settle_q, settle_b = _finite(q["settling_time"]), _finite(b["settling_time"])
             settle_ok = (not math.isfinite(settle_b)) or (math.isfinite(settle_q) and settle_q <= settle_b + 1e-9)
-            over_ok = _finite(q["overshoot_pct"]) <= _finite(b["overshoot_pct"]) + OVERSHOOT_RESOLUTION_PP
+            over_ok = (round(_finite(q["overshoot_pct"]), OVERSHOOT_DECIMALS)
+                       <= round(_finite(b["overshoot_pct"]), OVERSHOOT_DECIMALS))
             per[a] = {"overshoot": bool(over_ok), "settling": bool(settle_ok)}
         out[m["method"]] = {"axes": per, "time": bool(ours["tune_s"] <= m["tune_s"]),
                             "all": bool(all(v["overshoot"] and v["settling"] for v in per.values())

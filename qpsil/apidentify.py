@@ -377,4 +377,5 @@ def save(path: Path, results: Sequence[Mapping[str, Any]], logs: Mapping[str, st
     return modelfile.save(path, entries, meta=meta)
 
 
-__all__ = ["TestData", "tests_of", "identify", "score", "replay", "save", "IdentifyError", "ORDERS"]
+__all__ = ["TestData", "tests_of", "identify", "score", "replay", "free_run_r2", "signals", "save", "IdentifyError",
+           "ORDERS"]

@@ -142,14 +142,17 @@ def _backoff(val: Mapping[str, Any]) -> list[str]:
     back = val.get("backoff")
     if not back:
         return []
+    from .apbackoff import OVERSHOOT_PP, SETTLE_MARGIN
+
     lines = ["### Backed off in flight", "",
              "Where the model's set did not fly better than stock, its loop's parameters were moved from stock "
              "toward the model's set by bisection in probe flights (`lam` 0 = stock, 1 = the model's set; a probe "
-             "passes with half the overshoot allowance and 2 % settling 2 % under stock's: qpsil/apbackoff.py "
-             "says why); the set that resulted is the tuned one above (`refined.toml`).", ""]
+             f"passes with overshoot within {OVERSHOOT_PP:g} point of stock's and 2 % settling "
+             f"{100 * SETTLE_MARGIN:g} % under it: qpsil/apbackoff.py says why); the set that resulted is the tuned "
+             "one above (`refined.toml`).", ""]
     rows = []
+    model = {f"{a['mode']}/{a['axis']}": a for a in back.get("model_axes", [])}
     for key, g in back["groups"].items():
-        model = {f"{a['mode']}/{a['axis']}": a for a in back.get("model_axes", [])}
         flown = "; ".join(f"{label} {_n(model[label]['tuned']['metrics'].get('overshoot_pct'), '.2f')} % overshoot, "
                           f"{'better' if model[label]['better'] else 'not better'}" for label in g["steps"]
                           if label in model)
@@ -160,7 +163,7 @@ def _backoff(val: Mapping[str, Any]) -> list[str]:
         for key, lam in p["lam"].items():
             cells = []
             for label, st in p["steps"].items():
-                if label.split("/")[1] != key.split("/")[1] or st["metrics"] is None:
+                if label not in back["groups"][key]["steps"] or st["metrics"] is None:
                     continue
                 m = st["metrics"]
                 cells.append(f"{label}: {_n(m.get('overshoot_pct'), '.2f')} %, rise {_n(m.get('rise_time'), '.3f')} s, "
@@ -198,8 +201,8 @@ def _comparison(out: Path, figs: Mapping[str, Path]) -> list[str]:
              "disarm in it to save; QUIKTUNE: aux function 181, tune then save), the parameters it saved read "
              "back and flown on the same hover steps as stock and qpsil's. Tuning flight time: the time of the "
              "tuning manoeuvres (QAUTOTUNE: in the mode until *Success*; QUIKTUNE: start to *DONE*; qpsil: its "
-             "hover tests in both collection flights and in any probe flights, lead-ins included). *At least as "
-             "good*: overshoot no more (within the table's 0.01 point) and 2 % settling no later, on both axes, "
+             "hover tests in both collection flights and in any back-off flights, lead-ins included). *At least as "
+             "good*: overshoot no more (as the table shows it, to 0.01 point) and 2 % settling no later, on both axes, "
              "with no more flight time.", ""]
     header = ["method"]
     for axis in cmp["axes"]:
@@ -251,21 +254,19 @@ def _parameters(out: Path) -> list[str]:
     tune = _load(out / "tune.json")
     if not tune:
         return []
-    flown = ((_load(out / "validate" / "validation.json") or {}).get("pushed") or {})
-    backed = (out / "refined.toml").exists()
+    val = _load(out / "validate" / "validation.json") or {}
+    flown = val.get("pushed") or {}
+    backed = bool(val.get("backoff"))
     rows = []
     for a in tune["axes"]:
         for k in a["keys"]:
             name = a["parameters"][k]
             lo, hi = a["bounds"][k]
-            row = [name, _n(a["stock"][k], ".4g")]
-            if backed:
-                row.append(_n(a["pushed"][name], ".4g"))
             if backed:  # a loop backed off all the way is not pushed: the vehicle keeps its own value
                 value = _n(flown[name], ".4g") if name in flown else f"{_n(a['stock'][k], '.4g')} (not pushed)"
+                rows.append([name, _n(a["stock"][k], ".4g"), _n(a["pushed"][name], ".4g"), value, f"{lo:g}..{hi:g}"])
             else:
-                value = _n(a["pushed"][name], ".4g")
-            rows.append(row + [value, f"{lo:g}..{hi:g}"])
+                rows.append([name, _n(a["stock"][k], ".4g"), _n(a["pushed"][name], ".4g"), f"{lo:g}..{hi:g}"])
     where = ("`refined.toml` holds them as `[params]` (`gains.toml`: the model's set, before backing off)" if backed
              else "`gains.toml` holds them as `[params]`")
     lines = ["## Parameters pushed", "", "Written with `qpsil push` (profile `ardupilot`: documented ranges, all or "
@@ -366,7 +367,8 @@ def _collection(out: Path) -> list[str]:
 
 
 def _stages(out: Path, records: Mapping[str, Any]) -> list[str]:
-    gains = "refined.toml" if (out / "refined.toml").exists() else "gains.toml"
+    backed = bool((_load(out / "validate" / "validation.json") or {}).get("backoff"))
+    gains = "refined.toml" if backed else "gains.toml"
     rows = [[name, "skipped" if getattr(r, "skipped", False) else _n(getattr(r, "seconds", None), ".1f"),
              getattr(r, "summary", "")] for name, r in records.items()]
     lines = ["## Stages", ""] + _table(["stage", "wall s", "summary"], rows)

@@ -7,7 +7,9 @@ and the flights.
   transition flying the hover rate gains just tuned); the vehicle's gains
   are the baseline every prediction is compared with;
 * :func:`validate`: the stock and the tuned step flights, each step beside
-  qpsil's model of it, and the model check against the firmware: on the
+  qpsil's model of it (where a loop of the model's set does not fly better,
+  backed off in probe flights and confirmed: :mod:`qpsil.apbackoff`,
+  ``refined.toml``), and the model check against the firmware: on the
   stock flight the model's rise time within 10 % of the flown one and its
   overshoot within 10 % of the flown one or 1 percentage point, whichever
   is wider (an overshoot of a few tenths of a per cent is a few tenths of
@@ -24,6 +26,7 @@ from __future__ import annotations
 
 import json
 import math
+import shutil
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Callable, Mapping, Sequence
 
@@ -140,11 +143,9 @@ def _step_json(s: Any) -> dict[str, Any]:
 
 def validate(run: "ApAutotune", models: Mapping[str, Mapping[str, Any]]) -> dict[str, Any]:
     """Fly the stock and the tuned step flights, backing off in flight the
-    groups the model's set did not fly better (:mod:`qpsil.apbackoff`,
-    unless ``--no-refine``; the set that results in ``refined.toml``); the
-    validation document."""
-    import shutil
-
+    loops the model's set did not fly better (:mod:`qpsil.apbackoff`,
+    unless ``--no-refine``: probes, then the refined set confirmed in a
+    flight of its own, written to ``refined.toml``); the validation document."""
     from . import apbackoff
     from .apautotune import tests_time
     from .apflights import SHAPING_OFF, flown_steps, fly, push_gains_hook, steps_scenario
@@ -156,79 +157,80 @@ def validate(run: "ApAutotune", models: Mapping[str, Mapping[str, Any]]) -> dict
     run.path("refined.toml").unlink(missing_ok=True)
     for stale in ("model", "backoff"):
         shutil.rmtree(run.path("validate", stale), ignore_errors=True)
+    flights: dict[str, Any] = {}
+    folders: dict[str, Path] = {}  # flight name -> where its logs are now
+    flown: dict[str, list[Any]] = {}
 
-    def fly_set(name: str, scenario: str, folder: Path, gains_file: gainsfile.GainsFile | None
-                ) -> tuple[Any, list[Any], dict[str, float], dict[str, float]]:
+    def fly_set(name: str, folder: Path, gains_file: gainsfile.GainsFile | None
+                ) -> tuple[list[Any], dict[str, float], dict[str, float]]:
         pushed: dict[str, float] = {}
         hook = push_gains_hook(gains_file, pushed) if gains_file is not None else None
-        res = fly(name, scenario, folder, seed=o.seed, ardupilot_bin=o.ardupilot_bin, extra_params=SHAPING_OFF,
-                  before_release=hook, status=run._status("validate"))
-        flown, params = flown_steps(folder / "session.mcap", horizon_s=o.horizon_s, models=models)
+        flights[name] = fly(name, text, folder, seed=o.seed, ardupilot_bin=o.ardupilot_bin,
+                            extra_params=SHAPING_OFF, before_release=hook, status=run._status("validate"))
+        folders[name] = folder
+        got, params = flown_steps(folder / "session.mcap", horizon_s=o.horizon_s, models=models)
         for k, v in pushed.items():
             have = params.get(k)
             if have is None or abs(float(np.float32(have)) - float(np.float32(v))) > 1e-6 * max(1.0, abs(v)):
                 raise RuntimeError(f"the {name} flight flew {k} = {have}, not the {v:g} pushed")
-        return res, flown, params, pushed
+        return got, params, pushed
 
-    flights, flown = {}, {}
-    flights["stock"], flown["stock"], stock_params, _ = fly_set("stock", text, run.path("validate", "stock"), None)
-    flights["tuned"], flown["tuned"], _, pushed = fly_set("tuned", text, run.path("validate", "tuned"), gains)
+    def move(name: str, new: str, folder: Path) -> None:
+        shutil.move(str(folders.pop(name)), str(folder))
+        flights[new], folders[new] = flights.pop(name), folder
+
+    flown["stock"], stock_params, _ = fly_set("stock", run.path("validate", "stock"), None)
+    flown["tuned"], _, pushed = fly_set("tuned", run.path("validate", "tuned"), gains)
     axes, checks = _judged(steps, flown, run)
     backoff = None
-    failing = apbackoff.failing(apbackoff.groups(steps, gains.params), axes) if o.refine else []
-    if failing:
+    moving = apbackoff.failing(apbackoff.groups(steps, gains.params), axes) if o.refine else []
+    if moving:
         model_axes = axes
-        shutil.move(str(run.path("validate", "tuned")), str(run.path("validate", "model")))
-        flights["model"] = flights.pop("tuned")
+        move("tuned", "model", run.path("validate", "model"))
         stock_steps = {s.label: s.metrics for s in flown["stock"]}
-        hover_s = [0.0]
+        hover_s = tests_time(_summary(folders["model"]))  # the model's set's flight decided to back off
 
         def fly_probe(name: str, values: Mapping[str, float], _steps: Any) -> dict[str, Mapping[str, float]]:
             # the whole validation flight, not only the group's steps: each step starts where
             # the validation flight starts it, after the tests before it
+            nonlocal hover_s
             folder = run.path("validate", "backoff", name)
             folder.mkdir(parents=True, exist_ok=True)
             write_text_atomic(folder / "gains.toml", gainsfile.dumps((), _provenance(gains, name), values))
-            res, got, _, _ = fly_set(name, text, folder, gainsfile.load(folder / "gains.toml"))
-            hover_s[0] += tests_time(json.loads((folder / "summary.json").read_text()))
-            flights[name] = res
+            got, _, _ = fly_set(name, folder, gainsfile.load(folder / "gains.toml"))
+            hover_s += tests_time(_summary(folder))
             return {s.label: s.metrics for s in got}
 
-        tuned_params = dict(gains.params)
-        _, backoff = apbackoff.search(failing, stock_params, tuned_params, stock_steps, fly_probe)
-        lams = {k: g["lam"] for k, g in backoff["groups"].items()}
-        backoff["confirmations"] = []
-        for attempt in range(apbackoff.CONFIRMATIONS):
-            final = apbackoff.refined(failing, stock_params, tuned_params, lams)
-            write_text_atomic(run.path("refined.toml"),
-                              gainsfile.dumps((), _provenance(gains, "refined in flight"), final))
+        def fly_confirm(attempt: int, values: Mapping[str, float]) -> list[dict[str, Any]]:
+            nonlocal axes, checks, pushed, hover_s
             if attempt:  # the confirmation that stepped down stays beside the probes, its flight time counted
-                moved = run.path("validate", "backoff", f"confirm-{attempt}")
-                shutil.move(str(run.path("validate", "tuned")), str(moved))
-                flights[f"probe-confirm-{attempt}"] = flights.pop("tuned")
-                hover_s[0] += tests_time(json.loads((moved / "summary.json").read_text()))
-            flights["tuned"], flown["tuned"], _, pushed = fly_set("tuned", text, run.path("validate", "tuned"),
-                                                                  gainsfile.load(run.path("refined.toml")))
+                move("tuned", f"confirm-{attempt}", run.path("validate", "backoff", f"confirm-{attempt}"))
+                hover_s += tests_time(_summary(folders[f"confirm-{attempt}"]))
+            refined = run.path("refined.toml")
+            if values:
+                write_text_atomic(refined, gainsfile.dumps((), _provenance(gains, "refined in flight"), values))
+            else:  # every tuned parameter back at the vehicle's own: nothing to push
+                refined.unlink(missing_ok=True)
+            flown["tuned"], _, pushed = fly_set("tuned", run.path("validate", "tuned"),
+                                                gainsfile.load(refined) if values else None)
             axes, checks = _judged(steps, flown, run)
-            short = apbackoff.failing(failing, axes)
-            backoff["confirmations"].append({"lam": dict(lams), "better": {g.key: g not in short for g in failing}})
-            stepped = {g.key: apbackoff.lower(backoff, g.key, lams[g.key]) for g in short if lams[g.key] > 0.0}
-            if not stepped or attempt == apbackoff.CONFIRMATIONS - 1:
-                break
-            lams.update(stepped)
-        for g in failing:
-            backoff["groups"][g.key].update(lam=lams[g.key], flown={n: final.get(n, float(stock_params[n]))
-                                                                    for n in g.params})
-        backoff.update(model_axes=model_axes, hover_tests_s=hover_s[0])
+            return axes
+
+        tuned_params = dict(gains.params)
+        _, backoff = apbackoff.search(moving, stock_params, tuned_params, stock_steps, fly_probe)
+        apbackoff.confirm(moving, stock_params, tuned_params, backoff, fly_confirm)
+        backoff.update(model_axes=model_axes, hover_tests_s=hover_s)
     return {"axes": axes, "pushed": pushed, "improved": sum(a["better"] for a in axes),
             "backoff": backoff,
             "check": {"ok": all(c["ok"] for c in checks), "quad_ok": all(c["ok"] for c in checks
                                                                         if c["key"].startswith("quad")),
                       "steps": checks},
             "flights": {n: {"sim_time_s": r.sim_time_s, "wall_time_s": r.wall_time_s,
-                            "log": str(run.path("validate", *(("backoff",) if n.startswith("probe-") else ()),
-                                                n.replace("probe-confirm", "confirm"), "session.mcap"))}
-                        for n, r in flights.items()}}
+                            "log": str(folders[n] / "session.mcap")} for n, r in flights.items()}}
+
+
+def _summary(folder: Path) -> dict[str, Any]:
+    return json.loads((folder / "summary.json").read_text())
 
 
 def _provenance(gains: gainsfile.GainsFile, how: str) -> dict[str, Any]:

@@ -156,8 +156,10 @@ class FixedWingLoop:
     default the first) and whose inputs include the surface command
     (``control``, default the first) and may include the attitude (an
     input named ``roll`` or ``pitch``: the loop feeds it the attitude it
-    integrates); ``base``: the vehicle's values of the
-    model keys (:func:`axis_params`), which a run overrides per lane.
+    integrates), and may include the rudder (an input named ``rudder``: the
+    loop feeds it ``FixedWingConfig.rudder_mix`` x the surface command, as
+    ArduPlane mixes it); ``base``: the vehicle's values of the model keys
+    (:func:`axis_params`), which a run overrides per lane.
     """
 
     def __init__(self, model, base: Mapping[str, float], config: FixedWingConfig, *, rate: str | None = None,

@@ -69,9 +69,9 @@ class AxisSpec:
         sideslip velocity ``vy``), inputs (aileron, rudder, roll). The wing's
         dihedral rolls the aircraft back as the bank's sideslip builds; a
         roll-rate model without ``vy`` has nothing to hold that with (on the
-        shared SITL's held-out flight: closed-loop replay R2 0.998/0.989
-        against 0.925/0.991, the stock step's overshoot 2.16 % against 3.42 %
-        modelled, 2.85 % flown). The rudder is ArduPlane's aileron-to-rudder
+        shared SITL's held-out flight: closed-loop replay R2 0.993, worst test
+        0.989, against 0.942/0.898; the stock step's overshoot 2.42 %
+        modelled against 5.62 % before, 3.12 % flown). The rudder is ArduPlane's aileron-to-rudder
         mix (``KFF_RDDRMIX``), which the loop feeds
         (:class:`tuner.apfixedwing.FixedWingLoop`)."""
         if self.mode == "fw" and self.axis == "roll":

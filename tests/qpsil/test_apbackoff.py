@@ -91,6 +91,32 @@ def test_a_confirmation_that_fails_steps_down_to_the_next_lam_that_passed():
     assert out["PTCH_RATE_I"] == pytest.approx(0.35, rel=1e-6) and out["Q_A_RAT_PIT_P"] == TUNED["Q_A_RAT_PIT_P"]
 
 
+def test_the_confirming_flight_steps_down_and_an_all_stock_set_pushes_nothing():
+    group = apbackoff.groups([("fw", "pitch")], {k: v for k, v in TUNED.items() if k.startswith("PTCH")})
+    tuned = {k: v for k, v in TUNED.items() if k.startswith("PTCH")}
+    record = {"probes": [{"lam": {"fw/pitch": 0.5}, "passed": {"fw/pitch": True}},
+                         {"lam": {"fw/pitch": 0.75}, "passed": {"fw/pitch": True}}],
+              "groups": {"fw/pitch": {"lam": 0.75}}}
+    flown = []
+
+    def fly(attempt, values, better=(False, True)):
+        flown.append(dict(values))
+        return [{"mode": "fw", "axis": "pitch", "better": better[attempt]}]
+
+    final = apbackoff.confirm(group, STOCK, tuned, record, fly)
+    assert [c["lam"]["fw/pitch"] for c in record["confirmations"]] == [0.75, 0.5]  # stepped down once, confirmed
+    assert record["groups"]["fw/pitch"]["lam"] == 0.5 and final == flown[-1]
+    assert final["PTCH_RATE_I"] == pytest.approx(0.35, rel=1e-6)
+    # nothing better anywhere: down to stock, and the set to push is empty (the vehicle keeps its own)
+    record = {"probes": [{"lam": {"fw/pitch": 0.5}, "passed": {"fw/pitch": False}}], "groups": {"fw/pitch": {"lam": 0.0}}}
+    flown.clear()
+    final = apbackoff.confirm(group, STOCK, tuned, record, lambda a, v: fly(a, v, (False, False)))
+    assert final == {} and flown == [{}] and record["groups"]["fw/pitch"]["flown"]["PTCH_RATE_P"] == 0.04
+    # a limit the vehicle leaves off (0) is not the low end of a line
+    quad = {"Q_A_ACCEL_R_MAX": 140000.0}
+    assert apbackoff.blend({"Q_A_ACCEL_R_MAX": 0.0}, quad, ("Q_A_ACCEL_R_MAX",), 0.5)["Q_A_ACCEL_R_MAX"] == 140000.0
+
+
 def test_a_probe_passes_only_with_margin_on_settling_and_overshoot():
     stock = {"overshoot_pct": 0.5, "settling_time": 2.0, "itae": 0.1}
     assert apbackoff.passes(stock, {"overshoot_pct": 0.7, "settling_time": 1.9, "itae": 0.09})
