@@ -288,8 +288,8 @@ class ApAutotune:
             return {"sets": []}
         models = self._models()
         sets = []
-        for name, log in (("qpsil", ("validate", "tuned")), ("qpsil model's set", ("validate", "model")), ("qautotune", ("compare", "qautotune", "steps")),
-                          ("quiktune", ("compare", "quiktune", "steps"))):
+        for name, log in (("qpsil", ("validate", "tuned")), ("qpsil model's set", ("validate", "model")),
+                          ("qautotune", ("compare", "qautotune", "steps")), ("quiktune", ("compare", "quiktune", "steps"))):
             path = self.path(*log, "session.mcap")
             if not path.exists():
                 continue

@@ -109,16 +109,16 @@ def failing(found: Sequence[Group], axes: Sequence[Mapping[str, Any]]) -> list[G
 
 
 def passes(stock: Mapping[str, float], flown: Mapping[str, float]) -> bool:
-    """A probe's step against the stock flight's (module doc): ITAE lower,
-    2 % settling :data:`SETTLE_MARGIN` under (a stock step that never
-    settles bounds nothing), overshoot within :data:`OVERSHOOT_PP`."""
-    def inf(v: Any) -> float:
-        return math.inf if v is None else float(v)
+    """A probe's step against the stock flight's: the validation's verdict
+    (:func:`qpsil.aptuning.verdict`) with this module's margins, 2 % settling
+    :data:`SETTLE_MARGIN` under stock's and overshoot within
+    :data:`OVERSHOOT_PP`; a metric read back as None (never) is infinite."""
+    from .aptuning import verdict
 
-    s_set, f_set = inf(stock["settling_time"]), inf(flown["settling_time"])
-    settle_ok = (not math.isfinite(s_set)) or f_set <= (1.0 - SETTLE_MARGIN) * s_set
-    return bool(inf(flown["itae"]) < inf(stock["itae"]) and settle_ok
-                and inf(flown["overshoot_pct"]) <= inf(stock["overshoot_pct"]) + OVERSHOOT_PP)
+    def inf(m: Mapping[str, float]) -> dict[str, float]:
+        return {k: math.inf if m.get(k) is None else float(m[k]) for k in ("itae", "settling_time", "overshoot_pct")}
+
+    return verdict(inf(stock), inf(flown), overshoot_pp=OVERSHOOT_PP, settle_margin=SETTLE_MARGIN)
 
 
 #: Parameters where 0 means "no limit": a stock 0 is not the low end of a line to the tuned value.
@@ -167,12 +167,9 @@ def search(moving: Sequence[Group], stock: Mapping[str, float], tuned: Mapping[s
     record: dict[str, Any] = {"probes": [], "groups": {}}
     for i in range(probes):
         lam = {g.key: 0.5 * (lo[g.key] + hi[g.key]) for g in moving}
-        values = dict(tuned)
-        for g in moving:
-            values = blend(stock, values, g.params, lam[g.key])
         steps = [s for g in moving for s in g.steps]
         name = f"probe-{i + 1}"
-        flown = fly(name, values, steps)
+        flown = fly(name, refined(moving, stock, tuned, lam), steps)
         entry: dict[str, Any] = {"name": name, "lam": dict(lam), "steps": {}, "passed": {}}
         for g in moving:
             ok = True
@@ -187,9 +184,8 @@ def search(moving: Sequence[Group], stock: Mapping[str, float], tuned: Mapping[s
             else:
                 hi[g.key] = lam[g.key]
         record["probes"].append(entry)
-    final = dict(tuned)
+    final = refined(moving, stock, tuned, lo)
     for g in moving:
-        final = blend(stock, final, g.params, lo[g.key])
         record["groups"][g.key] = {"lam": lo[g.key], "steps": list(g.labels), "params": list(g.params),
                                    "model": {n: float(tuned[n]) for n in g.params},
                                    "stock": {n: float(stock[n]) for n in g.params},

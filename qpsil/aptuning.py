@@ -127,12 +127,16 @@ def model_check(flown: Mapping[str, float], model: Mapping[str, float] | None) -
             "rise_ok": bool(rise_ok), "overshoot_ok": bool(os_ok)}
 
 
-def verdict(stock: Mapping[str, float], tuned: Mapping[str, float]) -> bool:
-    """Tuned better than stock (module doc)."""
+def verdict(stock: Mapping[str, float], tuned: Mapping[str, float], *, overshoot_pp: float = OVERSHOOT_SAME_PP,
+            settle_margin: float = 0.0) -> bool:
+    """Tuned better than stock (module doc); ``overshoot_pp``: the overshoot
+    allowance, points; ``settle_margin``: the fraction of stock's 2 %
+    settling the tuned step must settle under (the back-off's probes ask
+    for margins, :mod:`qpsil.apbackoff`)."""
     def le(a: float, b: float) -> bool:
-        return (not math.isfinite(b)) or (math.isfinite(a) and a <= b + 1e-9)
+        return (not math.isfinite(b)) or (math.isfinite(a) and a <= (1.0 - settle_margin) * b + 1e-9)
     return bool(tuned["itae"] < stock["itae"] and le(tuned["settling_time"], stock["settling_time"])
-                and tuned["overshoot_pct"] <= stock["overshoot_pct"] + OVERSHOOT_SAME_PP)
+                and tuned["overshoot_pct"] <= stock["overshoot_pct"] + overshoot_pp)
 
 
 def _step_json(s: Any) -> dict[str, Any]:

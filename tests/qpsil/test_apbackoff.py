@@ -128,7 +128,7 @@ def test_a_probe_passes_only_with_margin_on_settling_and_overshoot():
 
 @pytest.mark.sil
 def test_an_overshooting_cruise_pitch_set_is_backed_off_in_flight_on_the_firmware(tmp_path):
-    from qpsil.apautotune import ApAutotune, ApAutotuneOptions
+    from qpsil.apautotune import ApAutotune, ApAutotuneOptions, clean
     from qpsil.aptuning import validate
     from tests.sil.ardupilot.rig import binary
 
@@ -157,4 +157,4 @@ def test_an_overshooting_cruise_pitch_set_is_backed_off_in_flight_on_the_firmwar
     assert conf[-1]["better"]["fw/pitch"] == (axis_better := doc["axes"][0]["better"])
     assert all(Path(f["log"]).exists() for f in doc["flights"].values())  # the model's set's flight where it is now
     assert axis_better or lam == 0.0 or len(conf) == apbackoff.CONFIRMATIONS  # else it would have stepped down
-    json.dumps(doc, allow_nan=True)
+    json.dumps(clean(doc), allow_nan=False)  # what the stage writes (never-settled steps as null)
